@@ -1,0 +1,41 @@
+"""Detection, attacks and hit points (SPEC §5), in pure numpy.
+
+Matrices are indexed ``[..., attacker j, target i]``. All attacks of a step are resolved at once from the
+same post-motion state, so the result does not depend on drone order.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def detection_matrix(pair_delta, pair_distance, facing, active, enemy_mask, detect_radius, cos_half_angle):
+    """D[j, i]: active drone j detects active enemy i (distance <= R_u, angle to j's facing <= chi/2).
+
+    :param pair_delta: ``(..., N, N, 3)`` with ``pair_delta[j, i] = p_i - p_j``.
+    :param pair_distance: ``(..., N, N)`` norms of ``pair_delta``.
+    :param facing: ``(..., N, 3)`` unit flight directions.
+    :param active: ``(..., N)`` alive and not done.
+    :param enemy_mask: ``(N, N)`` true where j and i are on different teams.
+    """
+    in_range = pair_distance <= detect_radius
+    along = np.einsum("...jd,...jid->...ji", facing, pair_delta)
+    in_cone = along >= cos_half_angle * pair_distance
+    both_active = active[..., :, None] & active[..., None, :]
+    return in_range & in_cone & both_active & enemy_mask
+
+
+def resolve_hits(detections, uniforms, p_hit):
+    """Each detection is an attack that hits with probability p_hit; ``uniforms`` are U[0, 1) draws, same shape."""
+    return detections & (uniforms < p_hit)
+
+
+def apply_hits(blood, alive, hits):
+    """Remove one hit point per hit taken; drones at zero are destroyed.
+
+    :return: ``(new_blood, new_alive, hits_taken (..., N))``.
+    """
+    hits_taken = hits.sum(axis=-2)
+    new_blood = np.maximum(blood - hits_taken, 0)
+    new_alive = alive & (new_blood > 0)
+    return new_blood, new_alive, hits_taken

@@ -1,0 +1,163 @@
+"""Local observations and the global state (SPEC §6), in pure numpy.
+
+Local observations are egocentric: blue drones see the world mirrored in x (x -> arena_x - x), so a red
+and a blue drone in mirrored situations get identical observations, and one policy can fly either team.
+Every x component of a vector entry is multiplied by the drone's ``x_sign`` (+1 red, -1 blue).
+
+``extended`` layout (31 numbers, index: content):
+
+====== ===================================================================================
+0-2    p_target - p_u (vector to own target)
+3-5    v_nb, velocity of the nearest neighbour (drone or obstacle, smallest surface gap)
+6-8    (p_nb - p_u) (d_nb - s) / d_nb, the gap vector to that neighbour (s = 2 rho_u or rho_o + rho_u)
+9-11   own velocity
+12-14  nearest live enemy: relative position
+15-17  nearest live enemy: relative velocity
+18-20  nearest live teammate: relative position
+21-23  nearest obstacle: vector to the closest point of its axis
+24-26  nearest obstacle: velocity
+27     own blood fraction
+28     steps-left fraction
+29     alive flag
+30     done flag
+====== ===================================================================================
+
+``paper`` mode is entries 0-8. Missing entities (no enemy left, no obstacles) give zeros. A destroyed or
+done drone's observation is zeros except entries 27, 29, 30 (paper mode: all zeros).
+
+Global state (critic only), from one team's point of view (own team first, mirrored for blue): per drone
+position (3), velocity (3), blood fraction, alive, done — 9 numbers each — then per obstacle its centre (3)
+and velocity (3).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+PAPER_OBS_DIM = 9
+EXTENDED_OBS_DIM = 31
+DRONE_STATE_DIM = 9
+OBSTACLE_STATE_DIM = 6
+# columns of the extended observation that hold an x component (mirrored for blue)
+_X_COLUMNS = (0, 3, 6, 9, 12, 15, 18, 21, 24)
+
+
+def obs_dim(obs_mode: str) -> int:
+    """Length of one drone's local observation."""
+    return PAPER_OBS_DIM if obs_mode == "paper" else EXTENDED_OBS_DIM
+
+
+def state_dim(n_agents: int, n_obstacles: int) -> int:
+    """Length of the global state."""
+    return n_agents * DRONE_STATE_DIM + n_obstacles * OBSTACLE_STATE_DIM
+
+
+def x_sign_mask(x_sign: np.ndarray, obs_mode: str) -> np.ndarray:
+    """``(N, obs_dim)`` multipliers that mirror each drone's x components into its own frame."""
+    dim = obs_dim(obs_mode)
+    mask = np.ones((x_sign.shape[0], dim))
+    for col in _X_COLUMNS:
+        if col < dim:
+            mask[:, col] = x_sign
+    return mask
+
+
+def _take(values, index):
+    """values ``(..., N, M, D)`` gathered at index ``(..., N)`` along M -> ``(..., N, D)``."""
+    if values.ndim == 3:  # one arena: plain fancy indexing is several times faster
+        return values[np.arange(values.shape[0]), index]
+    return np.take_along_axis(values, index[..., None, None], axis=-2)[..., 0, :]
+
+
+def _nearest(gaps, valid):
+    """Index of the smallest valid gap per row and whether any exists."""
+    masked = np.where(valid, gaps, np.inf)
+    return np.argmin(masked, axis=-1), np.isfinite(masked.min(axis=-1))
+
+
+def local_observations(*, positions, velocities, targets, blood_fraction, alive, done, steps_left_fraction,
+                       pair_delta, pair_distance, obstacle_delta, obstacle_distance, obstacle_velocities,
+                       team_index, drone_radius, obstacle_radius, sign_mask, obs_mode):
+    """Every drone's local observation, ``(..., N, obs_dim)`` float64 (see the module docstring).
+
+    :param pair_delta: ``[j, i] = p_i - p_j``; :param obstacle_delta: ``(..., N, K, 3)`` vector from each
+        drone to the closest point of each cylinder's axis; ``obstacle_distance`` its norm.
+    """
+    n = positions.shape[-2]
+    active = alive & ~done
+    other = active[..., None, :] & ~np.eye(n, dtype=bool)
+    same_team = team_index[:, None] == team_index[None, :]
+
+    drone_gap = pair_distance - 2.0 * drone_radius
+    obstacle_gap = obstacle_distance - (drone_radius + obstacle_radius)
+    k = obstacle_gap.shape[-1]
+    gaps = np.concatenate((drone_gap, obstacle_gap), axis=-1)
+    valid = np.concatenate((other, np.ones(obstacle_gap.shape, dtype=bool)), axis=-1)
+    nb, nb_exists = _nearest(gaps, valid)
+    # gather delta (3), velocity (3), distance (1) and contact distance (1) of the nearest neighbour at once
+    contact = np.concatenate((np.full((n,), 2.0 * drone_radius), np.full((k,), drone_radius + obstacle_radius)))
+    lead = pair_delta.shape[:-3]
+    drone_table = np.concatenate(
+        (pair_delta, np.broadcast_to(velocities[..., None, :, :], pair_delta.shape),
+         pair_distance[..., None], np.broadcast_to(contact[:n, None], lead + (n, n, 1))), axis=-1)
+    obstacle_table = np.concatenate(
+        (obstacle_delta, np.broadcast_to(obstacle_velocities[..., None, :, :], obstacle_delta.shape),
+         obstacle_distance[..., None], np.broadcast_to(contact[n:, None], lead + (n, k, 1))), axis=-1)
+    picked = _take(np.concatenate((drone_table, obstacle_table), axis=-2), nb)
+    nb_delta, nb_velocity, nb_distance, nb_contact = picked[..., :3], picked[..., 3:6], picked[..., 6], picked[..., 7]
+    nb_gap_vector = nb_delta * ((nb_distance - nb_contact) / np.maximum(nb_distance, 1e-12))[..., None]
+    nb_velocity = np.where(nb_exists[..., None], nb_velocity, 0.0)
+    nb_gap_vector = np.where(nb_exists[..., None], nb_gap_vector, 0.0)
+
+    parts = [targets - positions, nb_velocity, nb_gap_vector]
+    if obs_mode != "paper":
+        enemy, enemy_exists = _nearest(pair_distance, other & ~same_team)
+        mate, mate_exists = _nearest(pair_distance, other & same_team)
+        relative_velocity = velocities[..., None, :, :] - velocities[..., :, None, :]
+        enemy_rows = _take(np.concatenate((pair_delta, relative_velocity), axis=-1), enemy)
+        parts += [
+            velocities,
+            np.where(enemy_exists[..., None], enemy_rows, 0.0),
+            np.where(mate_exists[..., None], _take(pair_delta, mate), 0.0),
+        ]
+        if k:
+            obstacle_rows = _take(obstacle_table[..., :6], np.argmin(obstacle_distance, axis=-1))
+        else:
+            obstacle_rows = np.zeros(positions.shape[:-1] + (6,))
+        parts.append(obstacle_rows)
+        steps_left = np.broadcast_to(np.asarray(steps_left_fraction, dtype=np.float64)[..., None], alive.shape)
+        parts += [blood_fraction[..., None], steps_left[..., None],
+                  alive[..., None].astype(np.float64), done[..., None].astype(np.float64)]
+    obs = np.concatenate(parts, axis=-1) * sign_mask
+    if obs_mode == "paper":
+        return np.where(active[..., None], obs, 0.0)
+    flags = np.zeros(obs.shape[-1], dtype=bool)
+    flags[[27, 29, 30]] = True
+    return np.where(active[..., None] | flags, obs, 0.0)
+
+
+def drone_state_features(positions, velocities, blood_fraction, alive, done):
+    """``(..., N, 9)`` per-drone state rows in the world frame."""
+    return np.concatenate(
+        (positions, velocities, blood_fraction[..., None],
+         alive[..., None].astype(np.float64), done[..., None].astype(np.float64)), axis=-1)
+
+
+def global_state(drone_rows, obstacle_centres, obstacle_velocities, order, mirror, arena_x):
+    """The flat global state from one team's view.
+
+    :param drone_rows: ``(..., N, 9)`` from :func:`drone_state_features`.
+    :param order: drone indices, own team first.
+    :param mirror: mirror x (blue's view).
+    """
+    rows = drone_rows[..., order, :]
+    obstacles = np.concatenate((obstacle_centres, obstacle_velocities), axis=-1)
+    if mirror:
+        rows = rows.copy()
+        rows[..., 0] = arena_x - rows[..., 0]
+        rows[..., 3] = -rows[..., 3]
+        obstacles = obstacles.copy()
+        obstacles[..., 0] = arena_x - obstacles[..., 0]
+        obstacles[..., 3] = -obstacles[..., 3]
+    lead = rows.shape[:-2]
+    return np.concatenate((rows.reshape(lead + (-1,)), obstacles.reshape(lead + (-1,))), axis=-1)

@@ -1,0 +1,186 @@
+"""UAV confrontation, version 0: two teams of drones in a 3D arena with moving cylinders (PettingZoo).
+
+=================  ==========================================================================
+Import             ``from envs import uav_confrontation_v0``; ``uav_confrontation_v0.parallel_env(**config)``
+API                PettingZoo ``ParallelEnv``
+Agents             ``red_0..red_{n-1}``, ``blue_0..blue_{n-1}`` (n = ``n_per_team``, default 4)
+Action space       ``Box(-1, 1, (3,), float32)`` per drone: (psi, theta, phi) -> tangent angle, yaw and
+                   pitch offsets of the disturbed flow field (SPEC §4). Blue reads its action mirrored
+                   in x, so an action means the same manoeuvre for either team.
+Observation space  ``Box(-inf, inf, (31,), float32)`` (``obs_mode="extended"``) or ``(9,)`` (``"paper"``);
+                   layout in :mod:`envs.observations`; egocentric (blue mirrored in x)
+State              ``state()``: every drone's position, velocity, blood, alive, done and every
+                   obstacle's centre and velocity, world frame, red first (``Box`` of 90 numbers at 4v4)
+Reward             per drone per step r = r_c + r_d + r_a + r_e (SPEC §7); the team reward is in
+                   ``infos[agent]["team_reward"]``
+Termination        a drone terminates when destroyed or done (target reached or L_max flown) and leaves
+                   ``agents``; the episode ends when a team has no drone alive or every drone is done or
+                   destroyed; truncation after ``max_steps`` (5000)
+Render             ``render_mode="rgb_array"`` (3D matplotlib picture) or ``"human"`` (shown in a window)
+Arguments          every field of :class:`envs.config.UAVConfig` as a keyword, plus ``render_mode``;
+                   or ``config=UAVConfig(...)``
+Version history    v0: first release
+=================  ==========================================================================
+
+``infos[agent]`` holds ``position``, ``velocity``, ``blood``, ``alive``, ``reached``, ``collided`` (this
+step), ``hits_dealt``, ``hits_taken`` (cumulative), the reward terms ``r_collision``, ``r_detect``,
+``r_attack``, ``r_distance`` and ``team_reward``. ``env.unwrapped.world`` exposes the state as read-only
+arrays (``positions``, ``velocities``, ``blood``, ``alive``, ``obstacle_centers``, ...).
+
+Randomness: the only random draws are the hit rolls, taken from the env's own generator seeded by
+``reset(seed=...)``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from pettingzoo import ParallelEnv
+
+from .config import UAVConfig
+from .observations import obs_dim, state_dim
+from .world import TEAMS, World
+
+ENV_NAME = "uav_confrontation_v0"
+
+
+class UAVConfrontationEnv(ParallelEnv):
+    """The parallel env: a thin layer over :class:`envs.world.World`."""
+
+    metadata = {"render_modes": ["human", "rgb_array"], "name": ENV_NAME, "render_fps": 10,
+                "is_parallelizable": True}
+
+    def __init__(self, config: UAVConfig | None = None, render_mode: str | None = None, **overrides: Any):
+        if config is None:
+            config = UAVConfig.from_dict(overrides)
+        elif overrides:
+            config = config.replace(**overrides)
+        if not isinstance(config, UAVConfig):
+            raise ValueError(f"config must be a UAVConfig, got {type(config).__name__}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode={render_mode!r}: must be one of {self.metadata['render_modes']} or None")
+        self.config = config
+        self.render_mode = render_mode
+        self.world = World(config)
+        self.possible_agents = list(self.world.agent_names)
+        self.agent_index = {name: i for i, name in enumerate(self.possible_agents)}
+        self.agent_team = {name: TEAMS[self.world.team_index[i]] for i, name in enumerate(self.possible_agents)}
+        local = obs_dim(config.obs_mode)
+        self._observation_spaces = {
+            a: spaces.Box(-np.inf, np.inf, (local,), np.float32) for a in self.possible_agents}
+        self._action_spaces = {a: spaces.Box(-1.0, 1.0, (3,), np.float32) for a in self.possible_agents}
+        self.state_space = spaces.Box(-np.inf, np.inf, (state_dim(config.n_agents, config.n_obstacles),), np.float32)
+        self.agents: list[str] = []
+        self.np_random, _ = seeding.np_random(None)
+        self._zero_actions = np.zeros((config.n_agents, 3))
+        self._renderer = None
+        self.last_facts = None
+        self.trails: list[np.ndarray] = []
+
+    # ------------------------------------------------------------------ spaces
+    def observation_space(self, agent: str) -> spaces.Box:
+        return self._observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Box:
+        return self._action_spaces[agent]
+
+    # ------------------------------------------------------------------ API
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        if seed is not None or not hasattr(self, "_seeded"):
+            self.np_random, _ = seeding.np_random(seed)
+            self._seeded = True
+        self.world.reset()
+        self.agents = list(self.possible_agents)
+        self.trails = [self.world.positions.copy()]
+        obs = self._observation_dict()
+        infos = {a: {} for a in self.agents}
+        return obs, infos
+
+    def step(self, actions: dict[str, Any]):
+        if not self.agents:
+            raise RuntimeError("step() called on a finished episode; call reset() first")
+        action_array = self._action_array(actions)
+        world = self.world
+        facts = world.step(action_array, self.np_random)
+        self.last_facts = facts
+        self.trails.append(world.positions.copy())
+        obs = self._observation_dict()
+        finished = ~world.alive | world.done
+        names = self.agents
+        index = [self.agent_index[a] for a in names]
+        rewards = dict(zip(names, facts.drone_reward[index].tolist()))
+        if facts.terminated:
+            terminations = dict.fromkeys(names, True)
+        else:
+            terminations = {a: bool(finished[i]) for a, i in zip(names, index)}
+        truncations = dict.fromkeys(names, facts.truncated)
+        infos = self._info_dict(names, index, facts)
+        if facts.terminated or facts.truncated:
+            self.agents = []
+        else:
+            self.agents = [a for a in names if not terminations[a]]
+        if self.render_mode == "human":
+            self.render()
+        return obs, rewards, terminations, truncations, infos
+
+    def state(self) -> np.ndarray:
+        return self.world.state("red").astype(np.float32)
+
+    def render(self):
+        if self.render_mode is None:
+            raise ValueError("render() needs render_mode='rgb_array' or 'human' at construction")
+        if self._renderer is None:
+            from .render import Renderer
+            self._renderer = Renderer(self.config, human=self.render_mode == "human")
+        return self._renderer.draw(self.world, self.trails)
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # ------------------------------------------------------------------ helpers
+    def _action_array(self, actions: dict[str, Any]) -> np.ndarray:
+        out = self._zero_actions.copy()
+        for agent, action in actions.items():
+            i = self.agent_index.get(agent)
+            if i is None:
+                raise ValueError(f"unknown agent {agent!r} in actions")
+            a = np.asarray(action, dtype=np.float64)
+            if a.shape != (3,):
+                raise ValueError(f"action for {agent} must have shape (3,), got {a.shape}")
+            if not np.all(np.isfinite(a)):
+                raise ValueError(f"action for {agent} holds NaN or inf: {a.tolist()}")
+            out[i] = a
+        return out
+
+    def _observation_dict(self) -> dict[str, np.ndarray]:
+        obs = self.world.observations().astype(np.float32)
+        return {a: obs[self.agent_index[a]] for a in self.agents}
+
+    def _info_dict(self, names, index, facts) -> dict[str, dict]:
+        w = self.world
+        columns = {
+            "position": w.positions, "velocity": w.velocities, "blood": w.blood, "alive": w.alive,
+            "reached": w.reached, "collided": facts.collided, "hits_dealt": w.hits_dealt,
+            "hits_taken": w.hits_taken, "r_collision": facts.r_collision, "r_detect": facts.r_detect,
+            "r_attack": facts.r_attack, "r_distance": facts.r_distance,
+        }
+        team_reward = facts.team_reward
+        infos = {}
+        for a, i in zip(names, index):
+            info = {key: value[i] for key, value in columns.items()}
+            info["team_reward"] = float(team_reward[w.team_index[i]])
+            infos[a] = info
+        return infos
+
+
+def parallel_env(**kwargs: Any) -> UAVConfrontationEnv:
+    """Create the parallel env; keywords are :class:`envs.config.UAVConfig` fields plus ``render_mode``."""
+    return UAVConfrontationEnv(**kwargs)
+
+
+env = parallel_env

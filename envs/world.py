@@ -1,0 +1,242 @@
+"""The confrontation world: state arrays and the step, composed from the pure physics modules.
+
+VMAS-style hooks: :func:`make_world` builds the static layout from a config, :meth:`World.reset` lays the
+initial state, :meth:`World.step` advances one step and returns its facts, :meth:`World.observations` and
+:meth:`World.state` read the views. State lives in numpy arrays whose first axis is the drone (or
+obstacle), so a batch of arenas can later stack them under a leading axis; every physics function
+already broadcasts over one.
+
+Step order (SPEC §2–§7): actions -> flow field at the current obstacle positions -> constraints and motion
+-> obstacles advance -> detection and hits -> rewards -> mission complete / length / episode end.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._linalg import dot, norm
+
+from . import engagement, observations, rewards
+from .config import UAVConfig
+from .flow_field import FlowParams
+from .kinematics import KinematicParams, constrained_move, flight_directions, mirror_actions
+
+TEAMS = ("red", "blue")
+_LENGTH_EPS = 1e-9
+
+
+@dataclass
+class StepFacts:
+    """What happened in one step, per drone (arrays of shape (N,)) unless noted."""
+
+    r_collision: np.ndarray
+    r_detect: np.ndarray
+    r_attack: np.ndarray
+    r_distance: np.ndarray
+    drone_reward: np.ndarray
+    team_reward: np.ndarray
+    """(2,) red, blue."""
+    detections: np.ndarray
+    """(N, N) attacker x target."""
+    hits: np.ndarray
+    """(N, N) attacker x target."""
+    collided: np.ndarray
+    boundary_hit: np.ndarray
+    newly_destroyed: np.ndarray
+    newly_done: np.ndarray
+    terminated: bool
+    truncated: bool
+
+
+def _read_only(array: np.ndarray) -> np.ndarray:
+    view = array.view()
+    view.flags.writeable = False
+    return view
+
+
+class World:
+    """State of one arena. Read the arrays through the read-only properties."""
+
+    def __init__(self, config: UAVConfig):
+        self.config = config
+        n = config.n_per_team
+        self.n_agents = 2 * n
+        self.agent_names = tuple(f"{team}_{k}" for team in TEAMS for k in range(n))
+        self.team_index = np.repeat(np.arange(2), n)
+        self.x_sign = np.where(self.team_index == 0, 1.0, -1.0)
+        self.enemy_mask = self.team_index[:, None] != self.team_index[None, :]
+        self.flow_params = FlowParams.from_config(config)
+        self.kin_params = KinematicParams.from_config(config)
+        self.cos_half_angle = float(np.cos(np.deg2rad(config.detect_angle_deg / 2.0)))
+        self.sign_mask = observations.x_sign_mask(self.x_sign, config.obs_mode)
+        self.state_orders = {
+            "red": np.arange(self.n_agents),
+            "blue": np.concatenate((np.arange(n, 2 * n), np.arange(n))),
+        }
+        ys = np.asarray(config.start_y)
+        red = np.stack((np.full(n, config.red_start_x), ys, np.full(n, config.start_z)), axis=-1)
+        blue = red.copy()
+        blue[:, 0] = config.arena_x - red[:, 0]
+        self.starts = np.concatenate((red, blue))
+        self.targets = np.concatenate((blue, red))
+        self.start_target_distance = norm(self.targets - self.starts)
+        k = config.n_obstacles
+        self.obstacle_base = np.stack(
+            (np.asarray(config.obstacle_x), np.asarray(config.obstacle_y), np.full(k, config.obstacle_height / 2.0)),
+            axis=-1,
+        ).reshape(k, 3)
+        self.step_count = 0
+        self._positions = self.starts.copy()
+        self.reset()
+
+    # ------------------------------------------------------------------ hooks
+    def reset(self) -> None:
+        """Lay the initial state (SPEC §2): fixed starts, headings toward the targets, full blood."""
+        cfg = self.config
+        n = self.n_agents
+        self.step_count = 0
+        self._positions = self.starts.copy()
+        to_target = self.targets - self.starts
+        self._headings = np.arctan2(to_target[:, 1], to_target[:, 0])
+        self._facing = np.stack((np.cos(self._headings), np.sin(self._headings), np.zeros(n)), axis=-1)
+        self._velocities = np.zeros((n, 3))
+        self._blood = np.full(n, cfg.blood, dtype=np.int64)
+        self._alive = np.ones(n, dtype=bool)
+        self._done = np.zeros(n, dtype=bool)
+        self._reached = np.zeros(n, dtype=bool)
+        self._collided = np.zeros(n, dtype=bool)
+        self._path_length = np.zeros(n)
+        self._hits_dealt = np.zeros(n, dtype=np.int64)
+        self._hits_taken = np.zeros(n, dtype=np.int64)
+        self._set_obstacles(0.0)
+        self._update_geometry()
+
+    def _set_obstacles(self, time: float) -> None:
+        cfg = self.config
+        omega = cfg.obstacle_omega
+        self._obstacle_centres = self.obstacle_base.copy()
+        self._obstacle_velocities = np.zeros_like(self.obstacle_base)
+        if omega > 0.0:
+            self._obstacle_centres[:, 1] += cfg.obstacle_amplitude * np.sin(omega * time)
+            self._obstacle_velocities[:, 1] = cfg.obstacle_amplitude * omega * np.cos(omega * time)
+
+    def _update_geometry(self) -> None:
+        """Pairwise drone and drone-obstacle geometry, shared by engagement, rewards and observations."""
+        p = self._positions
+        self._pair_delta = p[None, :, :] - p[:, None, :]
+        self._pair_distance = norm(self._pair_delta)
+        # closest point of each cylinder's axis segment z in [0, H]
+        closest = np.broadcast_to(self._obstacle_centres[None, :, :], (p.shape[0],) + self._obstacle_centres.shape).copy()
+        closest[..., 2] = np.clip(p[:, None, 2], 0.0, self.config.obstacle_height)
+        self._obstacle_delta = closest - p[:, None, :]
+        self._obstacle_distance = norm(self._obstacle_delta)
+        self._target_distance = norm(self.targets - p)
+
+    def step(self, actions: np.ndarray, rng: np.random.Generator) -> StepFacts:
+        """Advance one step. ``actions`` is ``(N, 3)`` in each drone's own (egocentric) frame, finite.
+
+        Values outside [-1, 1] are clipped. Inactive drones' actions are ignored.
+        """
+        cfg = self.config
+        actions = np.clip(actions, -1.0, 1.0)
+        world_actions = np.where((self.team_index == 1)[:, None], mirror_actions(actions), actions)
+        active = self._alive & ~self._done
+        flow_velocities = self._obstacle_velocities if cfg.moving_obstacle_flow else np.zeros_like(self._obstacle_velocities)
+        direction, heading, _ = flight_directions(
+            self._positions, self.targets, self._headings, world_actions, self._obstacle_centres,
+            flow_velocities, self.flow_params, self.kin_params)
+        new_positions, segment, boundary_hit = constrained_move(
+            self._positions, direction, self._path_length, active, self.kin_params)
+        self._velocities = (new_positions - self._positions) / cfg.dt
+        self._positions = new_positions
+        self._path_length = self._path_length + segment
+        self._headings = np.where(active, heading, self._headings)
+        self._facing = np.where(active[:, None], direction, self._facing)
+        self.step_count += 1
+        self._set_obstacles(self.step_count * cfg.dt)
+        self._update_geometry()
+
+        detections = engagement.detection_matrix(
+            self._pair_delta, self._pair_distance, self._facing, active, self.enemy_mask,
+            cfg.detect_radius, self.cos_half_angle)
+        uniforms = rng.random((self.n_agents, self.n_agents))
+        hits = engagement.resolve_hits(detections, uniforms, cfg.p_hit)
+        blood, alive, hits_taken = engagement.apply_hits(self._blood, self._alive, hits)
+        hits_dealt = hits.sum(axis=-1)
+        newly_destroyed = self._alive & ~alive
+        self._blood, self._alive = blood, alive
+        self._hits_dealt += hits_dealt
+        self._hits_taken += hits_taken
+
+        r_collision, collided = rewards.collision_reward(
+            self._obstacle_distance, self._pair_distance, active, cfg.drone_radius, cfg.obstacle_radius,
+            cfg.k_collision)
+        r_detect = cfg.r_detect * detections.sum(axis=-1)
+        r_attack = cfg.r_hit * hits_dealt
+        r_distance = rewards.distance_reward(self._target_distance, self.start_target_distance,
+                                             cfg.complete_distance)
+        drone_reward = r_collision + r_detect + r_attack + r_distance
+        team_reward = rewards.team_rewards(drone_reward, r_attack, self.team_index, 2, cfg.enemy_attack_weight)
+        self._collided = self._collided | collided
+
+        reached = active & alive & (self._target_distance < cfg.complete_distance)
+        exhausted = active & alive & (self._path_length >= cfg.max_path_length - _LENGTH_EPS)
+        self._reached = self._reached | reached
+        newly_done = reached | exhausted
+        self._done = self._done | newly_done
+        finished = ~self._alive | self._done
+        team_alive = np.array([self._alive[self.team_index == t].any() for t in range(2)])
+        terminated = bool(not team_alive.all() or finished.all())
+        truncated = bool(not terminated and self.step_count >= cfg.max_steps)
+        return StepFacts(
+            r_collision=r_collision, r_detect=r_detect, r_attack=r_attack, r_distance=r_distance,
+            drone_reward=drone_reward, team_reward=team_reward, detections=detections, hits=hits,
+            collided=collided, boundary_hit=boundary_hit, newly_destroyed=newly_destroyed,
+            newly_done=newly_done, terminated=terminated, truncated=truncated)
+
+    def observations(self) -> np.ndarray:
+        """``(N, obs_dim)`` local observations, each in its drone's own frame (SPEC §6)."""
+        cfg = self.config
+        return observations.local_observations(
+            positions=self._positions, velocities=self._velocities, targets=self.targets,
+            blood_fraction=self._blood / cfg.blood, alive=self._alive, done=self._done,
+            steps_left_fraction=1.0 - self.step_count / cfg.max_steps,
+            pair_delta=self._pair_delta, pair_distance=self._pair_distance,
+            obstacle_delta=self._obstacle_delta, obstacle_distance=self._obstacle_distance,
+            obstacle_velocities=self._obstacle_velocities, team_index=self.team_index,
+            drone_radius=cfg.drone_radius, obstacle_radius=cfg.obstacle_radius,
+            sign_mask=self.sign_mask, obs_mode=cfg.obs_mode)
+
+    def state(self, view: str = "red") -> np.ndarray:
+        """Global state from ``view``'s side: own team first, mirrored in x for blue (SPEC §6)."""
+        rows = observations.drone_state_features(
+            self._positions, self._velocities, self._blood / self.config.blood, self._alive, self._done)
+        return observations.global_state(rows, self._obstacle_centres, self._obstacle_velocities,
+                                         self.state_orders[view], view == "blue", self.config.arena_x)
+
+    # ------------------------------------------------------------------ read-only views
+    positions = property(lambda self: _read_only(self._positions), doc="(N, 3) drone positions, m.")
+    velocities = property(lambda self: _read_only(self._velocities), doc="(N, 3) drone velocities, m/s.")
+    headings = property(lambda self: _read_only(self._headings), doc="(N,) headings, rad.")
+    facing = property(lambda self: _read_only(self._facing), doc="(N, 3) unit flight directions (cone axes).")
+    blood = property(lambda self: _read_only(self._blood), doc="(N,) hit points left.")
+    alive = property(lambda self: _read_only(self._alive), doc="(N,) not destroyed.")
+    done = property(lambda self: _read_only(self._done), doc="(N,) reached its target or L_max.")
+    reached = property(lambda self: _read_only(self._reached), doc="(N,) reached its target.")
+    collided = property(lambda self: _read_only(self._collided), doc="(N,) collided at least once.")
+    path_length = property(lambda self: _read_only(self._path_length), doc="(N,) flown length, m.")
+    hits_dealt = property(lambda self: _read_only(self._hits_dealt), doc="(N,) hits dealt so far.")
+    hits_taken = property(lambda self: _read_only(self._hits_taken), doc="(N,) hits taken so far.")
+    obstacle_centres = property(lambda self: _read_only(self._obstacle_centres), doc="(K, 3) cylinder centres.")
+    obstacle_velocities = property(lambda self: _read_only(self._obstacle_velocities), doc="(K, 3) velocities.")
+    obstacle_distance = property(lambda self: _read_only(self._obstacle_distance),
+                                 doc="(N, K) distance from each drone to each cylinder's axis segment.")
+    # American spelling aliases, as the issue names them
+    obstacle_centers = obstacle_centres
+
+
+def make_world(config: UAVConfig) -> World:
+    """Build a world from a validated config (VMAS ``make_world`` hook)."""
+    return World(config)

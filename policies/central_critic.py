@@ -1,0 +1,501 @@
+"""Centralized-critic TD3/DDPG policy (MADDPG-style CTDE) for Stable-Baselines3.
+
+The policy works on a team "super-agent" environment whose flat observation is laid out as::
+
+    [local_obs(drone 0) (L), local_obs(drone 1) (L), ..., local_obs(drone n-1) (L), global_state (S)]
+
+and whose action is ``[a_0 (A), a_1 (A), ..., a_{n-1} (A)]`` in ``[-1, 1]^(n*A)``.
+
+* The **actor** is decentralized: one drone-level MLP maps each drone's own ``L`` local numbers
+  (and nothing else) to its ``A`` tanh-squashed actions. Weights are shared across drones by
+  default; with ``share_actor_weights=False`` every drone has its own weights, computed in one
+  batched ``einsum`` (no Python loop over drones).
+* The **critic** is centralized: ``Q(global_state [+ all local observations], joint action)``,
+  with ``n_critics`` independent Q-networks exactly as in SB3's
+  :class:`~stable_baselines3.common.policies.ContinuousCritic` (2 under TD3, 1 under DDPG).
+
+``n_agents`` and ``local_obs_dim`` must be given through ``policy_kwargs``; ``S`` and ``A`` are
+derived from the spaces::
+
+    TD3(CentralCriticTD3Policy, env, policy_kwargs=dict(n_agents=4, local_obs_dim=L))
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from typing import Any
+
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.policies import BasePolicy, ContinuousCritic
+from stable_baselines3.common.torch_layers import (
+    BaseFeaturesExtractor,
+    FlattenExtractor,
+    create_mlp,
+    get_actor_critic_arch,
+)
+from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
+from stable_baselines3.td3.policies import TD3Policy
+from torch import nn
+
+__all__ = [
+    "BatchedLinear",
+    "CentralCriticTD3Policy",
+    "CentralizedCritic",
+    "DecentralizedActor",
+    "TeamLayout",
+    "validate_team_layout",
+]
+
+
+class TeamLayout:
+    """Sizes of the flat team observation / action vectors.
+
+    :param n_agents: number of drones ``n``.
+    :param local_obs_dim: length ``L`` of one drone's local observation.
+    :param state_dim: length ``S`` of the global state block at the end of the observation.
+    :param agent_action_dim: length ``A`` of one drone's action.
+    """
+
+    def __init__(self, n_agents: int, local_obs_dim: int, state_dim: int, agent_action_dim: int) -> None:
+        self.n_agents = n_agents
+        self.local_obs_dim = local_obs_dim
+        self.state_dim = state_dim
+        self.agent_action_dim = agent_action_dim
+
+    @property
+    def local_block_dim(self) -> int:
+        """Length ``n * L`` of the block of all local observations."""
+        return self.n_agents * self.local_obs_dim
+
+    @property
+    def obs_dim(self) -> int:
+        """Total observation length ``n * L + S``."""
+        return self.local_block_dim + self.state_dim
+
+    @property
+    def action_dim(self) -> int:
+        """Total action length ``n * A``."""
+        return self.n_agents * self.agent_action_dim
+
+    def __repr__(self) -> str:
+        return (
+            f"TeamLayout(n_agents={self.n_agents}, local_obs_dim={self.local_obs_dim}, "
+            f"state_dim={self.state_dim}, agent_action_dim={self.agent_action_dim})"
+        )
+
+
+def _is_positive_int(value: Any) -> bool:
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool) and int(value) >= 1
+
+
+def validate_team_layout(
+    observation_space: spaces.Space,
+    action_space: spaces.Space,
+    n_agents: Any,
+    local_obs_dim: Any,
+) -> TeamLayout:
+    """Check that the spaces fit the team layout contract and derive ``S`` and ``A``.
+
+    :param observation_space: the team observation space (flat 1-D ``Box``).
+    :param action_space: the team action space (flat 1-D ``Box``).
+    :param n_agents: number of drones (positive int).
+    :param local_obs_dim: local observation length per drone (positive int).
+    :return: the derived :class:`TeamLayout`.
+    :raises ValueError: naming the offending argument when something does not fit.
+    """
+    if not _is_positive_int(n_agents):
+        raise ValueError(f"n_agents must be a positive int, got {n_agents!r}")
+    if not _is_positive_int(local_obs_dim):
+        raise ValueError(f"local_obs_dim must be a positive int, got {local_obs_dim!r}")
+    if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 1:
+        raise ValueError(
+            f"observation_space must be a flat 1-D gymnasium.spaces.Box, got {observation_space!r}"
+        )
+    if not isinstance(action_space, spaces.Box) or len(action_space.shape) != 1:
+        raise ValueError(f"action_space must be a flat 1-D gymnasium.spaces.Box, got {action_space!r}")
+    obs_dim = int(observation_space.shape[0])
+    act_dim = int(action_space.shape[0])
+    if n_agents * local_obs_dim > obs_dim:
+        raise ValueError(
+            f"local_obs_dim={local_obs_dim} with n_agents={n_agents} needs n_agents*local_obs_dim="
+            f"{n_agents * local_obs_dim} observation entries, but the observation has only {obs_dim}"
+        )
+    if act_dim % n_agents != 0:
+        raise ValueError(
+            f"n_agents={n_agents} does not divide the action dimension {act_dim}: "
+            "the action must be n_agents equal per-drone blocks"
+        )
+    n_agents, local_obs_dim = int(n_agents), int(local_obs_dim)
+    return TeamLayout(
+        n_agents=n_agents,
+        local_obs_dim=local_obs_dim,
+        state_dim=obs_dim - n_agents * local_obs_dim,
+        agent_action_dim=act_dim // n_agents,
+    )
+
+
+class BatchedLinear(nn.Module):
+    """``n`` independent linear layers applied in one batched call.
+
+    Input ``(batch, n, in_features)`` -> output ``(batch, n, out_features)``; group ``k`` of the
+    input only meets ``weight[k]`` and ``bias[k]``. Each group is initialised like
+    :class:`torch.nn.Linear` (uniform in ``+-1/sqrt(in_features)``).
+
+    :param n_groups: number of independent layers (drones).
+    :param in_features: input size of each layer.
+    :param out_features: output size of each layer.
+    """
+
+    def __init__(self, n_groups: int, in_features: int, out_features: int) -> None:
+        super().__init__()
+        self.n_groups = n_groups
+        self.in_features = in_features
+        self.out_features = out_features
+        self.weight = nn.Parameter(th.empty(n_groups, in_features, out_features))
+        self.bias = nn.Parameter(th.empty(n_groups, out_features))
+        self.reset_parameters()
+
+    def reset_parameters(self) -> None:
+        """Initialise every group like ``nn.Linear`` does."""
+        bound = 1.0 / math.sqrt(self.in_features) if self.in_features > 0 else 0.0
+        nn.init.uniform_(self.weight, -bound, bound)
+        nn.init.uniform_(self.bias, -bound, bound)
+
+    def forward(self, x: th.Tensor) -> th.Tensor:
+        """:param x: tensor of shape ``(batch, n_groups, in_features)``."""
+        return th.einsum("bni,nio->bno", x, self.weight) + self.bias
+
+    def extra_repr(self) -> str:
+        return f"n_groups={self.n_groups}, in_features={self.in_features}, out_features={self.out_features}"
+
+
+def _make_per_drone_mlp(
+    n_groups: int, input_dim: int, output_dim: int, net_arch: list[int], activation_fn: type[nn.Module]
+) -> nn.Sequential:
+    """Per-drone analogue of SB3's ``create_mlp(..., squash_output=True)`` built from :class:`BatchedLinear`."""
+    layers: list[nn.Module] = []
+    last = input_dim
+    for width in net_arch:
+        layers += [BatchedLinear(n_groups, last, width), activation_fn()]
+        last = width
+    layers += [BatchedLinear(n_groups, last, output_dim), nn.Tanh()]
+    return nn.Sequential(*layers)
+
+
+class DecentralizedActor(BasePolicy):
+    """Decentralized deterministic actor: drone ``i``'s action depends only on its own local slice.
+
+    Drop-in replacement for :class:`stable_baselines3.td3.policies.Actor`.
+
+    :param observation_space: the flat team observation space.
+    :param action_space: the flat team action space.
+    :param net_arch: hidden layer sizes of the drone-level MLP.
+    :param features_extractor: the (identity) features extractor; it must output the raw flat observation.
+    :param features_dim: output size of the features extractor (the observation length).
+    :param n_agents: number of drones.
+    :param local_obs_dim: local observation length per drone.
+    :param share_actor_weights: one MLP for all drones (``True``) or one per drone (``False``).
+    :param activation_fn: activation between hidden layers.
+    :param normalize_images: kept for SB3 API compatibility (unused: observations are vectors).
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Box,
+        net_arch: list[int],
+        features_extractor: nn.Module,
+        features_dim: int,
+        n_agents: int,
+        local_obs_dim: int,
+        share_actor_weights: bool = True,
+        activation_fn: type[nn.Module] = nn.ReLU,
+        normalize_images: bool = True,
+    ) -> None:
+        super().__init__(
+            observation_space,
+            action_space,
+            features_extractor=features_extractor,
+            normalize_images=normalize_images,
+            squash_output=True,
+        )
+        self.layout = validate_team_layout(observation_space, action_space, n_agents, local_obs_dim)
+        if features_dim != self.layout.obs_dim:
+            raise ValueError(
+                f"features_dim={features_dim} must equal the observation length {self.layout.obs_dim}: "
+                "the actor slices the raw observation, so the features extractor must be the identity"
+            )
+        self.net_arch = list(net_arch)
+        self.features_dim = features_dim
+        self.n_agents = self.layout.n_agents
+        self.local_obs_dim = self.layout.local_obs_dim
+        self.share_actor_weights = bool(share_actor_weights)
+        self.activation_fn = activation_fn
+
+        agent_action_dim = self.layout.agent_action_dim
+        if self.share_actor_weights:
+            # nn.Linear acts on the last dim, so (batch, n, L) -> (batch, n, A) with shared weights.
+            self.mu = nn.Sequential(
+                *create_mlp(self.local_obs_dim, agent_action_dim, self.net_arch, activation_fn, squash_output=True)
+            )
+        else:
+            self.mu = _make_per_drone_mlp(
+                self.n_agents, self.local_obs_dim, agent_action_dim, self.net_arch, activation_fn
+            )
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(
+            dict(
+                net_arch=self.net_arch,
+                features_dim=self.features_dim,
+                n_agents=self.n_agents,
+                local_obs_dim=self.local_obs_dim,
+                share_actor_weights=self.share_actor_weights,
+                activation_fn=self.activation_fn,
+                features_extractor=self.features_extractor,
+            )
+        )
+        return data
+
+    def local_observations(self, obs: PyTorchObs) -> th.Tensor:
+        """Return the per-drone local observations, shape ``(batch, n_agents, local_obs_dim)``."""
+        features = self.extract_features(obs, self.features_extractor)
+        local = features[:, : self.layout.local_block_dim]
+        return local.reshape(features.shape[0], self.n_agents, self.local_obs_dim)
+
+    def forward(self, obs: th.Tensor) -> th.Tensor:
+        """Joint action ``(batch, n_agents * A)``, drone 0 first; each block sees only its own slice."""
+        per_drone = self.mu(self.local_observations(obs))  # (batch, n, A)
+        return per_drone.reshape(per_drone.shape[0], self.layout.action_dim)
+
+    def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
+        # The TD3 actor is deterministic; ``deterministic`` is ignored as in SB3.
+        return self(observation)
+
+
+class CentralizedCritic(ContinuousCritic):
+    """Centralized Q-networks ``Q(global_state [+ all local obs], joint action)``.
+
+    Same interface as :class:`~stable_baselines3.common.policies.ContinuousCritic` (``forward``
+    returns a tuple of ``n_critics`` tensors, ``q1_forward`` the first one), but the Q-network input
+    is built from the team observation layout: ``[global_state, local_obs(0..n-1)]`` when
+    ``critic_uses_local_obs`` else ``[global_state]``, followed by the joint action.
+
+    :param observation_space: the flat team observation space.
+    :param action_space: the flat team action space.
+    :param net_arch: hidden layer sizes of each Q-network.
+    :param features_extractor: the (identity) features extractor.
+    :param features_dim: output size of the features extractor (the observation length).
+    :param n_agents: number of drones.
+    :param local_obs_dim: local observation length per drone.
+    :param critic_uses_local_obs: also feed every drone's local observation to the critic.
+    :param activation_fn: activation between hidden layers.
+    :param normalize_images: kept for SB3 API compatibility.
+    :param n_critics: number of independent Q-networks (2 for TD3, 1 for DDPG).
+    :param share_features_extractor: whether the features extractor is shared with the actor.
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Box,
+        net_arch: list[int],
+        features_extractor: BaseFeaturesExtractor,
+        features_dim: int,
+        n_agents: int,
+        local_obs_dim: int,
+        critic_uses_local_obs: bool = True,
+        activation_fn: type[nn.Module] = nn.ReLU,
+        normalize_images: bool = True,
+        n_critics: int = 2,
+        share_features_extractor: bool = True,
+    ) -> None:
+        layout = validate_team_layout(observation_space, action_space, n_agents, local_obs_dim)
+        if features_dim != layout.obs_dim:
+            raise ValueError(
+                f"features_dim={features_dim} must equal the observation length {layout.obs_dim}: "
+                "the critic slices the raw observation, so the features extractor must be the identity"
+            )
+        if not critic_uses_local_obs and layout.state_dim == 0:
+            raise ValueError(
+                "critic_uses_local_obs=False leaves the critic no observation input: "
+                "the observation has no global_state block (n_agents*local_obs_dim == obs_dim)"
+            )
+        critic_obs_dim = layout.state_dim + (layout.local_block_dim if critic_uses_local_obs else 0)
+        # ContinuousCritic builds n_critics MLPs of input size features_dim + action_dim.
+        super().__init__(
+            observation_space,
+            action_space,
+            net_arch=net_arch,
+            features_extractor=features_extractor,
+            features_dim=critic_obs_dim,
+            activation_fn=activation_fn,
+            normalize_images=normalize_images,
+            n_critics=n_critics,
+            share_features_extractor=share_features_extractor,
+        )
+        self.layout = layout
+        self.n_agents = layout.n_agents
+        self.local_obs_dim = layout.local_obs_dim
+        self.critic_uses_local_obs = bool(critic_uses_local_obs)
+        self.critic_obs_dim = critic_obs_dim
+
+    def critic_observation(self, features: th.Tensor) -> th.Tensor:
+        """Select the critic's observation input from the flat team observation features."""
+        split = self.layout.local_block_dim
+        state = features[:, split:]
+        if self.critic_uses_local_obs:
+            return th.cat([state, features[:, :split]], dim=1)
+        return state
+
+    def _features(self, obs: th.Tensor) -> th.Tensor:
+        return self.critic_observation(self.extract_features(obs, self.features_extractor))
+
+    def forward(self, obs: th.Tensor, actions: th.Tensor) -> tuple[th.Tensor, ...]:
+        """Q-values of every Q-network, each of shape ``(batch, 1)``."""
+        with th.set_grad_enabled(not self.share_features_extractor):
+            features = self._features(obs)
+        qvalue_input = th.cat([features, actions], dim=1)
+        return tuple(q_net(qvalue_input) for q_net in self.q_networks)
+
+    def q1_forward(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        """Q-value of the first Q-network only (used for the actor loss)."""
+        with th.no_grad():
+            features = self._features(obs)
+        return self.q_networks[0](th.cat([features, actions], dim=1))
+
+
+class CentralCriticTD3Policy(TD3Policy):
+    """TD3/DDPG policy with a decentralized actor and a centralized critic (MADDPG-style CTDE).
+
+    Use it with :class:`stable_baselines3.TD3` (``n_critics=2``) or :class:`stable_baselines3.DDPG`
+    (``n_critics=1``)::
+
+        TD3(CentralCriticTD3Policy, env,
+            policy_kwargs=dict(n_agents=4, local_obs_dim=L, net_arch=dict(pi=[256], qf=[512])))
+
+    :param observation_space: flat team observation ``[local_0, ..., local_{n-1}, global_state]``.
+    :param action_space: flat team action in ``[-1, 1]^(n*A)``, drone 0 first.
+    :param lr_schedule: learning rate schedule.
+    :param n_agents: number of drones ``n`` (required).
+    :param local_obs_dim: local observation length ``L`` per drone (required).
+    :param share_actor_weights: one drone-level actor MLP shared by all drones (default) or one per drone.
+    :param critic_uses_local_obs: feed all local observations to the critic besides the global state.
+    :param net_arch: hidden sizes, SB3 convention: ``dict(pi=[...], qf=[...])`` or a list used for both.
+        ``pi`` is the drone-level actor MLP, ``qf`` each centralized Q-network.
+        Default ``dict(pi=[256], qf=[512])``.
+    :param activation_fn: activation function.
+    :param features_extractor_class: must be :class:`FlattenExtractor` (identity on flat vectors).
+    :param features_extractor_kwargs: keyword arguments for the features extractor.
+    :param normalize_images: kept for SB3 API compatibility.
+    :param optimizer_class: optimizer, ``th.optim.Adam`` by default.
+    :param optimizer_kwargs: optimizer keyword arguments, excluding the learning rate.
+    :param n_critics: number of Q-networks (SB3's DDPG sets 1).
+    :param share_features_extractor: share the (parameter-free) features extractor between actor and critic.
+    :raises ValueError: naming the offending keyword argument when the layout does not fit the spaces.
+    """
+
+    actor: DecentralizedActor  # type: ignore[assignment]
+    actor_target: DecentralizedActor  # type: ignore[assignment]
+    critic: CentralizedCritic
+    critic_target: CentralizedCritic
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Box,
+        lr_schedule: Schedule,
+        n_agents: int | None = None,
+        local_obs_dim: int | None = None,
+        share_actor_weights: bool = True,
+        critic_uses_local_obs: bool = True,
+        net_arch: list[int] | dict[str, list[int]] | None = None,
+        activation_fn: type[nn.Module] = nn.ReLU,
+        features_extractor_class: type[BaseFeaturesExtractor] = FlattenExtractor,
+        features_extractor_kwargs: dict[str, Any] | None = None,
+        normalize_images: bool = True,
+        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
+        optimizer_kwargs: dict[str, Any] | None = None,
+        n_critics: int = 2,
+        share_features_extractor: bool = False,
+    ) -> None:
+        if n_agents is None:
+            raise ValueError("n_agents is required: pass policy_kwargs=dict(n_agents=..., local_obs_dim=...)")
+        if local_obs_dim is None:
+            raise ValueError("local_obs_dim is required: pass policy_kwargs=dict(n_agents=..., local_obs_dim=...)")
+        layout = validate_team_layout(observation_space, action_space, n_agents, local_obs_dim)
+        if not (isinstance(features_extractor_class, type) and issubclass(features_extractor_class, FlattenExtractor)):
+            raise ValueError(
+                f"features_extractor_class must be FlattenExtractor (the actor slices the raw observation), "
+                f"got {features_extractor_class!r}"
+            )
+        if not _is_positive_int(n_critics):
+            raise ValueError(f"n_critics must be a positive int, got {n_critics!r}")
+        if not critic_uses_local_obs and layout.state_dim == 0:
+            raise ValueError(
+                "critic_uses_local_obs=False leaves the critic no observation input: "
+                "the observation has no global_state block (n_agents*local_obs_dim == obs_dim)"
+            )
+        if net_arch is None:
+            net_arch = dict(pi=[256], qf=[512])
+        elif isinstance(net_arch, tuple):
+            net_arch = list(net_arch)
+        try:
+            get_actor_critic_arch(net_arch)
+        except (AssertionError, KeyError, TypeError) as exc:
+            raise ValueError(f"net_arch must be a list of ints or dict(pi=[...], qf=[...]), got {net_arch!r}") from exc
+
+        # Needed by make_actor / make_critic, which TD3Policy.__init__ calls through _build().
+        self.layout = layout
+        self.n_agents = layout.n_agents
+        self.local_obs_dim = layout.local_obs_dim
+        self.share_actor_weights = bool(share_actor_weights)
+        self.critic_uses_local_obs = bool(critic_uses_local_obs)
+
+        super().__init__(
+            observation_space,
+            action_space,
+            lr_schedule,
+            net_arch=net_arch,
+            activation_fn=activation_fn,
+            features_extractor_class=features_extractor_class,
+            features_extractor_kwargs=features_extractor_kwargs,
+            normalize_images=normalize_images,
+            optimizer_class=optimizer_class,
+            optimizer_kwargs=optimizer_kwargs,
+            n_critics=n_critics,
+            share_features_extractor=share_features_extractor,
+        )
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(
+            dict(
+                n_agents=self.n_agents,
+                local_obs_dim=self.local_obs_dim,
+                share_actor_weights=self.share_actor_weights,
+                critic_uses_local_obs=self.critic_uses_local_obs,
+            )
+        )
+        return data
+
+    def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> DecentralizedActor:  # type: ignore[override]
+        actor_kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
+        return DecentralizedActor(
+            n_agents=self.n_agents,
+            local_obs_dim=self.local_obs_dim,
+            share_actor_weights=self.share_actor_weights,
+            **actor_kwargs,
+        ).to(self.device)
+
+    def make_critic(self, features_extractor: BaseFeaturesExtractor | None = None) -> CentralizedCritic:
+        critic_kwargs = self._update_features_extractor(self.critic_kwargs, features_extractor)
+        return CentralizedCritic(
+            n_agents=self.n_agents,
+            local_obs_dim=self.local_obs_dim,
+            critic_uses_local_obs=self.critic_uses_local_obs,
+            **critic_kwargs,
+        ).to(self.device)
