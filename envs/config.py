@@ -103,6 +103,8 @@ class UAVConfig:
     # --- rewards (SPEC §7) ---
     k_collision: float = 1.0
     """Collision penalty gain k_c."""
+    k_distance: float = 1.0
+    """Weight of the remaining-distance term r_e (1 = SPEC §7; 0 leaves the engagement terms alone)."""
     r_detect: float = 0.05
     """Reward per detected enemy per step."""
     r_hit: float = 1.0
@@ -153,7 +155,7 @@ class UAVConfig:
         for name in positive:
             if not getattr(self, name) > 0:
                 fail(name, "must be > 0")
-        non_negative = ("obstacle_amplitude", "obstacle_max_speed", "safety_margin", "k_collision",
+        non_negative = ("obstacle_amplitude", "obstacle_max_speed", "safety_margin", "k_collision", "k_distance",
                         "r_detect", "r_hit", "enemy_attack_weight")
         for name in non_negative:
             if not getattr(self, name) >= 0:

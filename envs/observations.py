@@ -52,6 +52,12 @@ def state_dim(n_agents: int, n_obstacles: int) -> int:
     return n_agents * DRONE_STATE_DIM + n_obstacles * OBSTACLE_STATE_DIM
 
 
+def observation_bound(config) -> float:
+    """A bound B with |entry| <= B for every local-observation and state entry (for finite Box spaces)."""
+    diagonal = float(np.sqrt(config.arena_x ** 2 + config.arena_y ** 2 + config.z_max ** 2))
+    return diagonal + 2.0 * config.speed + 2.0 * config.obstacle_max_speed + 1.0
+
+
 def x_sign_mask(x_sign: np.ndarray, obs_mode: str) -> np.ndarray:
     """``(N, obs_dim)`` multipliers that mirror each drone's x components into its own frame."""
     dim = obs_dim(obs_mode)

@@ -7,7 +7,7 @@ Agents             ``red_0..red_{n-1}``, ``blue_0..blue_{n-1}`` (n = ``n_per_tea
 Action space       ``Box(-1, 1, (3,), float32)`` per drone: (psi, theta, phi) -> tangent angle, yaw and
                    pitch offsets of the disturbed flow field (SPEC §4). Blue reads its action mirrored
                    in x, so an action means the same manoeuvre for either team.
-Observation space  ``Box(-inf, inf, (31,), float32)`` (``obs_mode="extended"``) or ``(9,)`` (``"paper"``);
+Observation space  ``Box(-B, B, (31,), float32)`` (``obs_mode="extended"``) or ``(9,)`` (``"paper"``);
                    layout in :mod:`envs.observations`; egocentric (blue mirrored in x)
 State              ``state()``: every drone's position, velocity, blood, alive, done and every
                    obstacle's centre and velocity, world frame, red first (``Box`` of 90 numbers at 4v4)
@@ -16,6 +16,7 @@ Reward             per drone per step r = r_c + r_d + r_a + r_e (SPEC §7); the 
 Termination        a drone terminates when destroyed or done (target reached or L_max flown) and leaves
                    ``agents``; the episode ends when a team has no drone alive or every drone is done or
                    destroyed; truncation after ``max_steps`` (5000)
+                   (B bounds every entry: arena diagonal + speeds + 1)
 Render             ``render_mode="rgb_array"`` (3D matplotlib picture) or ``"human"`` (shown in a window)
 Arguments          every field of :class:`envs.config.UAVConfig` as a keyword, plus ``render_mode``;
                    or ``config=UAVConfig(...)``
@@ -25,7 +26,9 @@ Version history    v0: first release
 ``infos[agent]`` holds ``position``, ``velocity``, ``blood``, ``alive``, ``reached``, ``collided`` (this
 step), ``hits_dealt``, ``hits_taken`` (cumulative), the reward terms ``r_collision``, ``r_detect``,
 ``r_attack``, ``r_distance`` and ``team_reward``. ``env.unwrapped.world`` exposes the state as read-only
-arrays (``positions``, ``velocities``, ``blood``, ``alive``, ``obstacle_centers``, ...).
+arrays (``positions``, ``velocities``, ``blood``, ``alive``, ``obstacle_centers``, ...);
+``last_observations`` holds every drone's latest local observation (inactive ones included) and
+``last_facts`` the last step's :class:`envs.world.StepFacts` (team rewards, detections, hits).
 
 Randomness: the only random draws are the hit rolls, taken from the env's own generator seeded by
 ``reset(seed=...)``.
@@ -41,7 +44,7 @@ from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
 from .config import UAVConfig
-from .observations import obs_dim, state_dim
+from .observations import obs_dim, observation_bound, state_dim
 from .world import TEAMS, World
 
 ENV_NAME = "uav_confrontation_v0"
@@ -69,15 +72,17 @@ class UAVConfrontationEnv(ParallelEnv):
         self.agent_index = {name: i for i, name in enumerate(self.possible_agents)}
         self.agent_team = {name: TEAMS[self.world.team_index[i]] for i, name in enumerate(self.possible_agents)}
         local = obs_dim(config.obs_mode)
+        bound = observation_bound(config)
         self._observation_spaces = {
-            a: spaces.Box(-np.inf, np.inf, (local,), np.float32) for a in self.possible_agents}
+            a: spaces.Box(-bound, bound, (local,), np.float32) for a in self.possible_agents}
         self._action_spaces = {a: spaces.Box(-1.0, 1.0, (3,), np.float32) for a in self.possible_agents}
-        self.state_space = spaces.Box(-np.inf, np.inf, (state_dim(config.n_agents, config.n_obstacles),), np.float32)
+        self.state_space = spaces.Box(-bound, bound, (state_dim(config.n_agents, config.n_obstacles),), np.float32)
         self.agents: list[str] = []
         self.np_random, _ = seeding.np_random(None)
         self._zero_actions = np.zeros((config.n_agents, 3))
         self._renderer = None
         self.last_facts = None
+        self.last_observations: np.ndarray | None = None
         self.trails: list[np.ndarray] = []
 
     # ------------------------------------------------------------------ spaces
@@ -159,6 +164,7 @@ class UAVConfrontationEnv(ParallelEnv):
 
     def _observation_dict(self) -> dict[str, np.ndarray]:
         obs = self.world.observations().astype(np.float32)
+        self.last_observations = obs
         return {a: obs[self.agent_index[a]] for a in self.agents}
 
     def _info_dict(self, names, index, facts) -> dict[str, dict]:

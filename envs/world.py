@@ -175,8 +175,8 @@ class World:
             cfg.k_collision)
         r_detect = cfg.r_detect * detections.sum(axis=-1)
         r_attack = cfg.r_hit * hits_dealt
-        r_distance = rewards.distance_reward(self._target_distance, self.start_target_distance,
-                                             cfg.complete_distance)
+        r_distance = cfg.k_distance * rewards.distance_reward(
+            self._target_distance, self.start_target_distance, cfg.complete_distance)
         drone_reward = r_collision + r_detect + r_attack + r_distance
         team_reward = rewards.team_rewards(drone_reward, r_attack, self.team_index, 2, cfg.enemy_attack_weight)
         self._collided = self._collided | collided

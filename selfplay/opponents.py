@@ -1,0 +1,123 @@
+"""Frozen opponents for the team view: snapshots of SB3 models and scripted teams.
+
+An opponent is anything with SB3's ``predict(obs, deterministic=...) -> (action, state)``, where ``obs``
+is the opponent team's own team-view observation (see :mod:`selfplay.team_env`) and ``action`` its joint
+action in [-1, 1]^(n*3). None of them draws from the env's random stream.
+"""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+import torch as th
+
+SCRIPTED_TEAMS = ("idle", "random")
+
+
+class Opponent(Protocol):
+    def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None,
+                deterministic: bool = False) -> tuple[np.ndarray, Any]: ...
+
+
+class IdleTeam:
+    """Zero action for every drone: each one flies the pure flow field toward its target."""
+
+    def __init__(self, action_dim: int):
+        self.action_dim = action_dim
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=False):
+        return np.zeros(self.action_dim, dtype=np.float32), state
+
+
+class RandomTeam:
+    """Uniform random actions from the team's own generator (never the env's)."""
+
+    def __init__(self, action_dim: int, seed: int | None = None):
+        self.action_dim = action_dim
+        self.rng = np.random.default_rng(seed)
+
+    def seed(self, seed: int | None) -> None:
+        """Reseed this team's own generator."""
+        self.rng = np.random.default_rng(seed)
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=False):
+        return self.rng.uniform(-1.0, 1.0, self.action_dim).astype(np.float32), state
+
+
+class FrozenPolicy:
+    """A private copy of an SB3 policy, in eval mode, with gradients off: later training of the source
+    model does not change it, and it cannot be trained."""
+
+    def __init__(self, policy: th.nn.Module):
+        self.policy = copy.deepcopy(policy)
+        self.policy.set_training_mode(False)
+        for parameter in self.policy.parameters():
+            parameter.requires_grad_(False)
+
+    @classmethod
+    def from_model(cls, model) -> "FrozenPolicy":
+        """Freeze a (live) SB3 model's policy."""
+        return cls(model.policy)
+
+    @classmethod
+    def load(cls, path: str | Path, device: str = "cpu") -> "FrozenPolicy":
+        """Load an SB3 ``.zip`` snapshot (TD3 or DDPG; full model or weights-only policy)."""
+        from selfplay.snapshots import load_policy
+
+        return cls(load_policy(path, device=device))
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        with th.no_grad():
+            return self.policy.predict(observation, state, episode_start, deterministic=deterministic)
+
+    def parameters_vector(self) -> np.ndarray:
+        """All parameters, flattened (for frozen-ness checks)."""
+        return th.cat([p.detach().flatten().cpu() for p in self.policy.parameters()]).numpy()
+
+
+class NoisyTeam:
+    """Wraps an opponent and adds clipped Gaussian noise of std ``sigma`` from its own generator."""
+
+    def __init__(self, inner: Opponent, sigma: float, seed: int | None = None):
+        if sigma < 0:
+            raise ValueError(f"sigma must be >= 0, got {sigma}")
+        self.inner = inner
+        self.sigma = sigma
+        self.rng = np.random.default_rng(seed)
+
+    def seed(self, seed: int | None) -> None:
+        self.rng = np.random.default_rng(seed)
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=False):
+        action, state = self.inner.predict(observation, state, episode_start, deterministic=True)
+        if self.sigma > 0:
+            action = np.clip(action + self.rng.normal(0.0, self.sigma, np.shape(action)), -1.0, 1.0)
+        return np.asarray(action, dtype=np.float32), state
+
+
+def make_opponent(opponent: Any, action_dim: int, seed: int | None = None) -> Opponent:
+    """Resolve an opponent spec: a scripted team name, a path to a ``.zip`` snapshot, an SB3 model,
+    or anything with ``predict``.
+
+    :raises ValueError: for an unknown name or an object without ``predict``.
+    """
+    if isinstance(opponent, (str, Path)):
+        name = str(opponent)
+        if name == "idle":
+            return IdleTeam(action_dim)
+        if name == "random":
+            return RandomTeam(action_dim, seed)
+        if name.endswith(".zip"):
+            if not Path(name).is_file():
+                raise ValueError(f"opponent snapshot {name!r} does not exist")
+            return FrozenPolicy.load(name)
+        raise ValueError(f"unknown opponent {name!r}: use one of {SCRIPTED_TEAMS}, a .zip snapshot path, "
+                         "or an object with predict()")
+    if hasattr(opponent, "policy") and hasattr(opponent, "learn"):  # a live SB3 model: freeze a copy
+        return FrozenPolicy.from_model(opponent)
+    if not hasattr(opponent, "predict"):
+        raise ValueError(f"opponent {opponent!r} has no predict(obs, deterministic=...) method")
+    return opponent

@@ -1,0 +1,114 @@
+"""Weights-only policy snapshots and full resume checkpoints, both SB3 ``.zip`` files.
+
+* :func:`save_snapshot` writes what is needed to play a team's policy and to rebuild it as an SB3 model:
+  the algorithm's constructor data and the policy's ``state_dict``, without optimizer state or replay
+  buffer, so a snapshot stays small. :func:`load_policy` rebuilds the policy alone, :func:`load_model`
+  a full SB3 model (fresh optimizers, empty replay buffer).
+* Full checkpoints (model with optimizers, replay buffer) use SB3's own ``model.save`` /
+  ``save_replay_buffer``; :mod:`selfplay.league` writes them atomically.
+
+Every file is written to a temporary name in the same folder and renamed into place, so a reader never
+sees a half-written file.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import torch as th
+from stable_baselines3 import DDPG, TD3
+from stable_baselines3.common.save_util import load_from_zip_file, save_to_zip_file
+
+ALGORITHMS = {"TD3": TD3, "DDPG": DDPG}
+_ALGO_KEY = "snapshot_algorithm"
+# attributes of a model that a snapshot leaves out: run-time state, not needed to play or rebuild
+_LEFT_OUT = ("replay_buffer", "_last_obs", "_last_original_obs", "_last_episode_starts", "ep_info_buffer",
+             "ep_success_buffer", "_episode_num", "action_noise")
+
+
+def atomic_write(path: str | Path, write) -> None:
+    """Call ``write(tmp_path)`` then rename the temporary file onto ``path`` (same folder, atomic)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        write(tmp)
+        with open(tmp, "rb+") as handle:
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _algorithm_name(model) -> str:
+    for name in ("DDPG", "TD3"):  # DDPG subclasses TD3: test it first
+        if isinstance(model, ALGORITHMS[name]):
+            return name
+    raise ValueError(f"snapshots support TD3 and DDPG models, got {type(model).__name__}")
+
+
+def save_snapshot(model, path: str | Path) -> None:
+    """Write a weights-only snapshot of an SB3 TD3/DDPG model to ``path`` (atomic)."""
+    data = model.__dict__.copy()
+    excluded = set(model._excluded_save_params()) | set(_LEFT_OUT)
+    state_dicts, torch_variables = model._get_torch_save_params()
+    for name in state_dicts + torch_variables:
+        excluded.add(name.split(".")[0])
+    for name in excluded:
+        data.pop(name, None)
+    data[_ALGO_KEY] = _algorithm_name(model)
+    params = {"policy": model.policy.state_dict()}
+    atomic_write(path, lambda tmp: save_to_zip_file(tmp, data=data, params=params))
+
+
+def _read(path: str | Path, device: str) -> tuple[dict[str, Any], dict[str, Any]]:
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"snapshot {str(path)!r} does not exist")
+    data, params, _ = load_from_zip_file(path, device=device)
+    if data is None or "policy" not in params:
+        raise ValueError(f"{str(path)!r} is not a policy snapshot")
+    return data, params
+
+
+def load_policy(path: str | Path, device: str = "cpu"):
+    """Rebuild the policy (any SB3 ``.zip`` holding a ``policy`` state dict), in eval mode."""
+    data, params = _read(path, device)
+    policy_kwargs = dict(data.get("policy_kwargs", {}))
+    policy_kwargs.pop("device", None)
+    policy = data["policy_class"](data["observation_space"], data["action_space"], lambda _: 0.0, **policy_kwargs)
+    policy.load_state_dict(params["policy"])
+    policy.to(device)
+    policy.set_training_mode(False)
+    return policy
+
+
+def load_model(path: str | Path, env=None, device: str = "cpu"):
+    """Rebuild a full SB3 model from a snapshot: same hyper-parameters and policy weights, fresh optimizers
+    and an empty replay buffer. Full checkpoints (``model.save``) load with SB3's own ``TD3.load``."""
+    data, params = _read(path, device)
+    name = data.pop(_ALGO_KEY, None)
+    if name not in ALGORITHMS:
+        raise ValueError(f"{str(path)!r} is not a snapshot written by save_snapshot")
+    algo = ALGORITHMS[name]
+    model = algo(policy=data["policy_class"], env=env, device=device, _init_setup_model=False)
+    if env is not None:
+        data.pop("n_envs", None)
+    model.__dict__.update(data)
+    if env is not None:
+        model.env = model._wrap_env(env, data.get("verbose", 0))
+        model.n_envs = model.env.num_envs
+    model._setup_model()
+    model.policy.load_state_dict(params["policy"])
+    return model
+
+
+def policy_parameters(policy) -> dict[str, th.Tensor]:
+    """A detached copy of every tensor in a policy's state dict (for exact comparisons)."""
+    return {k: v.detach().clone().cpu() for k, v in policy.state_dict().items()}

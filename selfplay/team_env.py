@@ -1,0 +1,156 @@
+"""The team view: one team of the confrontation as a single Gymnasium "super-agent" env.
+
+``TeamEnv(team, opponent, **env_config)`` wraps :func:`envs.uav_confrontation_v0.parallel_env`; the other
+team is driven inside it by a frozen ``opponent`` (see :mod:`selfplay.opponents`).
+
+Observation layout (float32, stable; n = ``n_per_team``, L = local observation length, 31 or 9)::
+
+    [ local obs of drone 0 (L) | local obs of drone 1 (L) | ... | drone n-1 (L) | global state (S) ]
+
+Local observations are each drone's own egocentric observation (:mod:`envs.observations`); a destroyed
+or done drone's slice is zeros plus its flags. The global state is the team's own view of
+:meth:`envs.world.World.state`: own drones first, then the enemy's, then the obstacles, mirrored in x
+for blue, so the same layout means the same thing for both teams (S = 9 * 2n + 6 * K; 90 at 4v4).
+:func:`team_layout` returns (n, L, S) for the policy's ``policy_kwargs``.
+
+Action: the drones' actions concatenated in the same order, ``Box(-1, 1, (3n,))``. Reward: the team
+reward of SPEC §7 (own drone rewards, destroyed drones' r_e included, minus the enemy's attack
+rewards). ``terminated`` / ``truncated`` come from the episode end. ``info`` holds the team's per-drone
+facts (arrays in drone order); at the episode's end also ``kills`` (enemy drones destroyed),
+``arrivals`` (own drones that reached their targets), ``losses``, ``enemy_arrivals`` and ``episode_reward``.
+
+Randomness: the env's generator (hits) is seeded by ``reset(seed=...)``; a scripted random opponent
+draws from its own generator, seeded from the same seed through ``numpy.random.SeedSequence``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from envs import uav_confrontation_v0
+from envs.config import UAVConfig
+from envs.observations import obs_dim, observation_bound, state_dim
+from selfplay.opponents import make_opponent
+
+TEAMS = ("red", "blue")
+
+
+def team_layout(config: UAVConfig) -> tuple[int, int, int]:
+    """(n_agents, local_obs_dim, state_dim) of a team's observation."""
+    return config.n_per_team, obs_dim(config.obs_mode), state_dim(config.n_agents, config.n_obstacles)
+
+
+def _check_team(team: str) -> int:
+    if team not in TEAMS:
+        raise ValueError(f"team must be one of {TEAMS}, got {team!r}")
+    return TEAMS.index(team)
+
+
+class TeamEnv(gym.Env):
+    """One team as a Gymnasium env; the other team is a frozen opponent inside it."""
+
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
+
+    def __init__(self, team: str, opponent: Any = "idle", config: UAVConfig | None = None,
+                 render_mode: str | None = None, **env_config: Any):
+        self.team_id = _check_team(team)
+        self.team = team
+        self.enemy = TEAMS[1 - self.team_id]
+        self.parallel_env = uav_confrontation_v0.parallel_env(config=config, render_mode=render_mode, **env_config)
+        self.config = self.parallel_env.config
+        self.render_mode = render_mode
+        world = self.parallel_env.world
+        n, local, state = team_layout(self.config)
+        self.n_agents, self.local_obs_dim, self.state_dim = n, local, state
+        self.own_index = np.flatnonzero(world.team_index == self.team_id)
+        self.enemy_index = np.flatnonzero(world.team_index != self.team_id)
+        self.own_names = [world.agent_names[i] for i in self.own_index]
+        self.enemy_names = [world.agent_names[i] for i in self.enemy_index]
+        bound = observation_bound(self.config)
+        self.observation_space = gym.spaces.Box(-bound, bound, (n * local + state,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (3 * n,), np.float32)
+        self._episode_reward = 0.0
+        self._seed_sequence = np.random.SeedSequence()
+        self.set_opponent(opponent)
+
+    # ------------------------------------------------------------------ opponent
+    def set_opponent(self, opponent: Any) -> None:
+        """Replace the frozen opponent (a scripted name, a .zip path, an SB3 model, or a predictor)."""
+        self.opponent = make_opponent(opponent, 3 * self.n_agents)
+        self._opponent_obs = None
+
+    # ------------------------------------------------------------------ observations
+    def _team_observation(self, team_id: int) -> np.ndarray:
+        penv = self.parallel_env
+        index = self.own_index if team_id == self.team_id else self.enemy_index
+        local = penv.last_observations[index].reshape(-1)
+        state = penv.world.state(TEAMS[team_id]).astype(np.float32)
+        return np.concatenate((local, state))
+
+    def _team_facts(self) -> dict[str, Any]:
+        world, facts = self.parallel_env.world, self.parallel_env.last_facts
+        i = self.own_index
+        out = {
+            "position": world.positions[i].copy(), "velocity": world.velocities[i].copy(),
+            "blood": world.blood[i].copy(), "alive": world.alive[i].copy(), "reached": world.reached[i].copy(),
+            "hits_dealt": world.hits_dealt[i].copy(), "hits_taken": world.hits_taken[i].copy(),
+        }
+        if facts is not None:
+            for key in ("r_collision", "r_detect", "r_attack", "r_distance"):
+                out[key] = getattr(facts, key)[i].copy()
+            out["collided"] = facts.collided[i].copy()
+        return out
+
+    # ------------------------------------------------------------------ gym API
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        if seed is not None:
+            self._seed_sequence = np.random.SeedSequence(seed)
+            env_seed, opponent_seed = (int(s.generate_state(1)[0]) for s in self._seed_sequence.spawn(2))
+            self.parallel_env.reset(seed=env_seed)
+            if hasattr(self.opponent, "seed"):
+                self.opponent.seed(opponent_seed)
+        else:
+            self.parallel_env.reset()
+        self._episode_reward = 0.0
+        self._opponent_obs = self._team_observation(1 - self.team_id)
+        return self._team_observation(self.team_id), self._team_facts()
+
+    def step(self, action: np.ndarray):
+        action = np.asarray(action, dtype=np.float64)
+        if action.shape != self.action_space.shape:
+            raise ValueError(f"{self.team} team action must have shape {self.action_space.shape}, got {action.shape}")
+        if not np.all(np.isfinite(action)):
+            raise ValueError(f"{self.team} team action holds NaN or inf")
+        enemy_action, _ = self.opponent.predict(self._opponent_obs, deterministic=True)
+        enemy_action = np.asarray(enemy_action, dtype=np.float64).reshape(self.n_agents, 3)
+        own_action = action.reshape(self.n_agents, 3)
+        penv = self.parallel_env
+        live = set(penv.agents)
+        actions = {name: own_action[k] for k, name in enumerate(self.own_names) if name in live}
+        actions.update({name: enemy_action[k] for k, name in enumerate(self.enemy_names) if name in live})
+        penv.step(actions)
+        facts = penv.last_facts
+        reward = float(facts.team_reward[self.team_id])
+        self._episode_reward += reward
+        terminated, truncated = facts.terminated, facts.truncated
+        obs = self._team_observation(self.team_id)
+        self._opponent_obs = self._team_observation(1 - self.team_id)
+        info = self._team_facts()
+        if terminated or truncated:
+            world = penv.world
+            info["kills"] = int((~world.alive[self.enemy_index]).sum())
+            info["losses"] = int((~world.alive[self.own_index]).sum())
+            info["arrivals"] = int(world.reached[self.own_index].sum())
+            info["enemy_arrivals"] = int(world.reached[self.enemy_index].sum())
+            info["episode_reward"] = self._episode_reward
+        return obs, reward, terminated, truncated, info
+
+    def render(self):
+        return self.parallel_env.render()
+
+    def close(self):
+        self.parallel_env.close()
