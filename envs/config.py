@@ -91,8 +91,10 @@ class UAVConfig:
     """Repulsion weight scale rho_0."""
     sigma0: float = 0.5
     """Tangential weight scale sigma_0."""
-    saturation: float = 0.01
-    """Saturation threshold of tau (varsigma bar), > 0."""
+    saturation: float = 0.1
+    """Saturation threshold of tau (varsigma bar), > 0 (0.1, not 0.01: see README, "flow field")."""
+    stall_ratio: float = 0.25
+    """Below this ||ū|| / C the drone slows in proportion: it stalls at the flow's head-on saddle point."""
     cylinder_z_exponent: int = 4
     """Exponent r of the cylinder's z term in Gamma (p = q = 1); must be > 1."""
     safety_margin: float = 0.02
@@ -155,7 +157,7 @@ class UAVConfig:
         for name in positive:
             if not getattr(self, name) > 0:
                 fail(name, "must be > 0")
-        non_negative = ("obstacle_amplitude", "obstacle_max_speed", "safety_margin", "k_collision", "k_distance",
+        non_negative = ("stall_ratio", "obstacle_amplitude", "obstacle_max_speed", "safety_margin", "k_collision", "k_distance",
                         "r_detect", "r_hit", "enemy_attack_weight")
         for name in non_negative:
             if not getattr(self, name) >= 0:

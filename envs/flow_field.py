@@ -2,7 +2,12 @@
 
 Every function broadcasts over leading batch axes: positions are ``(..., N, 3)``, obstacle centres and
 velocities ``(..., K, 3)``; per-pair quantities come back as ``(..., N, K)`` or ``(..., N, K, 3[, 3])``.
-Cylinders are the super-ellipsoids of SPEC §3 with a = b = R_eff, c = H / 2, z0 = H / 2, p = q = 1.
+Cylinders are the super-ellipsoids of SPEC §3 with a = b = R_eff, z0 = H / 2, p = q = 1 and
+c = H / 2 + rho_u + margin: SPEC §3 says c = H / 2, but then the grown shape's top sits at z = H and a drone
+passing over the rim cuts into the cylinder; growing c by the drone's radius keeps the drone's sphere clear.
+
+The tangent angle alpha may be read in the x-mirrored frame: ``cos_sign = -1`` negates cos(alpha), which is
+exactly what x -> -x does to t(alpha) (blue drones use it, so mirrored play stays mirrored to rounding).
 
 The step uses :func:`ifds_velocity`; :func:`modulation_matrices` and :func:`combined_modulation` expose the
 matrices M_k and M-bar so tests can check nᵀMu = 0 on the surface and M-bar → I far away.
@@ -14,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._linalg import dot, norm
+from ._linalg import norm
 
 _TINY = 1e-12
 _MAX_EXPONENT = 50.0  # caps exp() inside grown obstacles so the field stays finite
@@ -26,8 +31,8 @@ class FlowParams:
 
     radius: float
     """Grown cylinder radius R_eff = rho_o + rho_u + margin (a = b)."""
-    half_height: float
-    """c = H / 2; the cylinder's centre height z0 is also H / 2."""
+    vertical_radius: float
+    """c = H / 2 + rho_u + margin: the cylinder grown by the drone's radius upward too (centre z0 = H / 2)."""
     z_exponent: int
     """r of the z term ((z - z0) / c)^(2r)."""
     rho0: float
@@ -41,7 +46,7 @@ class FlowParams:
     def from_config(cls, config) -> "FlowParams":
         return cls(
             radius=config.flow_radius,
-            half_height=config.obstacle_height / 2.0,
+            vertical_radius=config.obstacle_height / 2.0 + config.drone_radius + config.safety_margin,
             z_exponent=config.cylinder_z_exponent,
             rho0=config.rho0,
             sigma0=config.sigma0,
@@ -63,19 +68,28 @@ def cylinder_gamma(positions: np.ndarray, centres: np.ndarray, params: FlowParam
     :param centres: ``(..., K, 3)`` cylinder centres (x0, y0, z0 = H / 2).
     :return: ``gamma (..., N, K)``, ``grad (..., N, K, 3)``, ``axis_distance (..., N, K)``.
     """
-    rel = positions[..., :, None, :] - centres[..., None, :, :]
-    sx = rel[..., 0] / params.radius
-    sy = rel[..., 1] / params.radius
-    sz = rel[..., 2] / params.half_height
+    c = _components(positions, centres, params)
+    return c["gamma"], np.stack((c["gx"], c["gy"], c["gz"]), axis=-1), c["axis_distance"]
+
+
+def _components(positions, centres, params: FlowParams) -> dict[str, np.ndarray]:
+    """Gamma and its gradient as separate ``(..., N, K)`` arrays (one array per vector component keeps
+    the step free of stacking and einsum overhead)."""
+    rel_x = positions[..., :, None, 0] - centres[..., None, :, 0]
+    rel_y = positions[..., :, None, 1] - centres[..., None, :, 1]
+    rel_z = positions[..., :, None, 2] - centres[..., None, :, 2]
+    sx = rel_x / params.radius
+    sy = rel_y / params.radius
+    sz = rel_z / params.vertical_radius
     two_r = 2 * params.z_exponent
     sz_pow = sz ** (two_r - 1)
-    gamma = sx * sx + sy * sy + sz_pow * sz
-    grad = np.stack(
-        (2.0 * sx / params.radius, 2.0 * sy / params.radius, two_r * sz_pow / params.half_height),
-        axis=-1,
-    )
-    axis_distance = np.hypot(rel[..., 0], rel[..., 1])
-    return gamma, grad, axis_distance
+    return {
+        "gamma": sx * sx + sy * sy + sz_pow * sz,
+        "gx": (2.0 / params.radius) * sx,
+        "gy": (2.0 / params.radius) * sy,
+        "gz": (two_r / params.vertical_radius) * sz_pow,
+        "axis_distance": np.sqrt(rel_x * rel_x + rel_y * rel_y),
+    }
 
 
 def tangent_vectors(grad: np.ndarray, alpha: np.ndarray) -> np.ndarray:
@@ -84,85 +98,68 @@ def tangent_vectors(grad: np.ndarray, alpha: np.ndarray) -> np.ndarray:
     :param grad: ``(..., N, K, 3)`` gradients.
     :param alpha: ``(..., N)`` tangent direction angle of each drone (broadcast over obstacles).
     """
-    gx, gy, gz = grad[..., 0], grad[..., 1], grad[..., 2]
-    cos_a = np.cos(alpha)[..., None]
-    sin_a = np.sin(alpha)[..., None]
-    return np.stack(
-        (
-            cos_a * gy + sin_a * gx * gz,
-            -cos_a * gx + sin_a * gy * gz,
-            -sin_a * (gx * gx + gy * gy),
-        ),
-        axis=-1,
-    )
+    tx, ty, tz = _tangent(grad[..., 0], grad[..., 1], grad[..., 2], np.cos(alpha)[..., None], np.sin(alpha)[..., None])
+    return np.stack((tx, ty, tz), axis=-1)
 
 
-def _weights(gamma, axis_distance, target_distance, scale):
-    """rho_k or sigma_k = scale * exp(1 - 1 / (d_k d)), returned as 1 / weight (SPEC §3, d_k = axis distance)."""
-    product = np.maximum(axis_distance * target_distance[..., None], _TINY)
-    inv = np.exp(np.minimum(1.0 / product - 1.0, _MAX_EXPONENT)) / scale
-    return inv
-
-
-def _inverse_power(gamma, inv_weight):
-    """1 / |Gamma|^(1 / weight), computed in log space so it never overflows."""
-    log_gamma = np.log(np.maximum(np.abs(gamma), _TINY))
-    return np.exp(np.clip(-log_gamma * inv_weight, -_MAX_EXPONENT, _MAX_EXPONENT))
+def _tangent(gx, gy, gz, cos_a, sin_a):
+    """Components of t(alpha) = cos(alpha) (Γy, −Γx, 0) + sin(alpha) (ΓxΓz, ΓyΓz, −(Γx²+Γy²))."""
+    return cos_a * gy + sin_a * gx * gz, sin_a * gy * gz - cos_a * gx, -sin_a * (gx * gx + gy * gy)
 
 
 def _saturation(value, threshold):
     """tau of SPEC §3: sign(V) outside [-threshold, threshold], V / threshold inside."""
-    return np.clip(value / threshold, -1.0, 1.0)
+    return np.minimum(np.maximum(value / threshold, -1.0), 1.0)
 
 
-def modulation_terms(positions, targets, flow, alpha, centres, obstacle_velocities, params):
-    """Everything M_k needs, per drone and obstacle.
+def modulation_terms(positions, targets, flow, alpha, centres, obstacle_velocities, params, cos_sign=1.0):
+    """Everything M_k needs, per drone and obstacle, as ``(..., N, K)`` component arrays.
 
     ``flow`` is the initial flow u; against moving obstacles the relative flow w_k = u − v_k is modulated
-    (pass zero velocities for the static field).
-
-    :return: dict with ``gamma``, ``normal``, ``tangent``, ``relative_flow``, ``normal_coef``
-        (1 / (|Γ|^(1/ρ) nᵀn), zero where the flow already leaves the obstacle), ``tangent_coef``
-        (τ / (|Γ|^(1/σ) ‖t‖ ‖n‖), zero likewise).
+    (pass zero velocities for the static field). ``normal_coef`` is 1 / (|Γ|^(1/ρ) nᵀn) and
+    ``tangent_coef`` τ / (|Γ|^(1/σ) ‖t‖ ‖n‖), both zero where the flow already leaves the obstacle
+    (nᵀw >= 0, M_k = I). ρ_k, σ_k use d_k = distance to the cylinder's axis (SPEC §3).
     """
-    gamma, normal, axis_distance = cylinder_gamma(positions, centres, params)
-    tangent = tangent_vectors(normal, alpha)
-    target_distance = norm(positions - targets)
-    relative_flow = flow[..., :, None, :] - obstacle_velocities[..., None, :, :]
-    n_dot_w = dot(normal, relative_flow)
-    t_dot_w = dot(tangent, relative_flow)
-    n_sq = dot(normal, normal)
-    n_norm = np.sqrt(n_sq)
-    t_norm = norm(tangent)
-    approaching = n_dot_w < 0.0  # M_k = I when nᵀw >= 0 (moving away from obstacle k)
+    c = _components(positions, centres, params)
+    gx, gy, gz, gamma = c["gx"], c["gy"], c["gz"], c["gamma"]
+    cos_a = (cos_sign * np.cos(alpha))[..., None]
+    tx, ty, tz = _tangent(gx, gy, gz, cos_a, np.sin(alpha)[..., None])
+    wx = flow[..., :, None, 0] - obstacle_velocities[..., None, :, 0]
+    wy = flow[..., :, None, 1] - obstacle_velocities[..., None, :, 1]
+    wz = flow[..., :, None, 2] - obstacle_velocities[..., None, :, 2]
+    n_dot_w = gx * wx + gy * wy + gz * wz
+    t_dot_w = tx * wx + ty * wy + tz * wz
+    n_sq = gx * gx + gy * gy + gz * gz
+    t_norm = np.sqrt(tx * tx + ty * ty + tz * tz)
+    approaching = n_dot_w < 0.0
     tau = _saturation(t_dot_w * n_dot_w, params.saturation)
-    inv_rho = _weights(gamma, axis_distance, target_distance, params.rho0)
-    inv_sigma = _weights(gamma, axis_distance, target_distance, params.sigma0)
-    normal_coef = np.where(approaching, _inverse_power(gamma, inv_rho) / np.maximum(n_sq, _TINY), 0.0)
-    tangent_coef = np.where(
-        approaching & (t_norm > _TINY),
-        tau * _inverse_power(gamma, inv_sigma) / np.maximum(t_norm * n_norm, _TINY),
-        0.0,
-    )
-    return {
-        "gamma": gamma,
-        "normal": normal,
-        "tangent": tangent,
-        "relative_flow": relative_flow,
-        "n_dot_w": n_dot_w,
-        "normal_coef": normal_coef,
-        "tangent_coef": tangent_coef,
-    }
+    # 1 / rho_k = exp(1 / (d_k d) - 1) / rho0 (likewise sigma), capped so it stays finite near the target
+    target_distance = norm(positions - targets)
+    product = np.maximum(c["axis_distance"] * target_distance[..., None], _TINY)
+    base = np.exp(np.minimum(1.0 / product - 1.0, _MAX_EXPONENT))
+    # 1 / |Gamma|^(1/weight) in log space, so it never overflows
+    log_gamma = np.log(np.maximum(np.abs(gamma), _TINY))
+    inv_pow_rho = np.exp(np.minimum(np.maximum(-log_gamma * (base / params.rho0), -_MAX_EXPONENT), _MAX_EXPONENT))
+    inv_pow_sigma = np.exp(np.minimum(np.maximum(-log_gamma * (base / params.sigma0), -_MAX_EXPONENT), _MAX_EXPONENT))
+    normal_coef = np.where(approaching, inv_pow_rho / np.maximum(n_sq, _TINY), 0.0)
+    tangent_coef = np.where(approaching & (t_norm > _TINY),
+                            tau * inv_pow_sigma / np.maximum(t_norm * np.sqrt(n_sq), _TINY), 0.0)
+    return {"gamma": gamma, "gx": gx, "gy": gy, "gz": gz, "tx": tx, "ty": ty, "tz": tz,
+            "wx": wx, "wy": wy, "wz": wz, "n_dot_w": n_dot_w,
+            "normal_coef": normal_coef, "tangent_coef": tangent_coef}
 
 
-def modulation_matrices(positions, targets, flow, alpha, centres, obstacle_velocities, params):
-    """M_k = I − n nᵀ / (|Γ|^{1/ρ} nᵀn) + τ t nᵀ / (|Γ|^{1/σ} ‖t‖ ‖n‖), shape ``(..., N, K, 3, 3)``."""
-    terms = modulation_terms(positions, targets, flow, alpha, centres, obstacle_velocities, params)
-    n, t = terms["normal"], terms["tangent"]
-    eye = np.eye(3)
+def modulation_matrices(positions, targets, flow, alpha, centres, obstacle_velocities, params, cos_sign=1.0):
+    """M_k = I − n nᵀ / (|Γ|^{1/ρ} nᵀn) + τ t nᵀ / (|Γ|^{1/σ} ‖t‖ ‖n‖), shape ``(..., N, K, 3, 3)``.
+
+    :return: ``(matrices, terms)`` with ``terms`` from :func:`modulation_terms`.
+    """
+    terms = modulation_terms(positions, targets, flow, alpha, centres, obstacle_velocities, params, cos_sign)
+    n = np.stack((terms["gx"], terms["gy"], terms["gz"]), axis=-1)
+    t = np.stack((terms["tx"], terms["ty"], terms["tz"]), axis=-1)
     outer_nn = n[..., :, None] * n[..., None, :]
     outer_tn = t[..., :, None] * n[..., None, :]
-    return (eye - terms["normal_coef"][..., None, None] * outer_nn
+    return (np.eye(3) - terms["normal_coef"][..., None, None] * outer_nn
             + terms["tangent_coef"][..., None, None] * outer_tn), terms
 
 
@@ -182,16 +179,17 @@ def obstacle_weights(gamma: np.ndarray) -> np.ndarray:
     return omega / np.maximum(omega.sum(axis=-1, keepdims=True), _TINY)
 
 
-def combined_modulation(positions, targets, flow, alpha, centres, obstacle_velocities, params):
+def combined_modulation(positions, targets, flow, alpha, centres, obstacle_velocities, params, cos_sign=1.0):
     """M-bar = Σ_k ω̃_k M_k, shape ``(..., N, 3, 3)`` (the identity when there are no obstacles)."""
     if centres.shape[-2] == 0:
         return np.broadcast_to(np.eye(3), positions.shape[:-1] + (3, 3)).copy()
-    matrices, terms = modulation_matrices(positions, targets, flow, alpha, centres, obstacle_velocities, params)
+    matrices, terms = modulation_matrices(positions, targets, flow, alpha, centres, obstacle_velocities, params,
+                                          cos_sign)
     weights = obstacle_weights(terms["gamma"])
     return np.einsum("...k,...kij->...ij", weights, matrices)
 
 
-def ifds_velocity(positions, targets, flow, alpha, centres, obstacle_velocities, params):
+def ifds_velocity(positions, targets, flow, alpha, centres, obstacle_velocities, params, cos_sign=1.0):
     """Disturbed flow ū = Σ_k ω̃_k [M_k (u − v_k) + v_k] (SPEC §3), shape ``(..., N, 3)``.
 
     Computed without forming the 3×3 matrices: M_k w = w − c_n n (nᵀw) + c_t t (nᵀw).
@@ -199,11 +197,12 @@ def ifds_velocity(positions, targets, flow, alpha, centres, obstacle_velocities,
     """
     if centres.shape[-2] == 0:
         return flow.copy()
-    terms = modulation_terms(positions, targets, flow, alpha, centres, obstacle_velocities, params)
-    n_dot_w = terms["n_dot_w"][..., None]
-    modulated = (terms["relative_flow"]
-                 - terms["normal_coef"][..., None] * terms["normal"] * n_dot_w
-                 + terms["tangent_coef"][..., None] * terms["tangent"] * n_dot_w)
-    per_obstacle = modulated + obstacle_velocities[..., None, :, :]
+    terms = modulation_terms(positions, targets, flow, alpha, centres, obstacle_velocities, params, cos_sign)
     weights = obstacle_weights(terms["gamma"])
-    return np.einsum("...k,...ki->...i", weights, per_obstacle)
+    normal_part = terms["normal_coef"] * terms["n_dot_w"]
+    tangent_part = terms["tangent_coef"] * terms["n_dot_w"]
+    out = []
+    for axis, (w, g, t) in enumerate((("wx", "gx", "tx"), ("wy", "gy", "ty"), ("wz", "gz", "tz"))):
+        modulated = terms[w] - normal_part * terms[g] + tangent_part * terms[t] + obstacle_velocities[..., None, :, axis]
+        out.append((weights * modulated).sum(axis=-1))
+    return np.stack(out, axis=-1)

@@ -44,6 +44,21 @@ class KinematicParams:
             max_path_length=config.max_path_length,
         )
 
+    @property
+    def low(self) -> np.ndarray:
+        """Lower corner (0, 0, z_min) of the flyable box."""
+        return np.array([0.0, 0.0, self.z_min])
+
+    @property
+    def high(self) -> np.ndarray:
+        """Upper corner (arena_x, arena_y, z_max) of the flyable box."""
+        return np.array([self.arena_x, self.arena_y, self.z_max])
+
+
+def _clip(x, low, high):
+    """np.clip without its Python-level overhead (two ufunc calls)."""
+    return np.minimum(np.maximum(x, low), high)
+
 
 def wrap_angle(angle: np.ndarray) -> np.ndarray:
     """Wrap angles to [-pi, pi)."""
@@ -66,42 +81,53 @@ def mirror_actions(actions: np.ndarray) -> np.ndarray:
 
 
 def flight_directions(positions, targets, headings, actions, centres, obstacle_velocities,
-                      flow_params: FlowParams, kin: KinematicParams):
+                      flow_params: FlowParams, kin: KinematicParams, x_sign=1.0):
     """Map actions to the constrained flight direction of each drone (SPEC §4).
 
-    ``actions`` are in the world frame, each in [-1, 1]: a0 picks the tangent angle alpha = pi * a0,
-    a1 offsets the yaw of ū by max_yaw_step * a1, a2 offsets its pitch by max_pitch * a2. The new heading
-    may differ from the previous one by at most max_yaw_step, and |pitch| <= max_pitch.
+    ``actions`` are in each drone's own frame, each in [-1, 1]: a0 picks the tangent angle alpha = pi * a0,
+    a1 offsets the yaw of ū by max_yaw_step * a1, a2 offsets its pitch by max_pitch * a2. With
+    ``x_sign = -1`` (blue) the action is read in the x-mirrored frame: cos(alpha) and the yaw offset change
+    sign. The new heading may differ from the previous one by at most max_yaw_step; |pitch| <= max_pitch.
 
-    :return: ``(direction (..., N, 3) unit vectors, heading (..., N), pitch (..., N))``.
+    :return: ``(direction (..., N, 3) unit vectors, heading (..., N), pitch (..., N),
+        flow_ratio (..., N) = ||ū|| / C)``.
     """
     flow = attractive_flow(positions, targets, kin.speed)
-    alpha = np.pi * actions[..., 0]
-    disturbed = ifds_velocity(positions, targets, flow, alpha, centres, obstacle_velocities, flow_params)
+    disturbed = ifds_velocity(positions, targets, flow, np.pi * actions[..., 0], centres, obstacle_velocities,
+                              flow_params, cos_sign=x_sign)
+    horizontal = np.hypot(disturbed[..., 0], disturbed[..., 1])
     flow_heading = np.arctan2(disturbed[..., 1], disturbed[..., 0])
-    flow_pitch = np.arctan2(disturbed[..., 2], np.hypot(disturbed[..., 0], disturbed[..., 1]))
-    wanted_heading = flow_heading + kin.max_yaw_step * actions[..., 1]
-    turn = np.clip(wrap_angle(wanted_heading - headings), -kin.max_yaw_step, kin.max_yaw_step)
+    flow_pitch = np.arctan2(disturbed[..., 2], horizontal)
+    wanted_heading = flow_heading + (x_sign * kin.max_yaw_step) * actions[..., 1]
+    turn = _clip(wrap_angle(wanted_heading - headings), -kin.max_yaw_step, kin.max_yaw_step)
     heading = wrap_angle(headings + turn)
-    pitch = np.clip(flow_pitch + kin.max_pitch * actions[..., 2], -kin.max_pitch, kin.max_pitch)
+    pitch = _clip(flow_pitch + kin.max_pitch * actions[..., 2], -kin.max_pitch, kin.max_pitch)
     cos_p = np.cos(pitch)
     direction = np.stack((cos_p * np.cos(heading), cos_p * np.sin(heading), np.sin(pitch)), axis=-1)
-    return direction, heading, pitch
+    flow_ratio = np.sqrt(horizontal * horizontal + disturbed[..., 2] * disturbed[..., 2]) / kin.speed
+    return direction, heading, pitch, flow_ratio
 
 
-def constrained_move(positions, direction, path_length, active, kin: KinematicParams):
-    """Fly one step of length C * dt along ``direction``, then apply the arena, height and L_max limits.
+def stall_factor(flow_ratio, stall_ratio: float):
+    """Speed factor min(1, (||ū|| / C) / stall_ratio): 1 in normal flight, falling to 0 where the flow field
+    itself vanishes (its head-on saddle point, SPEC §3), so a drone stalls there instead of flying in."""
+    if stall_ratio <= 0.0:
+        return np.ones_like(flow_ratio)
+    return np.minimum(flow_ratio / stall_ratio, 1.0)
 
-    A segment is C * dt long unless the arena walls, the height band or the remaining path length cut it
-    (SPEC §2). Inactive drones do not move.
+
+def constrained_move(positions, direction, path_length, active, kin: KinematicParams, speed_factor=1.0):
+    """Fly one step of length C * dt * speed_factor along ``direction``, then apply the arena, height and
+    L_max limits.
+
+    A segment is C * dt long unless a flow-field stall (``speed_factor`` < 1), the arena walls, the height
+    band or the remaining path length cut it (SPEC §2). Inactive drones do not move.
 
     :return: ``(new_positions, segment_length (..., N), boundary_hit (..., N) bool)``.
     """
-    proposed = positions + (kin.speed * kin.dt) * direction
-    low = np.array([0.0, 0.0, kin.z_min])
-    high = np.array([kin.arena_x, kin.arena_y, kin.z_max])
-    clipped = np.clip(proposed, low, high)
-    boundary_hit = np.any(clipped != proposed, axis=-1)
+    proposed = positions + ((kin.speed * kin.dt) * speed_factor)[..., None] * direction
+    clipped = _clip(proposed, kin.low, kin.high)
+    boundary_hit = (clipped != proposed).any(axis=-1)
     step = clipped - positions
     length = norm(step)
     remaining = np.maximum(kin.max_path_length - path_length, 0.0)

@@ -75,6 +75,13 @@ def _take(values, index):
     return np.take_along_axis(values, index[..., None, None], axis=-2)[..., 0, :]
 
 
+def _take_scalar(values, index):
+    """values ``(..., N, M)`` gathered at index ``(..., N)`` along M -> ``(..., N)``."""
+    if values.ndim == 2:
+        return values[np.arange(values.shape[0]), index]
+    return np.take_along_axis(values, index[..., None], axis=-1)[..., 0]
+
+
 def _nearest(gaps, valid):
     """Index of the smallest valid gap per row and whether any exists."""
     masked = np.where(valid, gaps, np.inf)
@@ -90,56 +97,63 @@ def local_observations(*, positions, velocities, targets, blood_fraction, alive,
         drone to the closest point of each cylinder's axis; ``obstacle_distance`` its norm.
     """
     n = positions.shape[-2]
+    k = obstacle_distance.shape[-1]
     active = alive & ~done
     other = active[..., None, :] & ~np.eye(n, dtype=bool)
-    same_team = team_index[:, None] == team_index[None, :]
+    out = np.zeros(positions.shape[:-1] + (obs_dim(obs_mode),))
 
-    drone_gap = pair_distance - 2.0 * drone_radius
-    obstacle_gap = obstacle_distance - (drone_radius + obstacle_radius)
-    k = obstacle_gap.shape[-1]
-    gaps = np.concatenate((drone_gap, obstacle_gap), axis=-1)
-    valid = np.concatenate((other, np.ones(obstacle_gap.shape, dtype=bool)), axis=-1)
-    nb, nb_exists = _nearest(gaps, valid)
-    # gather delta (3), velocity (3), distance (1) and contact distance (1) of the nearest neighbour at once
-    contact = np.concatenate((np.full((n,), 2.0 * drone_radius), np.full((k,), drone_radius + obstacle_radius)))
-    lead = pair_delta.shape[:-3]
-    drone_table = np.concatenate(
-        (pair_delta, np.broadcast_to(velocities[..., None, :, :], pair_delta.shape),
-         pair_distance[..., None], np.broadcast_to(contact[:n, None], lead + (n, n, 1))), axis=-1)
-    obstacle_table = np.concatenate(
-        (obstacle_delta, np.broadcast_to(obstacle_velocities[..., None, :, :], obstacle_delta.shape),
-         obstacle_distance[..., None], np.broadcast_to(contact[n:, None], lead + (n, k, 1))), axis=-1)
-    picked = _take(np.concatenate((drone_table, obstacle_table), axis=-2), nb)
-    nb_delta, nb_velocity, nb_distance, nb_contact = picked[..., :3], picked[..., 3:6], picked[..., 6], picked[..., 7]
-    nb_gap_vector = nb_delta * ((nb_distance - nb_contact) / np.maximum(nb_distance, 1e-12))[..., None]
-    nb_velocity = np.where(nb_exists[..., None], nb_velocity, 0.0)
-    nb_gap_vector = np.where(nb_exists[..., None], nb_gap_vector, 0.0)
-
-    parts = [targets - positions, nb_velocity, nb_gap_vector]
-    if obs_mode != "paper":
-        enemy, enemy_exists = _nearest(pair_distance, other & ~same_team)
-        mate, mate_exists = _nearest(pair_distance, other & same_team)
-        relative_velocity = velocities[..., None, :, :] - velocities[..., :, None, :]
-        enemy_rows = _take(np.concatenate((pair_delta, relative_velocity), axis=-1), enemy)
-        parts += [
-            velocities,
-            np.where(enemy_exists[..., None], enemy_rows, 0.0),
-            np.where(mate_exists[..., None], _take(pair_delta, mate), 0.0),
-        ]
-        if k:
-            obstacle_rows = _take(obstacle_table[..., :6], np.argmin(obstacle_distance, axis=-1))
-        else:
-            obstacle_rows = np.zeros(positions.shape[:-1] + (6,))
-        parts.append(obstacle_rows)
-        steps_left = np.broadcast_to(np.asarray(steps_left_fraction, dtype=np.float64)[..., None], alive.shape)
-        parts += [blood_fraction[..., None], steps_left[..., None],
-                  alive[..., None].astype(np.float64), done[..., None].astype(np.float64)]
-    obs = np.concatenate(parts, axis=-1) * sign_mask
+    # nearest neighbour: the drone or cylinder with the smallest surface gap d - s
+    drone_contact = 2.0 * drone_radius
+    obstacle_contact = drone_radius + obstacle_radius
+    mate_or_enemy, drone_exists = _nearest(pair_distance, other)  # same order as the gap d - 2 rho_u
+    drone_distance = _take_scalar(pair_distance, mate_or_enemy)
+    if k:
+        nearest_obstacle = np.argmin(obstacle_distance, axis=-1)
+        obstacle_dist = _take_scalar(obstacle_distance, nearest_obstacle)
+        obstacle_vec = _take(obstacle_delta, nearest_obstacle)
+        obstacle_vel = obstacle_velocities[..., nearest_obstacle, :] if obstacle_velocities.ndim == 2 else \
+            _take(np.broadcast_to(obstacle_velocities[..., None, :, :], obstacle_delta.shape), nearest_obstacle)
+        use_drone = drone_exists & (drone_distance - drone_contact <= obstacle_dist - obstacle_contact)
+    else:
+        use_drone = drone_exists
+    drone_vec = _take(pair_delta, mate_or_enemy)
+    drone_vel = _take(np.broadcast_to(velocities[..., None, :, :], pair_delta.shape), mate_or_enemy)
+    if k:
+        nb_delta = np.where(use_drone[..., None], drone_vec, obstacle_vec)
+        nb_velocity = np.where(use_drone[..., None], drone_vel, obstacle_vel)
+        nb_distance = np.where(use_drone, drone_distance, obstacle_dist)
+        nb_contact = np.where(use_drone, drone_contact, obstacle_contact)
+        nb_exists = np.ones_like(use_drone)
+    else:
+        nb_delta, nb_velocity, nb_distance = drone_vec, drone_vel, drone_distance
+        nb_contact, nb_exists = drone_contact, drone_exists
+    out[..., 0:3] = targets - positions
+    out[..., 3:6] = np.where(nb_exists[..., None], nb_velocity, 0.0)
+    out[..., 6:9] = np.where(nb_exists[..., None],
+                             nb_delta * ((nb_distance - nb_contact) / np.maximum(nb_distance, 1e-12))[..., None], 0.0)
     if obs_mode == "paper":
-        return np.where(active[..., None], obs, 0.0)
-    flags = np.zeros(obs.shape[-1], dtype=bool)
-    flags[[27, 29, 30]] = True
-    return np.where(active[..., None] | flags, obs, 0.0)
+        out *= sign_mask
+        return np.where(active[..., None], out, 0.0)
+
+    same_team = team_index[:, None] == team_index[None, :]
+    enemy, enemy_exists = _nearest(pair_distance, other & ~same_team)
+    mate, mate_exists = _nearest(pair_distance, other & same_team)
+    out[..., 9:12] = velocities
+    out[..., 12:15] = np.where(enemy_exists[..., None], _take(pair_delta, enemy), 0.0)
+    enemy_velocity = _take(np.broadcast_to(velocities[..., None, :, :], pair_delta.shape), enemy)
+    out[..., 15:18] = np.where(enemy_exists[..., None], enemy_velocity - velocities, 0.0)
+    out[..., 18:21] = np.where(mate_exists[..., None], _take(pair_delta, mate), 0.0)
+    if k:
+        out[..., 21:24] = obstacle_vec
+        out[..., 24:27] = obstacle_vel
+    out *= sign_mask
+    out[..., 27] = blood_fraction
+    out[..., 28] = steps_left_fraction
+    out[..., 29] = alive
+    out[..., 30] = done
+    out[..., :29] *= active[..., None]  # inactive: zeros plus blood fraction and the two flags
+    out[..., 27] = blood_fraction
+    return out
 
 
 def drone_state_features(positions, velocities, blood_fraction, alive, done):

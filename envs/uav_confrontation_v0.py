@@ -150,17 +150,29 @@ class UAVConfrontationEnv(ParallelEnv):
     # ------------------------------------------------------------------ helpers
     def _action_array(self, actions: dict[str, Any]) -> np.ndarray:
         out = self._zero_actions.copy()
+        try:
+            index = [self.agent_index[agent] for agent in actions]
+            values = np.asarray(list(actions.values()), dtype=np.float64)
+        except (KeyError, ValueError, TypeError):
+            values = None
+        if values is None or values.shape != (len(actions), 3) or not np.isfinite(values).all():
+            self._raise_bad_action(actions)
+        if index:
+            out[index] = values
+        return out
+
+    def _raise_bad_action(self, actions: dict[str, Any]) -> None:
         for agent, action in actions.items():
-            i = self.agent_index.get(agent)
-            if i is None:
+            if agent not in self.agent_index:
                 raise ValueError(f"unknown agent {agent!r} in actions")
-            a = np.asarray(action, dtype=np.float64)
+            try:
+                a = np.asarray(action, dtype=np.float64)
+            except (ValueError, TypeError) as exc:
+                raise ValueError(f"action for {agent} is not numeric: {action!r}") from exc
             if a.shape != (3,):
                 raise ValueError(f"action for {agent} must have shape (3,), got {a.shape}")
             if not np.all(np.isfinite(a)):
                 raise ValueError(f"action for {agent} holds NaN or inf: {a.tolist()}")
-            out[i] = a
-        return out
 
     def _observation_dict(self) -> dict[str, np.ndarray]:
         obs = self.world.observations().astype(np.float32)
@@ -170,16 +182,17 @@ class UAVConfrontationEnv(ParallelEnv):
     def _info_dict(self, names, index, facts) -> dict[str, dict]:
         w = self.world
         columns = {
-            "position": w.positions, "velocity": w.velocities, "blood": w.blood, "alive": w.alive,
-            "reached": w.reached, "collided": facts.collided, "hits_dealt": w.hits_dealt,
-            "hits_taken": w.hits_taken, "r_collision": facts.r_collision, "r_detect": facts.r_detect,
+            "position": w._positions, "velocity": w._velocities, "blood": w._blood, "alive": w._alive,
+            "reached": w._reached, "collided": facts.collided, "hits_dealt": w._hits_dealt,
+            "hits_taken": w._hits_taken, "r_collision": facts.r_collision, "r_detect": facts.r_detect,
             "r_attack": facts.r_attack, "r_distance": facts.r_distance,
         }
-        team_reward = facts.team_reward
+        team_reward = facts.team_reward[w.team_index].tolist()
+        rows = {key: value[index] for key, value in columns.items()}
         infos = {}
-        for a, i in zip(names, index):
-            info = {key: value[i] for key, value in columns.items()}
-            info["team_reward"] = float(team_reward[w.team_index[i]])
+        for row, (a, i) in enumerate(zip(names, index)):
+            info = {key: value[row] for key, value in rows.items()}
+            info["team_reward"] = team_reward[i]
             infos[a] = info
         return infos
 

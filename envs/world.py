@@ -21,7 +21,7 @@ from ._linalg import dot, norm
 from . import engagement, observations, rewards
 from .config import UAVConfig
 from .flow_field import FlowParams
-from .kinematics import KinematicParams, constrained_move, flight_directions, mirror_actions
+from .kinematics import KinematicParams, constrained_move, flight_directions, stall_factor
 
 TEAMS = ("red", "blue")
 _LENGTH_EPS = 1e-9
@@ -44,6 +44,8 @@ class StepFacts:
     """(N, N) attacker x target."""
     collided: np.ndarray
     boundary_hit: np.ndarray
+    speed_factor: np.ndarray
+    """Flow-field stall factor of each drone's step (1 = full speed C)."""
     newly_destroyed: np.ndarray
     newly_done: np.ndarray
     terminated: bool
@@ -51,9 +53,10 @@ class StepFacts:
 
 
 def _read_only(array: np.ndarray) -> np.ndarray:
-    view = array.view()
-    view.flags.writeable = False
-    return view
+    """A read-only copy: writing raises, and nothing a caller does reaches the world's own arrays."""
+    copy = array.copy()
+    copy.flags.writeable = False
+    return copy
 
 
 class World:
@@ -67,6 +70,7 @@ class World:
         self.team_index = np.repeat(np.arange(2), n)
         self.x_sign = np.where(self.team_index == 0, 1.0, -1.0)
         self.enemy_mask = self.team_index[:, None] != self.team_index[None, :]
+        self.team_masks = self.team_index[None, :] == np.arange(2)[:, None]
         self.flow_params = FlowParams.from_config(config)
         self.kin_params = KinematicParams.from_config(config)
         self.cos_half_angle = float(np.cos(np.deg2rad(config.detect_angle_deg / 2.0)))
@@ -129,7 +133,7 @@ class World:
         self._pair_distance = norm(self._pair_delta)
         # closest point of each cylinder's axis segment z in [0, H]
         closest = np.broadcast_to(self._obstacle_centres[None, :, :], (p.shape[0],) + self._obstacle_centres.shape).copy()
-        closest[..., 2] = np.clip(p[:, None, 2], 0.0, self.config.obstacle_height)
+        closest[..., 2] = np.minimum(np.maximum(p[:, None, 2], 0.0), self.config.obstacle_height)
         self._obstacle_delta = closest - p[:, None, :]
         self._obstacle_distance = norm(self._obstacle_delta)
         self._target_distance = norm(self.targets - p)
@@ -140,15 +144,15 @@ class World:
         Values outside [-1, 1] are clipped. Inactive drones' actions are ignored.
         """
         cfg = self.config
-        actions = np.clip(actions, -1.0, 1.0)
-        world_actions = np.where((self.team_index == 1)[:, None], mirror_actions(actions), actions)
+        actions = np.minimum(np.maximum(actions, -1.0), 1.0)
         active = self._alive & ~self._done
         flow_velocities = self._obstacle_velocities if cfg.moving_obstacle_flow else np.zeros_like(self._obstacle_velocities)
-        direction, heading, _ = flight_directions(
-            self._positions, self.targets, self._headings, world_actions, self._obstacle_centres,
-            flow_velocities, self.flow_params, self.kin_params)
+        direction, heading, _, flow_ratio = flight_directions(
+            self._positions, self.targets, self._headings, actions, self._obstacle_centres,
+            flow_velocities, self.flow_params, self.kin_params, self.x_sign)
+        speed_factor = stall_factor(flow_ratio, cfg.stall_ratio)
         new_positions, segment, boundary_hit = constrained_move(
-            self._positions, direction, self._path_length, active, self.kin_params)
+            self._positions, direction, self._path_length, active, self.kin_params, speed_factor)
         self._velocities = (new_positions - self._positions) / cfg.dt
         self._positions = new_positions
         self._path_length = self._path_length + segment
@@ -187,13 +191,13 @@ class World:
         newly_done = reached | exhausted
         self._done = self._done | newly_done
         finished = ~self._alive | self._done
-        team_alive = np.array([self._alive[self.team_index == t].any() for t in range(2)])
+        team_alive = (self.team_masks & self._alive).any(axis=-1)
         terminated = bool(not team_alive.all() or finished.all())
         truncated = bool(not terminated and self.step_count >= cfg.max_steps)
         return StepFacts(
             r_collision=r_collision, r_detect=r_detect, r_attack=r_attack, r_distance=r_distance,
             drone_reward=drone_reward, team_reward=team_reward, detections=detections, hits=hits,
-            collided=collided, boundary_hit=boundary_hit, newly_destroyed=newly_destroyed,
+            collided=collided, boundary_hit=boundary_hit, speed_factor=speed_factor, newly_destroyed=newly_destroyed,
             newly_done=newly_done, terminated=terminated, truncated=truncated)
 
     def observations(self) -> np.ndarray:

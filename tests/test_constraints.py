@@ -92,10 +92,13 @@ def _check_episode(env, actions):
         assert np.all(new_pos[:, 2] >= cfg.z_min) and np.all(new_pos[:, 2] <= cfg.z_max)
         assert np.all(new_pos[:, :2] >= 0.0)
         assert np.all(new_pos[:, 0] <= cfg.arena_x) and np.all(new_pos[:, 1] <= cfg.arena_y)
-        # segment length: C dt, shorter only at a wall / height limit / L_max
-        assert np.all(seg <= step_len + TOL)
+        # segment length: C dt, shorter only at a flow-field stall / wall / height limit / L_max
+        stall = env.unwrapped.last_facts.speed_factor
+        assert np.all((stall > 0.0) & (stall <= 1.0))
+        expected = step_len * stall
+        assert np.all(seg <= expected + TOL)
         clipped = _on_boundary(new_pos, cfg) | (w.path_length >= cfg.max_path_length - TOL)
-        short = active & (seg < step_len - TOL)
+        short = active & (seg < expected - TOL)
         assert not np.any(short & ~clipped), f"step {t}: short steps without a limit: {seg[short & ~clipped]}"
         stats["clipped"] += int((active & clipped).sum())
         stats["full"] += int((active & ~clipped).sum())
@@ -126,7 +129,7 @@ def _check_episode(env, actions):
         assert np.all(np.abs(facing_pitch) <= max_pitch + TOL)
         vel_pitch = np.arctan2(vel[:, 2], horizontal)
         assert np.all(np.abs(vel_pitch[free]) <= max_pitch + TOL)
-        assert np.allclose(np.linalg.norm(vel[free], axis=-1), cfg.speed)
+        assert np.allclose(np.linalg.norm(vel[free], axis=-1), cfg.speed * stall[free])
         # blood, alive and done are monotone
         assert np.all(w.blood >= 0)
         assert np.all(w.blood <= blood)

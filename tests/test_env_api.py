@@ -186,6 +186,24 @@ def test_infos_carry_documented_keys_and_match_world():
     assert t > 100
 
 
+def test_infos_are_snapshots_not_live_views():
+    env = uav_confrontation_v0.parallel_env(p_hit=0.5)
+    env.reset(seed=0)
+    g = np.random.default_rng(3)
+    history = []
+    for _ in range(200):
+        if not env.agents:
+            break
+        *_, infos = env.step(_random_actions(env, g))
+        copies = {a: {k: np.array(v, copy=True) for k, v in info.items()} for a, info in infos.items()}
+        history.append((infos, copies))
+    assert len(history) > 100
+    for infos, copies in history:
+        for agent, info in infos.items():
+            for key, value in info.items():
+                assert np.array_equal(np.asarray(value), copies[agent][key]), (agent, key)
+
+
 @pytest.mark.parametrize("name", ["positions", "velocities", "blood", "alive", "obstacle_centers",
                                   "obstacle_velocities"])
 def test_world_arrays_are_read_only(name):

@@ -8,7 +8,7 @@ import pytest
 
 from envs import flow_field as ff
 from envs.config import UAVConfig
-from envs.kinematics import KinematicParams, constrained_move, flight_directions
+from envs.kinematics import KinematicParams, constrained_move, flight_directions, stall_factor
 from envs.world import World
 
 CFG = UAVConfig()
@@ -19,8 +19,8 @@ DEFAULT_CENTRES = np.array([[4.0, 1.5, 0.5], [4.0, 3.0, 0.5], [4.0, 4.5, 0.5]])
 
 def _surface_points(g, n, centre, params):
     """Points with Gamma = 1 on a grown cylinder (super-ellipsoid) around ``centre``."""
-    z = g.uniform(0.05, 0.95, n) * 2 * params.half_height
-    sz = (z - centre[2]) / params.half_height
+    sz = g.uniform(-0.9, 0.9, n)
+    z = centre[2] + sz * params.vertical_radius
     horizontal = params.radius * np.sqrt(1.0 - sz ** (2 * params.z_exponent))
     angle = g.uniform(-np.pi, np.pi, n)
     return np.stack((centre[0] + horizontal * np.cos(angle), centre[1] + horizontal * np.sin(angle), z), axis=-1)
@@ -47,7 +47,9 @@ def test_gamma_is_one_on_surface_above_outside_below_inside():
         assert np.allclose(num[:, 0], grad[:, 0, axis_i], rtol=1e-5, atol=1e-5)
     assert np.allclose(axis[:, 0], np.hypot(pts[:, 0] - 4.0, pts[:, 1] - 3.0))
     # the flow field's grown radius covers drone + obstacle (SPEC §3)
-    assert PARAMS.radius >= CONTACT and PARAMS.half_height == CFG.obstacle_height / 2
+    # ... sideways and upward (c = H/2 + rho_u + margin, README "flow field")
+    assert PARAMS.radius >= CONTACT
+    assert PARAMS.vertical_radius >= CFG.obstacle_height / 2 + CFG.drone_radius
 
 
 def test_attractive_flow_points_to_target_at_speed_c():
@@ -89,10 +91,9 @@ def test_normal_component_vanishes_on_surface(moving):
     pts, targets, u, w, grad = pts[inward], targets[inward], u[inward], w[inward], grad[inward]
     alpha = g.uniform(-np.pi, np.pi, len(pts))
     for a in (np.zeros(len(pts)), alpha):
-        m, terms = ff.modulation_matrices(pts, targets, u, a, centres, velocity, PARAMS)
+        m = ff.modulation_matrices(pts, targets, u, a, centres, velocity, PARAMS)[0]
         assert m.shape == (len(pts), 1, 3, 3)
-        assert np.allclose(terms["gamma"], 1.0, atol=1e-9)
-        assert np.allclose(terms["normal"], grad)
+        assert np.allclose(ff.cylinder_gamma(pts, centres, PARAMS)[0], 1.0, atol=1e-9)
         mw = np.einsum("nij,nj->ni", m[:, 0], w)
         n_mw = np.einsum("ni,ni->n", grad[:, 0], mw)
         scale = np.linalg.norm(grad[:, 0], axis=-1) * np.linalg.norm(w, axis=-1)
@@ -100,9 +101,11 @@ def test_normal_component_vanishes_on_surface(moving):
         # not trivially: the tangential part of the flow survives on the surface (M w is not zero)
         assert np.median(np.linalg.norm(mw, axis=-1) / np.linalg.norm(w, axis=-1)) > 0.1
     outside = centres[0] + (pts - centres[0]) * np.array([1.3, 1.3, 1.0])
-    m, terms = ff.modulation_matrices(outside, targets, u, np.zeros(len(pts)), centres, velocity, PARAMS)
-    n_mw = np.einsum("ni,nij,nj->n", terms["normal"][:, 0], m[:, 0], w)
-    approaching = terms["n_dot_w"][:, 0] < 0
+    m = ff.modulation_matrices(outside, targets, u, np.zeros(len(pts)), centres, velocity, PARAMS)[0]
+    normal_out = ff.cylinder_gamma(outside, centres, PARAMS)[1][:, 0]
+    n_mw = np.einsum("ni,nij,nj->n", normal_out, m[:, 0], w)
+    approaching = np.einsum("ni,ni->n", normal_out, w) < 0
+    assert approaching.sum() > 500
     assert np.all(n_mw[approaching] < 0.0), "outside the surface the inward flow is damped, not removed"
 
 
@@ -112,8 +115,9 @@ def test_modulation_is_identity_when_moving_away():
     p = np.array([[3.0, 3.0, 0.5], [3.3, 1.2, 0.4]])
     targets = np.array([[0.5, 3.0, 0.5], [0.5, 0.5, 0.4]])  # flying away from every cylinder
     u = ff.attractive_flow(p, targets, 0.2)
-    m, terms = ff.modulation_matrices(p, targets, u, g.uniform(-3, 3, 2), centres, np.zeros((3, 3)), PARAMS)
-    assert np.all(terms["n_dot_w"] >= 0)
+    m = ff.modulation_matrices(p, targets, u, g.uniform(-3, 3, 2), centres, np.zeros((3, 3)), PARAMS)[0]
+    normal = ff.cylinder_gamma(p, centres, PARAMS)[1]
+    assert np.all(np.einsum("nki,ni->nk", normal, u) >= 0)
     assert np.allclose(m, np.eye(3))
     mbar = ff.combined_modulation(p, targets, u, np.zeros(2), centres, np.zeros((3, 3)), PARAMS)
     assert np.allclose(mbar, np.eye(3))
@@ -128,8 +132,8 @@ def test_ifds_velocity_equals_weighted_matrix_form():
     velocities = np.tile([0.0, 0.07, 0.0], (3, 1))
     u = ff.attractive_flow(p, targets, 0.2)
     alpha = g.uniform(-np.pi, np.pi, 200)
-    m, terms = ff.modulation_matrices(p, targets, u, alpha, centres, velocities, PARAMS)
-    weights = ff.obstacle_weights(terms["gamma"])
+    m = ff.modulation_matrices(p, targets, u, alpha, centres, velocities, PARAMS)[0]
+    weights = ff.obstacle_weights(ff.cylinder_gamma(p, centres, PARAMS)[0])
     w = u[:, None, :] - velocities[None]
     expected = np.einsum("nk,nki->ni", weights, np.einsum("nkij,nkj->nki", m, w) + velocities[None])
     got = ff.ifds_velocity(p, targets, u, alpha, centres, velocities, PARAMS)
@@ -156,16 +160,16 @@ def test_combined_modulation_tends_to_identity_far_away():
         assert error[0] > 0.1, "close to the cylinders the field must modulate"
         assert error[-1] < 0.03
     # far above the cylinders too (Gamma grows with z^(2r))
-    heights = np.array([1.5, 2.0, 3.0, 5.0, 20.0])
-    p = np.column_stack((np.full(5, 4.0), np.full(5, 3.0), heights))
-    targets = np.tile([4.0, 3.0, -50.0], (5, 1))
+    heights = np.array([1.5, 2.0, 3.0, 5.0, 20.0, 60.0])
+    p = np.column_stack((np.full(6, 4.0), np.full(6, 3.0), heights))
+    targets = np.tile([4.0, 3.0, -50.0], (6, 1))
     u = ff.attractive_flow(p, targets, 0.2)
-    mbar = ff.combined_modulation(p, targets, u, np.zeros(5), centres, zero_v, PARAMS)
+    mbar = ff.combined_modulation(p, targets, u, np.zeros(6), centres, zero_v, PARAMS)
     error = np.linalg.norm(mbar - np.eye(3), axis=(-2, -1))
     assert np.all(np.diff(error) < 0) and error[-1] < 1e-2
     # no obstacles at all: exactly the identity
-    empty = ff.combined_modulation(p, targets, u, np.zeros(5), np.zeros((0, 3)), np.zeros((0, 3)), PARAMS)
-    assert np.array_equal(empty, np.broadcast_to(np.eye(3), (5, 3, 3)))
+    empty = ff.combined_modulation(p, targets, u, np.zeros(6), np.zeros((0, 3)), np.zeros((0, 3)), PARAMS)
+    assert np.array_equal(empty, np.broadcast_to(np.eye(3), (6, 3, 3)))
 
 
 # ---------------------------------------------------------------------------------------------- weights
@@ -306,9 +310,10 @@ def test_zero_action_flight_with_pure_functions():
     entered = np.zeros(n, dtype=bool)
     actions = np.zeros((n, 3))
     for _ in range(900):
-        direction, new_heading, _ = flight_directions(positions, targets, headings, actions, centres, velocities,
-                                                      PARAMS, kin)
-        positions, seg, _ = constrained_move(positions, direction, path, ~done, kin)
+        direction, new_heading, _, flow_ratio = flight_directions(positions, targets, headings, actions, centres,
+                                                                  velocities, PARAMS, kin)
+        positions, seg, _ = constrained_move(positions, direction, path, ~done, kin,
+                                             stall_factor(flow_ratio, cfg.stall_ratio))
         headings = np.where(done, headings, new_heading)
         path += seg
         entered |= _entered(positions, centres)

@@ -1,0 +1,440 @@
+"""Per-run metrics of a league run (SPEC §9) and the small statistics the report needs.
+
+A run directory holds ``rounds.csv``, one row per round::
+
+    round,red_reward,blue_reward,winner,trained,train_seconds,eval_seconds,env_steps,gradient_steps,
+    red_kills,blue_kills,red_arrivals,blue_arrivals
+
+:func:`read_rounds` parses it into typed rows, :func:`window_rounds` gives the two windows of the paper,
+:func:`compute_metrics` the metrics of one window and :func:`summarize` everything the league writes to
+``summary.json``.
+
+Windows
+-------
+``"all"`` is rounds 1..R. ``"late"`` is the last 40 % of the rounds: rounds ``r > floor(0.6 R)``, i.e.
+``floor(0.6 R) + 1 .. R`` (integer arithmetic, ``3 R // 5``). For the paper's R = 100 that is 61..100, its
+"61–100" window; for R = 3 it is 2..3, for R = 1 it is 1..1.
+
+Metric definitions (per window)
+-------------------------------
+* ``r_wins`` / ``b_wins`` / ``ties``: rounds whose evaluation red / blue won / nobody won (a tie counts for
+  neither team).
+* ``conversions``: rounds ``r`` of the window with ``r > first round of the window`` whose winner differs
+  from round ``r - 1``'s. The first round of a window is never a conversion, so the late window does not
+  count the change from round 60 to 61. A tie is an outcome of its own: red → tie, tie → blue and
+  red → blue are conversions, tie → tie is not.
+* ``optimal_reward``: the highest team cumulative reward of either team in any round of the window (rewards
+  are usually negative: the least negative one).
+* ``avg_reward_diff``: mean over the window of ``|R_red - R_blue|``.
+* ``avg_train_seconds`` / ``avg_eval_seconds``: mean wall seconds per round spent training / evaluating.
+* ``env_steps`` / ``gradient_steps``: totals over the window.
+
+Averages of an empty window are ``None``. Every value is a plain ``int``, ``float``, ``str`` or ``None``
+so the result goes straight into :func:`json.dumps`.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any, TypedDict
+
+__all__ = [
+    "ROUNDS_COLUMNS",
+    "WINNERS",
+    "RoundRecord",
+    "read_rounds",
+    "window_rounds",
+    "compute_metrics",
+    "summarize",
+    "student_t_ppf",
+    "t_interval",
+    "welch_interval",
+    "bootstrap_interval",
+]
+
+ROUNDS_COLUMNS: tuple[str, ...] = (
+    "round", "red_reward", "blue_reward", "winner", "trained", "train_seconds", "eval_seconds",
+    "env_steps", "gradient_steps", "red_kills", "blue_kills", "red_arrivals", "blue_arrivals",
+)
+"""Columns of ``rounds.csv``, in the order the league writes them."""
+
+WINNERS: frozenset[str] = frozenset({"red", "blue", "tie"})
+"""Legal values of the ``winner`` column."""
+
+_INT_COLUMNS = ("round", "env_steps", "gradient_steps", "red_kills", "blue_kills", "red_arrivals",
+                "blue_arrivals")
+_FLOAT_COLUMNS = ("red_reward", "blue_reward", "train_seconds", "eval_seconds")
+_TRAINED = frozenset({"", "red", "blue", "red+blue"})
+LATE_FRACTION_NUM, LATE_FRACTION_DEN = 3, 5  # the late window starts after floor(3/5 R) rounds
+
+
+class RoundRecord(TypedDict):
+    """One typed row of ``rounds.csv``."""
+
+    round: int
+    red_reward: float
+    blue_reward: float
+    winner: str
+    trained: str
+    train_seconds: float
+    eval_seconds: float
+    env_steps: int
+    gradient_steps: int
+    red_kills: int
+    blue_kills: int
+    red_arrivals: int
+    blue_arrivals: int
+
+
+# --------------------------------------------------------------------------------------------- reading
+
+def _parse_int(text: str, column: str, line: int) -> int:
+    text = text.strip()
+    try:
+        return int(text)
+    except ValueError:
+        pass
+    try:
+        value = float(text)
+    except ValueError:
+        raise ValueError(f"rounds.csv line {line}: column {column!r} is not an integer: {text!r}") from None
+    if not math.isfinite(value) or value != int(value):
+        raise ValueError(f"rounds.csv line {line}: column {column!r} is not an integer: {text!r}")
+    return int(value)
+
+
+def _parse_float(text: str, column: str, line: int) -> float:
+    try:
+        value = float(text.strip())
+    except ValueError:
+        raise ValueError(f"rounds.csv line {line}: column {column!r} is not a number: {text!r}") from None
+    if not math.isfinite(value):
+        raise ValueError(f"rounds.csv line {line}: column {column!r} is not finite: {text!r}")
+    return value
+
+
+def read_rounds(path: str | os.PathLike[str]) -> list[RoundRecord]:
+    """Read a league ``rounds.csv`` into typed rows sorted by round.
+
+    :param path: the CSV file (or a run directory holding ``rounds.csv``).
+    :returns: one :class:`RoundRecord` (a plain ``dict``) per round; extra columns are kept as strings.
+    :raises FileNotFoundError: if the file does not exist.
+    :raises ValueError: on a missing column, a value that does not parse, a non-finite number, an unknown
+        ``winner``/``trained`` value, or round numbers that are not exactly ``1..R``.
+    """
+    path = os.fspath(path)
+    if os.path.isdir(path):
+        path = os.path.join(path, "rounds.csv")
+    with open(path, newline="", encoding="utf-8") as handle:
+        reader = csv.DictReader(handle)
+        header = reader.fieldnames or []
+        missing = [c for c in ROUNDS_COLUMNS if c not in header]
+        if missing:
+            raise ValueError(f"{path}: rounds.csv lacks column(s) {', '.join(missing)}")
+        rows: list[dict[str, Any]] = []
+        for line, raw in enumerate(reader, start=2):
+            if None in raw:
+                raise ValueError(f"{path} line {line}: more fields than the header has")
+            row: dict[str, Any] = {}
+            for column, text in raw.items():
+                text = "" if text is None else text
+                if column in _INT_COLUMNS:
+                    row[column] = _parse_int(text, column, line)
+                elif column in _FLOAT_COLUMNS:
+                    row[column] = _parse_float(text, column, line)
+                else:
+                    row[column] = text.strip()
+            if row["winner"] not in WINNERS:
+                raise ValueError(f"{path} line {line}: winner must be red, blue or tie, got {row['winner']!r}")
+            if row["trained"] not in _TRAINED:
+                raise ValueError(f"{path} line {line}: trained must be red+blue, red, blue or empty, "
+                                 f"got {row['trained']!r}")
+            rows.append(row)
+    rows.sort(key=lambda r: r["round"])
+    numbers = [r["round"] for r in rows]
+    if numbers != list(range(1, len(rows) + 1)):
+        raise ValueError(f"{path}: rounds must be numbered 1..{len(rows)} without gaps or repeats")
+    return rows  # type: ignore[return-value]
+
+
+# --------------------------------------------------------------------------------------------- windows
+
+def window_rounds(n_rounds: int) -> dict[str, range]:
+    """The two windows of a run of ``n_rounds`` rounds.
+
+    ``"all"`` = rounds ``1..R``; ``"late"`` = the last 40 %: rounds ``r > floor(0.6 R)``
+    (computed exactly as ``3 R // 5``). R = 100 gives 61..100, R = 10 gives 7..10, R = 3 gives 2..3,
+    R = 1 gives 1..1 and R = 0 two empty ranges.
+
+    :param n_rounds: number of rounds R (≥ 0).
+    :returns: ``{"all": range(1, R + 1), "late": range(3 R // 5 + 1, R + 1)}``.
+    """
+    if isinstance(n_rounds, bool) or not isinstance(n_rounds, int) or n_rounds < 0:
+        raise ValueError(f"n_rounds must be an int >= 0, got {n_rounds!r}")
+    late_start = (LATE_FRACTION_NUM * n_rounds) // LATE_FRACTION_DEN + 1
+    return {"all": range(1, n_rounds + 1), "late": range(late_start, n_rounds + 1)}
+
+
+def _bounds(window: range) -> dict[str, int | None]:
+    if len(window) == 0:
+        return {"first": None, "last": None}
+    return {"first": window[0], "last": window[-1]}
+
+
+# --------------------------------------------------------------------------------------------- metrics
+
+def _mean(values: Sequence[float]) -> float | None:
+    return float(math.fsum(values) / len(values)) if values else None
+
+
+def compute_metrics(rows: Iterable[Mapping[str, Any]], window: range | str = "all") -> dict[str, Any]:
+    """SPEC §9 metrics of the rounds of ``rows`` that fall in ``window``.
+
+    :param rows: typed rounds (from :func:`read_rounds`); only ``round``, ``red_reward``, ``blue_reward``
+        and ``winner`` are required, ``train_seconds``, ``eval_seconds``, ``env_steps``, ``gradient_steps``
+        and the kill/arrival counts are used when present (missing ones count as 0).
+    :param window: a ``range`` of round numbers, or ``"all"`` / ``"late"`` (resolved with
+        :func:`window_rounds` on the number of rows).
+    :returns: ``first_round``, ``last_round``, ``n_rounds``, ``r_wins``, ``b_wins``, ``ties``,
+        ``conversions``, ``optimal_reward``, ``avg_reward_diff``, ``avg_red_reward``,
+        ``avg_blue_reward``, ``avg_train_seconds``, ``avg_eval_seconds``, ``total_train_seconds``,
+        ``total_eval_seconds``, ``env_steps``, ``gradient_steps``, ``red_trained_rounds``,
+        ``blue_trained_rounds``, ``red_kills``, ``blue_kills``, ``red_arrivals``, ``blue_arrivals``.
+        Conversions compare round ``r`` with round ``r - 1`` for every ``r > first round of the window``
+        (a tie is an outcome of its own); averages are ``None`` for an empty window.
+    :raises ValueError: on repeated round numbers, an unknown window name or an unknown winner.
+    """
+    rows = list(rows)
+    by_round: dict[int, Mapping[str, Any]] = {}
+    for row in rows:
+        number = int(row["round"])
+        if number in by_round:
+            raise ValueError(f"round {number} appears twice")
+        if row["winner"] not in WINNERS:
+            raise ValueError(f"round {number}: winner must be red, blue or tie, got {row['winner']!r}")
+        by_round[number] = row
+    if isinstance(window, str):
+        windows = window_rounds(len(rows))
+        if window not in windows:
+            raise ValueError(f"window must be 'all', 'late' or a range, got {window!r}")
+        window = windows[window]
+    selected = [by_round[r] for r in window if r in by_round]
+    first = selected[0]["round"] if selected else None
+
+    winners = [row["winner"] for row in selected]
+    conversions = 0
+    for row in selected:
+        number = int(row["round"])
+        previous = by_round.get(number - 1)
+        if number > first and previous is not None and previous["winner"] != row["winner"]:
+            conversions += 1
+
+    red = [float(row["red_reward"]) for row in selected]
+    blue = [float(row["blue_reward"]) for row in selected]
+    train = [float(row.get("train_seconds", 0.0)) for row in selected]
+    evals = [float(row.get("eval_seconds", 0.0)) for row in selected]
+    trained = [str(row.get("trained", "")) for row in selected]
+
+    def total(column: str) -> int:
+        return int(sum(int(row.get(column, 0)) for row in selected))
+
+    return {
+        "first_round": int(first) if first is not None else None,
+        "last_round": int(selected[-1]["round"]) if selected else None,
+        "n_rounds": len(selected),
+        "r_wins": winners.count("red"),
+        "b_wins": winners.count("blue"),
+        "ties": winners.count("tie"),
+        "conversions": conversions,
+        "optimal_reward": float(max(max(red), max(blue))) if selected else None,
+        "avg_reward_diff": _mean([abs(r - b) for r, b in zip(red, blue)]),
+        "avg_red_reward": _mean(red),
+        "avg_blue_reward": _mean(blue),
+        "avg_train_seconds": _mean(train),
+        "avg_eval_seconds": _mean(evals),
+        "total_train_seconds": float(math.fsum(train)),
+        "total_eval_seconds": float(math.fsum(evals)),
+        "env_steps": total("env_steps"),
+        "gradient_steps": total("gradient_steps"),
+        "red_trained_rounds": sum(1 for t in trained if "red" in t),
+        "blue_trained_rounds": sum(1 for t in trained if "blue" in t),
+        "red_kills": total("red_kills"),
+        "blue_kills": total("blue_kills"),
+        "red_arrivals": total("red_arrivals"),
+        "blue_arrivals": total("blue_arrivals"),
+    }
+
+
+def summarize(rows: Iterable[Mapping[str, Any]]) -> dict[str, Any]:
+    """Everything ``summary.json`` holds for one run.
+
+    :param rows: typed rounds numbered ``1..R`` (from :func:`read_rounds`).
+    :returns: ``{"rounds": R, "windows": {"all": {"first", "last"}, "late": {...}}, "all": {...},
+        "late": {...}, "conversion_share": conv(late) / conv(all)}``; the share is ``None`` when
+        ``conv(all) == 0``. Plain JSON types only.
+    :raises ValueError: if the rounds are not numbered exactly ``1..R``.
+    """
+    rows = sorted(rows, key=lambda r: int(r["round"]))
+    n_rounds = len(rows)
+    if [int(r["round"]) for r in rows] != list(range(1, n_rounds + 1)):
+        raise ValueError(f"rounds must be numbered 1..{n_rounds} without gaps or repeats")
+    windows = window_rounds(n_rounds)
+    metrics = {name: compute_metrics(rows, window) for name, window in windows.items()}
+    conv_all = metrics["all"]["conversions"]
+    return {
+        "rounds": n_rounds,
+        "windows": {name: _bounds(window) for name, window in windows.items()},
+        "all": metrics["all"],
+        "late": metrics["late"],
+        "conversion_share": float(metrics["late"]["conversions"] / conv_all) if conv_all else None,
+    }
+
+
+# --------------------------------------------------------------------------------------------- statistics
+
+def _betacf(a: float, b: float, x: float) -> float:
+    """Continued fraction of the regularized incomplete beta function (modified Lentz)."""
+    tiny = 1e-300
+    qab, qap, qam = a + b, a + 1.0, a - 1.0
+    c, d = 1.0, 1.0 - qab * x / qap
+    d = 1.0 / (d if abs(d) > tiny else tiny)
+    h = d
+    for m in range(1, 500):
+        m2 = 2 * m
+        aa = m * (b - m) * x / ((qam + m2) * (a + m2))
+        d = 1.0 + aa * d
+        d = 1.0 / (d if abs(d) > tiny else tiny)
+        c = 1.0 + aa / c
+        c = c if abs(c) > tiny else tiny
+        h *= d * c
+        aa = -(a + m) * (qab + m) * x / ((a + m2) * (qap + m2))
+        d = 1.0 + aa * d
+        d = 1.0 / (d if abs(d) > tiny else tiny)
+        c = 1.0 + aa / c
+        c = c if abs(c) > tiny else tiny
+        delta = d * c
+        h *= delta
+        if abs(delta - 1.0) < 1e-15:
+            break
+    return h
+
+
+def _betainc(a: float, b: float, x: float) -> float:
+    """Regularized incomplete beta function I_x(a, b)."""
+    if x <= 0.0:
+        return 0.0
+    if x >= 1.0:
+        return 1.0
+    log_front = (math.lgamma(a + b) - math.lgamma(a) - math.lgamma(b) + a * math.log(x)
+                 + b * math.log1p(-x))
+    front = math.exp(log_front)
+    if x < (a + 1.0) / (a + b + 2.0):
+        return front * _betacf(a, b, x) / a
+    return 1.0 - front * _betacf(b, a, 1.0 - x) / b
+
+
+def _student_t_cdf(t: float, df: float) -> float:
+    tail = 0.5 * _betainc(df / 2.0, 0.5, df / (df + t * t))
+    return 1.0 - tail if t >= 0 else tail
+
+
+def student_t_ppf(q: float, df: float) -> float:
+    """Quantile of Student's t distribution (pure python; no SciPy).
+
+    :param q: probability in (0, 1).
+    :param df: degrees of freedom (> 0, need not be an integer, as Welch's interval needs).
+    :returns: ``t`` with ``P(T <= t) = q``; e.g. ``student_t_ppf(0.975, 4) ≈ 2.7764``.
+    """
+    if not 0.0 < q < 1.0:
+        raise ValueError(f"q must lie in (0, 1), got {q!r}")
+    if not df > 0:
+        raise ValueError(f"df must be > 0, got {df!r}")
+    if q < 0.5:
+        return -student_t_ppf(1.0 - q, df)
+    if q == 0.5:
+        return 0.0
+    lo, hi = 0.0, 1.0
+    while _student_t_cdf(hi, df) < q:
+        hi *= 2.0
+        if hi > 1e12:
+            return math.inf
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if _student_t_cdf(mid, df) < q:
+            lo = mid
+        else:
+            hi = mid
+        if hi - lo <= 1e-12 * max(1.0, hi):
+            break
+    return 0.5 * (lo + hi)
+
+
+def _sample_var(values: Sequence[float]) -> float:
+    mean = math.fsum(values) / len(values)
+    return math.fsum((v - mean) ** 2 for v in values) / (len(values) - 1)
+
+
+def t_interval(values: Sequence[float], confidence: float = 0.95) -> tuple[float, float, float] | None:
+    """Student t confidence interval for the mean of ``values`` (e.g. per-seed values or paired differences).
+
+    :returns: ``(mean, low, high)``, or ``None`` with fewer than two values.
+    """
+    values = [float(v) for v in values]
+    if len(values) < 2:
+        return None
+    mean = math.fsum(values) / len(values)
+    half = student_t_ppf(0.5 + confidence / 2.0, len(values) - 1) * math.sqrt(_sample_var(values) / len(values))
+    return float(mean), float(mean - half), float(mean + half)
+
+
+def welch_interval(a: Sequence[float], b: Sequence[float],
+                   confidence: float = 0.95) -> tuple[float, float, float] | None:
+    """Welch t confidence interval for ``mean(a) - mean(b)`` (independent samples, unequal variances).
+
+    :returns: ``(difference, low, high)``, or ``None`` unless both samples have at least two values.
+    """
+    a, b = [float(v) for v in a], [float(v) for v in b]
+    if len(a) < 2 or len(b) < 2:
+        return None
+    diff = math.fsum(a) / len(a) - math.fsum(b) / len(b)
+    va, vb = _sample_var(a) / len(a), _sample_var(b) / len(b)
+    se2 = va + vb
+    if se2 == 0.0:
+        return float(diff), float(diff), float(diff)
+    df = se2 ** 2 / (va ** 2 / (len(a) - 1) + vb ** 2 / (len(b) - 1))
+    half = student_t_ppf(0.5 + confidence / 2.0, df) * math.sqrt(se2)
+    return float(diff), float(diff - half), float(diff + half)
+
+
+def bootstrap_interval(a: Sequence[float], b: Sequence[float], statistic, confidence: float = 0.95,
+                       n_resamples: int = 10000, seed: int = 20240368) -> tuple[float, float, float] | None:
+    """Percentile bootstrap interval of ``statistic(a, b)``, resampling ``a`` and ``b`` independently.
+
+    Used for ratios of unpaired per-seed values, e.g. ``(mean(a) - mean(b)) / |mean(b)|``. The RNG seed is
+    fixed, so the interval is reproducible.
+
+    :param statistic: ``f(a_array, b_array) -> float``; resamples where it is not finite are dropped.
+    :returns: ``(statistic on the data, low, high)``, or ``None`` unless both samples have ≥ 2 values or
+        the statistic is not finite on the data.
+    """
+    import numpy as np
+
+    a_arr, b_arr = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if a_arr.size < 2 or b_arr.size < 2:
+        return None
+    estimate = float(statistic(a_arr, b_arr))
+    if not math.isfinite(estimate):
+        return None
+    rng = np.random.default_rng(seed)
+    ia = rng.integers(0, a_arr.size, size=(n_resamples, a_arr.size))
+    ib = rng.integers(0, b_arr.size, size=(n_resamples, b_arr.size))
+    stats = np.array([statistic(a_arr[i], b_arr[j]) for i, j in zip(ia, ib)], dtype=float)
+    stats = stats[np.isfinite(stats)]
+    if stats.size == 0:
+        return None
+    alpha = (1.0 - confidence) / 2.0
+    low, high = np.quantile(stats, [alpha, 1.0 - alpha])
+    return estimate, float(low), float(high)

@@ -1,0 +1,742 @@
+"""Reports that set league runs beside the paper's Tables 3–6, its headline claims and its Figure 2.
+
+Usage::
+
+    python -m selfplay.report RUNS_DIR [--out DIR]
+
+``RUNS_DIR`` is scanned recursively for *run directories* (a folder holding both ``config.json`` and
+``rounds.csv``). The metrics are recomputed from ``rounds.csv`` with :mod:`selfplay.metrics`
+(``summary.json`` is not read). Runs are grouped by obstacle speed, algorithm (``config["algo"]``) and
+mode; ``simultaneous`` is labelled MADDPG and ``semi-static`` S-MADDPG (MATD3 / S-MATD3 for
+``algo = "matd3"``; those are compared with the paper's MADDPG numbers all the same). Written to ``--out``
+(default ``RUNS_DIR``):
+
+* ``report.md``: per obstacle speed, the layout of the paper's Tables 3/5 (wins, conversions) and 4/6
+  (optimal reward, reward difference, training time), one row per seed, MADDPG and S-MADDPG side by side,
+  each cell ``ours (paper)``; the paper's numbers come from ``selfplay/data/paper_tables.csv`` matched by
+  (obstacle speed, algorithm, seed), ``—`` where the paper has no such seed. Then the headline claims.
+* ``report_tables.csv``: the same numbers in long format ``obstacle_speed,algorithm,seed,metric,ours,paper``.
+* ``claims.csv``: one row per (obstacle speed, algorithm, claim).
+* ``fig_reward_difference_speed{v}.png`` (Figure 2): per seed, ``|R_red − R_blue|`` per round, MADDPG and
+  S-MADDPG in two panels side by side (suffix ``_matd3`` for MATD3 runs).
+
+Claims
+------
+The paper's numbers (text of §4, obstacle speed 0.05 m/s) are reproduced exactly from its tables by
+averaging *per-seed* values over its five seeds, so our estimator does the same, paired by seed:
+
+* conversion share (conversions late / conversions all): claim S-MADDPG > MADDPG. Estimate: mean over seeds
+  of ``share_S − share_M`` in percentage points (paper: 43.16 % − 35.57 % = 7.59 pp; its text says
+  "8.59 % higher", an arithmetic slip).
+* training time −40.43 %, reward difference −34.18 % (all rounds) and −46.61 % (late window), optimal
+  reward +8.43 %: estimate = mean over seeds of the relative change ``(S − M) / |M|`` in percent. Rewards
+  are negative, so dividing by ``|M|`` keeps the sign meaningful: a less negative optimal reward under
+  S-MADDPG is a positive change.
+
+The 95 % confidence interval is a Student t interval on the per-seed values (paired by seed) when at least
+two seeds ran in both modes; otherwise, with at least two seeds per mode, a Welch interval (share
+difference) or a percentile bootstrap over seeds with a fixed RNG seed of the ratio of means
+``(mean S − mean M) / |mean M|``. Verdict: *supported* if the whole interval lies on the claimed side of 0,
+*not supported* if it lies on the other side (0 included), *inconclusive (CI includes both directions)*
+otherwise and *inconclusive (too few seeds)* without an interval. Whether the interval also contains the
+paper's value is reported separately (``ci_contains_paper``).
+
+:func:`write_report` is the library entry point (``selfplay.compare`` calls it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import math
+import os
+import sys
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from selfplay.metrics import (
+    bootstrap_interval,
+    read_rounds,
+    summarize,
+    t_interval,
+    welch_interval,
+)
+
+__all__ = [
+    "MODES",
+    "RunInfo",
+    "find_runs",
+    "load_paper_table",
+    "algorithm_label",
+    "evaluate_claim",
+    "write_report",
+    "main",
+]
+
+MODES = ("simultaneous", "semi-static")
+"""League modes, in the column order of the report (MADDPG first, S-MADDPG second)."""
+
+DASH = "—"
+PAPER_ROUNDS = 100
+SPEED_DIGITS = 6  # obstacle speeds are grouped after rounding to this many decimals
+
+# our per-run metric name -> (how to get it from summarize(...), paper_tables.csv column or callable)
+def _paper_share(row: Mapping[str, float]) -> float | None:
+    conv_all = row.get("conv_1_100")
+    if conv_all is None or row.get("conv_61_100") is None or conv_all == 0:
+        return None
+    return row["conv_61_100"] / conv_all
+
+
+METRICS: tuple[tuple[str, Callable[[dict], Any], Any], ...] = (
+    ("rounds", lambda s: s["rounds"], lambda p: PAPER_ROUNDS),
+    ("r_wins_all", lambda s: s["all"]["r_wins"], "r_wins_1_100"),
+    ("b_wins_all", lambda s: s["all"]["b_wins"], "b_wins_1_100"),
+    ("ties_all", lambda s: s["all"]["ties"], None),
+    ("r_wins_late", lambda s: s["late"]["r_wins"], "r_wins_61_100"),
+    ("b_wins_late", lambda s: s["late"]["b_wins"], "b_wins_61_100"),
+    ("ties_late", lambda s: s["late"]["ties"], None),
+    ("conv_all", lambda s: s["all"]["conversions"], "conv_1_100"),
+    ("conv_late", lambda s: s["late"]["conversions"], "conv_61_100"),
+    ("conversion_share", lambda s: s["conversion_share"], _paper_share),
+    ("optimal_reward", lambda s: s["all"]["optimal_reward"], "optimal_reward"),
+    ("avg_reward_diff_all", lambda s: s["all"]["avg_reward_diff"], "avg_reward_diff_1_100"),
+    ("avg_reward_diff_late", lambda s: s["late"]["avg_reward_diff"], "avg_reward_diff_61_100"),
+    ("avg_train_time_s", lambda s: s["all"]["avg_train_seconds"], "avg_train_time_s"),
+    ("avg_eval_time_s", lambda s: s["all"]["avg_eval_seconds"], None),
+    ("env_steps", lambda s: s["all"]["env_steps"], None),
+    ("gradient_steps", lambda s: s["all"]["gradient_steps"], None),
+)
+"""Metrics of ``report_tables.csv``: ``_all`` = rounds 1..R, ``_late`` = the last 40 % (see
+:func:`selfplay.metrics.window_rounds`); the paper's windows are 1–100 and 61–100."""
+
+
+@dataclass(frozen=True)
+class Claim:
+    """One headline claim of the paper (S-MADDPG vs MADDPG)."""
+
+    key: str
+    text: str
+    metric: str
+    kind: str  # "difference" (percentage points of a share) or "relative" ((S - M) / |M| in %)
+    direction: int  # +1: S should be higher, -1: S should be lower
+    stated: float | None  # the paper's number in its text (obstacle speed 0.05), same unit as ours
+
+
+CLAIMS: tuple[Claim, ...] = (
+    Claim("conversion_share", "Conversion share (late / all rounds) is higher with S-MADDPG than MADDPG "
+          "(paper: 43.16 % vs 35.57 %)", "conversion_share", "difference", +1, 43.16 - 35.57),
+    Claim("training_time", "S-MADDPG shortens the mean training time per round (paper: −40.43 %)",
+          "avg_train_time_s", "relative", -1, -40.43),
+    Claim("reward_diff_all", "S-MADDPG reduces the average reward difference over all rounds "
+          "(paper: −34.18 %)", "avg_reward_diff_all", "relative", -1, -34.18),
+    Claim("reward_diff_late", "S-MADDPG reduces the average reward difference over the late window "
+          "(paper: −46.61 %)", "avg_reward_diff_late", "relative", -1, -46.61),
+    Claim("optimal_reward", "S-MADDPG raises the optimal reward (paper: +8.43 %)", "optimal_reward",
+          "relative", +1, 8.43),
+)
+STATED_SPEED = 0.05  # the paper states its claim numbers for Tables 3-4 (obstacle speed 0.05 m/s)
+
+CLAIM_COLUMNS = (
+    "obstacle_speed", "comparison", "claim", "metric", "unit", "direction", "estimator", "n_seeds", "paired",
+    "s_value", "m_value", "estimate", "ci_low", "ci_high", "paper_value", "paper_source", "paper_from_tables",
+    "paper_s_value", "paper_m_value", "ci_contains_paper", "verdict", "text",
+)
+
+
+@dataclass
+class RunInfo:
+    """One run directory with its config and recomputed metrics."""
+
+    path: Path
+    config: dict[str, Any]
+    mode: str
+    algo: str
+    seed: int
+    obstacle_speed: float
+    rows: list[dict[str, Any]] = field(repr=False)
+    summary: dict[str, Any] = field(repr=False)
+
+
+# --------------------------------------------------------------------------------------------- loading
+
+def _speed_of(config: Mapping[str, Any]) -> float:
+    value = config.get("obstacle_speed")
+    if value is None and isinstance(config.get("env"), Mapping):
+        value = config["env"].get("obstacle_max_speed", config["env"].get("obstacle_speed"))
+    if value is None:
+        raise ValueError("config.json has no obstacle_speed")
+    speed = float(value)
+    if not math.isfinite(speed):
+        raise ValueError(f"obstacle_speed is not finite: {value!r}")
+    return round(speed, SPEED_DIGITS)
+
+
+def _load_run(path: Path) -> RunInfo:
+    with open(path / "config.json", encoding="utf-8") as handle:
+        config = json.load(handle)
+    if not isinstance(config, dict):
+        raise ValueError("config.json is not a JSON object")
+    mode = config.get("mode")
+    if mode not in MODES:
+        raise ValueError(f"config.json mode must be one of {', '.join(MODES)}, got {mode!r}")
+    algo = str(config.get("algo", "maddpg")).lower()
+    seed = config.get("seed")
+    if isinstance(seed, bool) or not isinstance(seed, int):
+        raise ValueError(f"config.json seed must be an integer, got {seed!r}")
+    speed = _speed_of(config)
+    rows = read_rounds(path / "rounds.csv")
+    if not rows:
+        raise ValueError("rounds.csv has no rounds yet")
+    return RunInfo(path=path, config=config, mode=mode, algo=algo, seed=seed, obstacle_speed=speed,
+                   rows=list(rows), summary=summarize(rows))
+
+
+def find_runs(runs_dir: str | os.PathLike[str]) -> tuple[list[RunInfo], list[str]]:
+    """Find and load every run directory under ``runs_dir`` (recursively, in sorted path order).
+
+    :returns: ``(runs, skipped)``: the loaded runs, and one line per folder that was skipped (unreadable
+        config or rounds, no rounds yet, or a duplicate (speed, algo, mode, seed) of an earlier run).
+    :raises FileNotFoundError: if ``runs_dir`` does not exist; :class:`NotADirectoryError` if it is a file.
+    """
+    root = Path(runs_dir)
+    if not root.exists():
+        raise FileNotFoundError(f"runs directory does not exist: {root}")
+    if not root.is_dir():
+        raise NotADirectoryError(f"not a directory: {root}")
+    runs: list[RunInfo] = []
+    skipped: list[str] = []
+    seen: dict[tuple, Path] = {}
+    for current, dirs, files in os.walk(root):
+        dirs.sort()
+        if "config.json" not in files or "rounds.csv" not in files:
+            continue
+        path = Path(current)
+        try:
+            run = _load_run(path)
+        except (OSError, ValueError, KeyError, TypeError) as error:  # json errors are ValueErrors
+            skipped.append(f"{path}: {error}")
+            continue
+        key = (run.obstacle_speed, run.algo, run.mode, run.seed)
+        if key in seen:
+            skipped.append(f"{path}: duplicate of {seen[key]} (same speed, algo, mode and seed)")
+            continue
+        seen[key] = path
+        runs.append(run)
+    return runs, skipped
+
+
+def load_paper_table(path: str | os.PathLike[str] | None = None) -> dict[tuple[float, str, int], dict[str, float]]:
+    """The paper's Tables 3–6 keyed by (obstacle speed, algorithm "MADDPG"/"S-MADDPG", seed).
+
+    :param path: a CSV in the format of ``selfplay/data/paper_tables.csv`` (``#`` lines are comments);
+        default: that packaged file.
+    """
+    if path is None:
+        text = resources.files("selfplay").joinpath("data/paper_tables.csv").read_text(encoding="utf-8")
+    else:
+        text = Path(path).read_text(encoding="utf-8")
+    lines = [line for line in text.splitlines() if line.strip() and not line.lstrip().startswith("#")]
+    table: dict[tuple[float, str, int], dict[str, float]] = {}
+    for row in csv.DictReader(lines):
+        key = (round(float(row["obstacle_max_speed"]), SPEED_DIGITS), row["algorithm"].strip(), int(row["seed"]))
+        table[key] = {k: float(v) for k, v in row.items()
+                      if k not in ("obstacle_max_speed", "algorithm", "seed") and v not in (None, "")}
+    return table
+
+
+def algorithm_label(algo: str, mode: str) -> str:
+    """``MADDPG`` / ``S-MADDPG`` (or ``MATD3`` / ``S-MATD3``, …) for an algo and a league mode."""
+    base = algo.upper()
+    return f"S-{base}" if mode == "semi-static" else base
+
+
+def _paper_label(mode: str) -> str:
+    return "S-MADDPG" if mode == "semi-static" else "MADDPG"
+
+
+def _paper_metric(paper_row: Mapping[str, float] | None, source: Any) -> float | None:
+    if paper_row is None or source is None:
+        return None
+    if callable(source):
+        return source(paper_row)
+    return paper_row.get(source)
+
+
+# --------------------------------------------------------------------------------------------- claims
+
+def _verdict(interval: tuple[float, float] | None, direction: int) -> str:
+    if interval is None:
+        return "inconclusive (too few seeds)"
+    low, high = interval
+    if direction > 0:
+        if low > 0:
+            return "supported"
+        if high <= 0:
+            return "not supported"
+    else:
+        if high < 0:
+            return "supported"
+        if low >= 0:
+            return "not supported"
+    return "inconclusive (CI includes both directions)"
+
+
+def _mean(values: Iterable[float]) -> float | None:
+    values = list(values)
+    return math.fsum(values) / len(values) if values else None
+
+
+def evaluate_claim(s_values: Mapping[int, float | None], m_values: Mapping[int, float | None], kind: str,
+                   direction: int) -> dict[str, Any]:
+    """Estimate one claim from per-seed values of S-MADDPG (``s_values``) and MADDPG (``m_values``).
+
+    :param kind: ``"difference"``: estimate ``S − M`` in percentage points of a share (values are
+        fractions); ``"relative"``: ``(S − M) / |M|`` in percent.
+    :param direction: ``+1`` if the claim is S > M, ``-1`` if S < M.
+    :returns: ``estimator``, ``n_seeds``, ``paired``, ``s_value``, ``m_value`` (means over the seeds used),
+        ``estimate``, ``ci_low``, ``ci_high`` (``None`` without an interval), ``per_seed`` and ``verdict``.
+    """
+    s = {seed: float(v) for seed, v in s_values.items() if v is not None and math.isfinite(v)}
+    m = {seed: float(v) for seed, v in m_values.items() if v is not None and math.isfinite(v)}
+    common = sorted(set(s) & set(m))
+    if kind == "relative":
+        common = [seed for seed in common if m[seed] != 0.0]
+    result: dict[str, Any] = {"estimator": "", "n_seeds": 0, "paired": False, "s_value": None, "m_value": None,
+                              "estimate": None, "ci_low": None, "ci_high": None, "per_seed": {}}
+    interval = None
+    if len(common) >= 2 or (common and (len(s) < 2 or len(m) < 2)):
+        if kind == "difference":
+            per_seed = {seed: 100.0 * (s[seed] - m[seed]) for seed in common}
+            result["estimator"] = "mean over seeds of (S − M), paired t interval"
+        else:
+            per_seed = {seed: 100.0 * (s[seed] - m[seed]) / abs(m[seed]) for seed in common}
+            result["estimator"] = "mean over seeds of (S − M)/|M|, paired t interval"
+        result.update(n_seeds=len(common), paired=True, per_seed=per_seed,
+                      s_value=_mean(s[x] for x in common), m_value=_mean(m[x] for x in common),
+                      estimate=_mean(per_seed.values()))
+        ci = t_interval(list(per_seed.values()))
+        if ci is not None:
+            interval = (ci[1], ci[2])
+    elif len(s) >= 2 and len(m) >= 2:
+        s_list, m_list = list(s.values()), list(m.values())
+        result.update(n_seeds=min(len(s), len(m)), paired=False, s_value=_mean(s_list), m_value=_mean(m_list))
+        if kind == "difference":
+            ci = welch_interval(s_list, m_list)
+            result["estimator"] = "difference of means (S − M), Welch t interval (unpaired seeds)"
+            if ci is not None:
+                result["estimate"] = 100.0 * ci[0]
+                interval = (100.0 * ci[1], 100.0 * ci[2])
+        else:
+            def ratio(a, b):
+                mb = float(b.mean())
+                return 100.0 * (float(a.mean()) - mb) / abs(mb) if mb != 0 else math.nan
+            ci = bootstrap_interval(s_list, m_list, ratio)
+            result["estimator"] = ("(mean S − mean M)/|mean M|, percentile bootstrap over seeds "
+                                   "(unpaired seeds, fixed RNG seed)")
+            if ci is not None:
+                result["estimate"] = ci[0]
+                interval = (ci[1], ci[2])
+    else:
+        result.update(n_seeds=min(len(s), len(m)), s_value=_mean(s.values()), m_value=_mean(m.values()))
+        result["estimator"] = "none (too few seeds)"
+    if interval is not None:
+        result["ci_low"], result["ci_high"] = interval
+    result["verdict"] = _verdict(interval, direction)
+    return result
+
+
+def _paper_claim_value(paper: Mapping, speed: float, claim: Claim) -> tuple[float | None, float | None,
+                                                                                float | None]:
+    """(estimate, S mean, M mean) of a claim recomputed from the paper's tables at ``speed``."""
+    paper_source = {name: psrc for name, _, psrc in METRICS}[claim.metric]
+    s_vals: dict[int, float | None] = {}
+    m_vals: dict[int, float | None] = {}
+    for (p_speed, algorithm, seed), row in paper.items():
+        if p_speed != speed:
+            continue
+        target = s_vals if algorithm == "S-MADDPG" else m_vals if algorithm == "MADDPG" else None
+        if target is not None:
+            target[seed] = _paper_metric(row, paper_source)
+    if not s_vals or not m_vals:
+        return None, None, None
+    result = evaluate_claim(s_vals, m_vals, claim.kind, claim.direction)
+    return result["estimate"], result["s_value"], result["m_value"]
+
+
+# --------------------------------------------------------------------------------------------- formatting
+
+def _fmt_speed(speed: float) -> str:
+    return f"{speed:g}"
+
+
+def _num(value: float | None, digits: int = 2, unit: str = "") -> str:
+    return DASH if value is None else f"{value:.{digits}f}{unit}"
+
+
+def _count(value: float | None) -> str:
+    if value is None:
+        return DASH
+    return f"{value:g}" if float(value).is_integer() else f"{value:.1f}"
+
+
+def _csv_value(value: Any) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
+
+
+def _md_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(cell.replace("|", "\\|") for cell in row) + " |" for row in rows]
+    return lines
+
+
+# --------------------------------------------------------------------------------------------- figures
+
+def _figure2(section: Mapping[str, dict[int, RunInfo]], seeds: Sequence[int], algo: str, speed: float,
+             path: Path) -> None:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(11.0, max(2.4, 2.2 * len(seeds))), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(len(seeds), 2, squeeze=False, sharex=False)
+    for row, seed in enumerate(seeds):
+        for col, mode in enumerate(MODES):
+            ax = axes[row][col]
+            run = section.get(mode, {}).get(seed)
+            ax.set_title(f"{algorithm_label(algo, mode)} (seed {seed})", fontsize=9)
+            if run is None:
+                ax.text(0.5, 0.5, "no run", ha="center", va="center", transform=ax.transAxes)
+                ax.set_xticks([])
+                ax.set_yticks([])
+                continue
+            rounds = [r["round"] for r in run.rows]
+            diff = [abs(r["red_reward"] - r["blue_reward"]) for r in run.rows]
+            ax.plot(rounds, diff, color="tab:blue" if col == 0 else "tab:red", lw=1.2,
+                    marker="o" if len(rounds) <= 30 else None, ms=3)
+            late = run.summary["windows"]["late"]
+            if late["first"] is not None:
+                ax.axvspan(late["first"] - 0.5, late["last"] + 0.5, color="0.9", zorder=0,
+                           label=f"rounds {late['first']}–{late['last']}")
+            mean_all = run.summary["all"]["avg_reward_diff"]
+            if mean_all is not None:
+                ax.axhline(mean_all, color="0.4", lw=0.8, ls="--", label=f"mean {mean_all:.1f}")
+            ax.set_xlim(0.5, max(rounds) + 0.5)
+            ax.set_ylim(bottom=0)
+            ax.legend(fontsize=7, loc="upper right")
+            if row == len(seeds) - 1:
+                ax.set_xlabel("round")
+            if col == 0:
+                ax.set_ylabel("|R_red − R_blue|")
+    fig.suptitle(f"Figure 2: team reward difference per round, obstacle max speed {_fmt_speed(speed)} m/s")
+    fig.savefig(path, dpi=110)
+
+
+# --------------------------------------------------------------------------------------------- report
+
+def _window_label(runs: Iterable[RunInfo], window: str) -> str:
+    bounds = {(r.summary["windows"][window]["first"], r.summary["windows"][window]["last"]) for r in runs}
+    if len(bounds) == 1:
+        first, last = next(iter(bounds))
+        return f"{first}–{last}"
+    return "1–R" if window == "all" else "last 40 %"
+
+
+def write_report(runs_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str] | None = None,
+                 figure3_callback: Callable[[dict[tuple[float, str], list[Path]], Path], Any] | None = None,
+                 ) -> dict[str, Any]:
+    """Scan ``runs_dir`` for run directories and write the report files into ``out_dir``.
+
+    :param runs_dir: folder searched recursively for run directories (``config.json`` + ``rounds.csv``).
+    :param out_dir: where to write (created if missing); default ``runs_dir``.
+    :param figure3_callback: if given, called as ``figure3_callback(run_dirs_grouped, out_dir)`` after the
+        other files are written, with ``run_dirs_grouped = {(obstacle_speed, mode): [run_dir, ...]}`` (paths
+        sorted by algo, then seed) and ``out_dir`` a :class:`~pathlib.Path`. Whatever path(s) it returns
+        are listed under ``"figure3"`` in the result.
+    :returns: ``{"report_md", "report_tables_csv", "claims_csv": str paths, "figures": [str],
+        "figure3": [str], "runs": [str], "skipped": [str], "claims": [dict]}`` (each claim dict has the
+        columns of ``claims.csv``).
+    :raises FileNotFoundError / NotADirectoryError: if ``runs_dir`` is not a directory.
+    :raises ValueError: if no run directory could be loaded.
+    """
+    runs, skipped = find_runs(runs_dir)
+    if not runs:
+        detail = f" ({len(skipped)} skipped: {skipped[0]})" if skipped else ""
+        raise ValueError(f"no run directories (config.json + rounds.csv) found under {runs_dir}{detail}")
+    out = Path(runs_dir if out_dir is None else out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paper = load_paper_table()
+
+    # speed -> algo -> mode -> seed -> run
+    grid: dict[float, dict[str, dict[str, dict[int, RunInfo]]]] = {}
+    for run in runs:
+        grid.setdefault(run.obstacle_speed, {}).setdefault(run.algo, {}).setdefault(run.mode, {})[run.seed] = run
+
+    md: list[str] = [
+        "# Semi-static self-play: our runs beside the paper",
+        "",
+        f"{len(runs)} run(s) found under `{runs_dir}`; metrics recomputed from each `rounds.csv`. "
+        "Cells read **ours (paper)**; the paper's numbers (Deng, Dong, Ding 2024, Tables 3–6) are for rounds "
+        "1–100 and 61–100 and are matched by obstacle speed, algorithm and seed; "
+        f"`{DASH}` = not available. MADDPG = `simultaneous` mode (both teams train every round), S-MADDPG = "
+        "`semi-static` (only the loser of the last evaluation trains). Wins are shown as R/B "
+        "(a third number counts ties when there were any).",
+        "",
+    ]
+    table_rows: list[list[str]] = []
+    claims_out: list[dict[str, Any]] = []
+    figures: list[str] = []
+    notes: list[str] = []
+
+    for speed in sorted(grid):
+        for algo in sorted(grid[speed]):
+            section = grid[speed][algo]
+            section_runs = [run for mode in section.values() for run in mode.values()]
+            seeds = sorted({run.seed for run in section_runs})
+            labels = {mode: algorithm_label(algo, mode) for mode in MODES}
+            w_all, w_late = _window_label(section_runs, "all"), _window_label(section_runs, "late")
+            mixed_rounds = len({run.summary["rounds"] for run in section_runs}) > 1
+            title = f"## Obstacle max speed {_fmt_speed(speed)} m/s — {labels['simultaneous']} vs {labels['semi-static']}"
+            md += [title, ""]
+            if algo != "maddpg":
+                md += [f"Our runs use `{algo}`; the paper's columns are its MADDPG / S-MADDPG numbers.", ""]
+            rounds_seen = sorted({run.summary["rounds"] for run in section_runs})
+            if rounds_seen != [PAPER_ROUNDS]:
+                md += [f"Our runs have {', '.join(map(str, rounds_seen))} round(s) (the paper: 100), so the "
+                       f"windows are {w_all} and {w_late} (the last 40 %); counts are not directly comparable "
+                       "with the paper's.", ""]
+
+            values: dict[tuple[str, int], dict[str, tuple[Any, Any]]] = {}
+            for mode in MODES:
+                for seed in seeds:
+                    run = section.get(mode, {}).get(seed)
+                    paper_row = paper.get((speed, _paper_label(mode), seed))
+                    cell: dict[str, tuple[Any, Any]] = {}
+                    for name, getter, psrc in METRICS:
+                        ours = getter(run.summary) if run is not None else None
+                        theirs = _paper_metric(paper_row, psrc)
+                        cell[name] = (ours, theirs)
+                        if run is not None:
+                            table_rows.append([_fmt_speed(speed), labels[mode], str(seed), name,
+                                               _csv_value(ours), _csv_value(theirs)])
+                    values[(mode, seed)] = cell
+
+            def mean_cell(mode: str, name: str) -> tuple[float | None, float | None]:
+                ours = [values[(mode, s)][name][0] for s in seeds if values[(mode, s)][name][0] is not None]
+                theirs = [values[(mode, s)][name][1] for s in seeds if values[(mode, s)][name][1] is not None]
+                return _mean(ours), _mean(theirs)
+
+            def wins(mode: str, seed: int | None, window: str) -> str:
+                get = (lambda n: values[(mode, seed)][n]) if seed is not None else (lambda n: mean_cell(mode, n))
+                r, b, t = get(f"r_wins_{window}"), get(f"b_wins_{window}"), get(f"ties_{window}")
+                if r[0] is None:
+                    ours = DASH
+                else:
+                    ours = f"{_count(r[0])}/{_count(b[0])}" + (f"/{_count(t[0])}" if t[0] else "")
+                theirs = DASH if r[1] is None else f"{_count(r[1])}/{_count(b[1])}"
+                return f"{ours} ({theirs})"
+
+            def pair(mode: str, seed: int | None, name: str, fmt: Callable[[Any], str]) -> str:
+                ours, theirs = values[(mode, seed)][name] if seed is not None else mean_cell(mode, name)
+                return f"{fmt(ours)} ({fmt(theirs)})"
+
+            row_keys: list[int | None] = list(seeds) + ([None] if len(seeds) > 1 else [])
+            m_lab, s_lab = labels["simultaneous"], labels["semi-static"]
+            table_no = "3" if speed == STATED_SPEED else "5" if speed == 0.1 else "3/5"
+            header = ["Seed"]
+            for what in (f"R/B wins {w_all}", f"R/B wins {w_late}", f"Conversions {w_all}",
+                         f"Conversions {w_late}", "Conversion share"):
+                header += [f"{what} {m_lab}", f"{what} {s_lab}"]
+            if mixed_rounds:
+                header.append("Rounds (M/S)")
+            rows_a = []
+            for seed in row_keys:
+                cells = ["mean" if seed is None else str(seed)]
+                for window in ("all", "late"):
+                    cells += [wins(mode, seed, window) for mode in MODES]
+                for name in ("conv_all", "conv_late"):
+                    cells += [pair(mode, seed, name, _count) for mode in MODES]
+                cells += [pair(mode, seed, "conversion_share", lambda v: _num(None if v is None else 100 * v, 1, " %"))
+                          for mode in MODES]
+                if mixed_rounds:
+                    cells.append("/".join(_count(values[(mode, seed)]["rounds"][0]) if seed is not None else DASH
+                                          for mode in MODES))
+                rows_a.append(cells)
+            md += [f"### Win–lose relationship (paper Table {table_no} layout)", ""] + _md_table(header, rows_a) + [""]
+
+            header = ["Seed"]
+            for what in (f"Optimal reward {w_all}", f"Avg reward difference {w_all}",
+                         f"Avg reward difference {w_late}", f"Avg training time {w_all}",
+                         f"Avg evaluation time {w_all}"):
+                header += [f"{what} {m_lab}", f"{what} {s_lab}"]
+            rows_b = []
+            for seed in row_keys:
+                cells = ["mean" if seed is None else str(seed)]
+                for name, fmt in (("optimal_reward", _num), ("avg_reward_diff_all", _num),
+                                  ("avg_reward_diff_late", _num),
+                                  ("avg_train_time_s", lambda v: _num(v, 2, " s")),
+                                  ("avg_eval_time_s", lambda v: _num(v, 2, " s"))):
+                    cells += [pair(mode, seed, name, fmt) for mode in MODES]
+                rows_b.append(cells)
+            table_no = "4" if speed == STATED_SPEED else "6" if speed == 0.1 else "4/6"
+            md += [f"### Optimal reward, reward difference, training time (paper Table {table_no} layout)", ""]
+            md += _md_table(header, rows_b) + [""]
+
+            # Figure 2
+            suffix = "" if algo == "maddpg" else f"_{algo}"
+            fig_path = out / f"fig_reward_difference_speed{_fmt_speed(speed)}{suffix}.png"
+            _figure2(section, seeds, algo, speed, fig_path)
+            figures.append(str(fig_path))
+            md += [f"![Figure 2, speed {_fmt_speed(speed)}]({fig_path.name})", ""]
+
+            # claims
+            md += [f"### Headline claims ({s_lab} vs {m_lab}, obstacle speed {_fmt_speed(speed)} m/s)", ""]
+            claim_rows = []
+            for claim in CLAIMS:
+                s_vals = {seed: values[("semi-static", seed)][claim.metric][0] for seed in seeds}
+                m_vals = {seed: values[("simultaneous", seed)][claim.metric][0] for seed in seeds}
+                result = evaluate_claim(s_vals, m_vals, claim.kind, claim.direction)
+                from_tables, paper_s, paper_m = _paper_claim_value(paper, speed, claim)
+                if speed == STATED_SPEED and claim.stated is not None:
+                    paper_value, paper_source = claim.stated, "paper text (§4, Tables 3–4)"
+                elif from_tables is not None:
+                    paper_value, paper_source = from_tables, "recomputed from the paper's tables"
+                else:
+                    paper_value, paper_source = None, ""
+                contains = None
+                if paper_value is not None and result["ci_low"] is not None:
+                    contains = result["ci_low"] <= paper_value <= result["ci_high"]
+                unit = "pp" if claim.kind == "difference" else "%"
+                scale = 100.0 if claim.kind == "difference" else 1.0
+                record = {
+                    "obstacle_speed": speed, "comparison": f"{s_lab} vs {m_lab}", "claim": claim.key,
+                    "metric": claim.metric, "unit": unit, "direction": "S > M" if claim.direction > 0 else "S < M",
+                    "estimator": result["estimator"], "n_seeds": result["n_seeds"], "paired": result["paired"],
+                    "s_value": None if result["s_value"] is None else scale * result["s_value"],
+                    "m_value": None if result["m_value"] is None else scale * result["m_value"],
+                    "estimate": result["estimate"], "ci_low": result["ci_low"], "ci_high": result["ci_high"],
+                    "paper_value": paper_value, "paper_source": paper_source, "paper_from_tables": from_tables,
+                    "paper_s_value": None if paper_s is None else scale * paper_s,
+                    "paper_m_value": None if paper_m is None else scale * paper_m,
+                    "ci_contains_paper": contains, "verdict": result["verdict"], "text": claim.text,
+                }
+                claims_out.append(record)
+                ci = DASH if result["ci_low"] is None else f"[{result['ci_low']:+.2f}, {result['ci_high']:+.2f}] {unit}"
+                if claim.kind == "difference":
+                    ours_txt = (f"{_num(record['s_value'], 2, ' %')} vs {_num(record['m_value'], 2, ' %')}; "
+                                f"Δ = {_num(result['estimate'], 2, ' pp')}")
+                    paper_txt = (f"{_num(record['paper_s_value'], 2, ' %')} vs "
+                                 f"{_num(record['paper_m_value'], 2, ' %')}; Δ = {_num(paper_value, 2, ' pp')}")
+                else:
+                    ours_txt = DASH if result["estimate"] is None else f"{result['estimate']:+.2f} %"
+                    paper_txt = DASH if paper_value is None else f"{paper_value:+.2f} %"
+                claim_rows.append([claim.text, ours_txt, ci, str(result["n_seeds"]) + (" paired" if result["paired"] else ""),
+                                   paper_txt, DASH if contains is None else ("yes" if contains else "no"),
+                                   f"**{result['verdict']}**"])
+            md += _md_table(["Claim", "Ours", "95 % CI", "Seeds", "Paper", "CI holds paper's value", "Verdict"],
+                            claim_rows) + [""]
+            if speed != STATED_SPEED:
+                notes.append(f"At obstacle speed {_fmt_speed(speed)} m/s the paper states no numbers; its "
+                             "column shows the same estimator applied to its tables (if it has that speed).")
+
+    if figure3_callback is not None:
+        grouped: dict[tuple[float, str], list[Path]] = {}
+        for run in sorted(runs, key=lambda r: (r.obstacle_speed, r.mode, r.algo, r.seed)):
+            grouped.setdefault((run.obstacle_speed, run.mode), []).append(run.path)
+        made = figure3_callback(grouped, out)
+        figure3 = [] if made is None else [str(made)] if isinstance(made, (str, os.PathLike)) else [str(p) for p in made]
+    else:
+        figure3 = []
+    for path in figure3:
+        md += [f"![Figure 3]({os.path.relpath(path, out)})", ""]
+
+    md += [
+        "## Definitions and notes",
+        "",
+        "* Windows: *all* = rounds 1..R; *late* = the last 40 %, rounds r > floor(0.6 R) (61–100 for R = 100).",
+        "* R/B wins: rounds whose evaluation red / blue won; a tie counts for neither.",
+        "* Win–lose conversion: a round r > the window's first round whose winner differs from round r − 1's; "
+        "a tie is an outcome of its own (red → tie is a conversion, tie → tie is not). Conversion share = "
+        "conversions(late) / conversions(all).",
+        "* Optimal reward: the highest team cumulative reward of either team in any round. Average reward "
+        "difference: mean of |R_red − R_blue| over the window. Training time: mean wall seconds per round spent "
+        "training (evaluation apart). The paper's times are from an RTX 2060 + i7-9750H; compare ratios only.",
+        "* Claims: the paper's stated numbers are means over its seeds of per-seed values, and its tables "
+        "reproduce them that way (43.16 % / 35.57 %, −40.43 %, −46.61 %, +8.43 %), so we estimate each claim "
+        "as the mean over seeds of the per-seed relative change (S − M)/|M| (rewards are negative: dividing by "
+        "|M| makes a less negative S a positive change), or of the share difference S − M in percentage "
+        "points. 95 % CI: t interval on the paired per-seed values; with unpaired seeds a Welch interval "
+        "(shares) or a percentile bootstrap of (mean S − mean M)/|mean M| with a fixed RNG seed. Verdict: "
+        "*supported* if the CI lies on the claimed side of 0, *not supported* if on the other side, "
+        "otherwise inconclusive.",
+        "* Paper inconsistencies: its text says S-MADDPG's share is \"8.59 % higher\", but 43.16 − 35.57 = 7.59 "
+        "percentage points. Its −34.18 % (reward difference, rounds 1–100) is not what Table 4 gives "
+        "(−11.57 % by the same estimator); it is reproduced if MADDPG seed 8's 63.92 is read as 163.92, so that "
+        "cell is probably a typo. Table 6's 365.022 (MADDPG seed 16) is kept as printed.",
+    ]
+    md += [f"* {note}" for note in dict.fromkeys(notes)]
+    if skipped:
+        md += ["", "## Skipped folders", ""] + [f"* {line}" for line in skipped]
+    md.append("")
+
+    report_md = out / "report.md"
+    report_md.write_text("\n".join(md), encoding="utf-8")
+    tables_csv = out / "report_tables.csv"
+    _write_csv(tables_csv, ["obstacle_speed", "algorithm", "seed", "metric", "ours", "paper"], table_rows)
+    claims_csv = out / "claims.csv"
+    _write_csv(claims_csv, list(CLAIM_COLUMNS),
+               [[_csv_value(record[c]) for c in CLAIM_COLUMNS] for record in claims_out])
+    return {
+        "report_md": str(report_md),
+        "report_tables_csv": str(tables_csv),
+        "claims_csv": str(claims_csv),
+        "figures": figures,
+        "figure3": figure3,
+        "runs": [str(run.path) for run in runs],
+        "skipped": skipped,
+        "claims": claims_out,
+    }
+
+
+def _write_csv(path: Path, header: Sequence[str], rows: Iterable[Sequence[str]]) -> None:
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(header)
+    writer.writerows(rows)
+    path.write_text(buffer.getvalue(), encoding="utf-8")
+
+
+# --------------------------------------------------------------------------------------------- CLI
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Command line: ``python -m selfplay.report RUNS_DIR [--out DIR]``; returns the exit status."""
+    parser = argparse.ArgumentParser(
+        prog="python -m selfplay.report",
+        description="Compare league runs with the paper's Tables 3-6, claims and Figure 2.")
+    parser.add_argument("runs_dir", metavar="RUNS_DIR", help="folder searched recursively for run directories")
+    parser.add_argument("--out", metavar="DIR", default=None, help="output folder (default: RUNS_DIR)")
+    args = parser.parse_args(argv)
+    try:
+        result = write_report(args.runs_dir, args.out)
+    except (OSError, ValueError) as error:
+        print(f"selfplay.report: error: {error}", file=sys.stderr)
+        return 2
+    for line in result["skipped"]:
+        print(f"selfplay.report: skipped {line}", file=sys.stderr)
+    print(result["report_md"])
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
