@@ -129,16 +129,15 @@ class Claim:
 
 
 CLAIMS: tuple[Claim, ...] = (
-    Claim("conversion_share", "Conversion share (late / all rounds) is higher with S-MADDPG than MADDPG "
-          "(paper: 43.16 % vs 35.57 %)", "conversion_share", "difference", +1, 43.16 - 35.57),
-    Claim("training_time", "S-MADDPG shortens the mean training time per round (paper: −40.43 %)",
-          "avg_train_time_s", "relative", -1, -40.43),
-    Claim("reward_diff_all", "S-MADDPG reduces the average reward difference over all rounds "
-          "(paper: −34.18 %)", "avg_reward_diff_all", "relative", -1, -34.18),
-    Claim("reward_diff_late", "S-MADDPG reduces the average reward difference over the late window "
-          "(paper: −46.61 %)", "avg_reward_diff_late", "relative", -1, -46.61),
-    Claim("optimal_reward", "S-MADDPG raises the optimal reward (paper: +8.43 %)", "optimal_reward",
-          "relative", +1, 8.43),
+    Claim("conversion_share", "The conversion share (late / all rounds) is higher with S-MADDPG than MADDPG",
+          "conversion_share", "difference", +1, 43.16 - 35.57),
+    Claim("training_time", "S-MADDPG shortens the mean training time per round", "avg_train_time_s",
+          "relative", -1, -40.43),
+    Claim("reward_diff_all", "S-MADDPG reduces the average reward difference over all rounds",
+          "avg_reward_diff_all", "relative", -1, -34.18),
+    Claim("reward_diff_late", "S-MADDPG reduces the average reward difference over the late window",
+          "avg_reward_diff_late", "relative", -1, -46.61),
+    Claim("optimal_reward", "S-MADDPG raises the optimal reward", "optimal_reward", "relative", +1, 8.43),
 )
 STATED_SPEED = 0.05  # the paper states its claim numbers for Tables 3-4 (obstacle speed 0.05 m/s)
 
@@ -407,10 +406,11 @@ def _figure2(section: Mapping[str, dict[int, RunInfo]], seeds: Sequence[int], al
              path: Path) -> None:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
+    from matplotlib.ticker import MaxNLocator
 
     fig = Figure(figsize=(11.0, max(2.4, 2.2 * len(seeds))), layout="constrained")
     FigureCanvasAgg(fig)
-    axes = fig.subplots(len(seeds), 2, squeeze=False, sharex=False)
+    axes = fig.subplots(len(seeds), 2, squeeze=False, sharey="row")  # same scale for both modes of a seed
     for row, seed in enumerate(seeds):
         for col, mode in enumerate(MODES):
             ax = axes[row][col]
@@ -434,7 +434,8 @@ def _figure2(section: Mapping[str, dict[int, RunInfo]], seeds: Sequence[int], al
                 ax.axhline(mean_all, color="0.4", lw=0.8, ls="--", label=f"mean {mean_all:.1f}")
             ax.set_xlim(0.5, max(rounds) + 0.5)
             ax.set_ylim(bottom=0)
-            ax.legend(fontsize=7, loc="upper right")
+            ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+            ax.legend(fontsize=7, loc="upper right", framealpha=0.6)
             if row == len(seeds) - 1:
                 ax.set_xlabel("round")
             if col == 0:
@@ -507,8 +508,8 @@ def write_report(runs_dir: str | os.PathLike[str], out_dir: str | os.PathLike[st
             labels = {mode: algorithm_label(algo, mode) for mode in MODES}
             w_all, w_late = _window_label(section_runs, "all"), _window_label(section_runs, "late")
             mixed_rounds = len({run.summary["rounds"] for run in section_runs}) > 1
-            title = f"## Obstacle max speed {_fmt_speed(speed)} m/s — {labels['simultaneous']} vs {labels['semi-static']}"
-            md += [title, ""]
+            md += [f"## Obstacle max speed {_fmt_speed(speed)} m/s — "
+                   f"{labels['simultaneous']} vs {labels['semi-static']}", ""]
             if algo != "maddpg":
                 md += [f"Our runs use `{algo}`; the paper's columns are its MADDPG / S-MADDPG numbers.", ""]
             rounds_seen = sorted({run.summary["rounds"] for run in section_runs})
@@ -573,7 +574,8 @@ def write_report(runs_dir: str | os.PathLike[str], out_dir: str | os.PathLike[st
                     cells.append("/".join(_count(values[(mode, seed)]["rounds"][0]) if seed is not None else DASH
                                           for mode in MODES))
                 rows_a.append(cells)
-            md += [f"### Win–lose relationship (paper Table {table_no} layout)", ""] + _md_table(header, rows_a) + [""]
+            md += [f"### Win–lose relationship (paper Table {table_no} layout)", ""]
+            md += _md_table(header, rows_a) + [""]
 
             header = ["Seed"]
             for what in (f"Optimal reward {w_all}", f"Avg reward difference {w_all}",
@@ -641,8 +643,12 @@ def write_report(runs_dir: str | os.PathLike[str], out_dir: str | os.PathLike[st
                 else:
                     ours_txt = DASH if result["estimate"] is None else f"{result['estimate']:+.2f} %"
                     paper_txt = DASH if paper_value is None else f"{paper_value:+.2f} %"
-                claim_rows.append([claim.text, ours_txt, ci, str(result["n_seeds"]) + (" paired" if result["paired"] else ""),
-                                   paper_txt, DASH if contains is None else ("yes" if contains else "no"),
+                if (paper_value is not None and from_tables is not None
+                        and abs(paper_value - from_tables) > 0.05):
+                    paper_txt += f" (its tables give {from_tables:+.2f} {unit})"
+                seeds_txt = str(result["n_seeds"]) + (" paired" if result["paired"] else "")
+                holds = DASH if contains is None else ("yes" if contains else "no")
+                claim_rows.append([claim.text, ours_txt, ci, seeds_txt, paper_txt, holds,
                                    f"**{result['verdict']}**"])
             md += _md_table(["Claim", "Ours", "95 % CI", "Seeds", "Paper", "CI holds paper's value", "Verdict"],
                             claim_rows) + [""]
@@ -655,7 +661,12 @@ def write_report(runs_dir: str | os.PathLike[str], out_dir: str | os.PathLike[st
         for run in sorted(runs, key=lambda r: (r.obstacle_speed, r.mode, r.algo, r.seed)):
             grouped.setdefault((run.obstacle_speed, run.mode), []).append(run.path)
         made = figure3_callback(grouped, out)
-        figure3 = [] if made is None else [str(made)] if isinstance(made, (str, os.PathLike)) else [str(p) for p in made]
+        if made is None:
+            figure3 = []
+        elif isinstance(made, (str, os.PathLike)):
+            figure3 = [str(made)]
+        else:
+            figure3 = [str(p) for p in made]
     else:
         figure3 = []
     for path in figure3:
