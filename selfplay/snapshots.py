@@ -18,6 +18,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch as th
 from stable_baselines3 import DDPG, TD3
 from stable_baselines3.common.save_util import load_from_zip_file, save_to_zip_file
@@ -35,6 +36,7 @@ def atomic_write(path: str | Path, write) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
+    os.chmod(tmp, 0o644)  # mkstemp makes the file private; run files are ordinary readable files
     try:
         write(tmp)
         with open(tmp, "rb+") as handle:
@@ -53,8 +55,20 @@ def _algorithm_name(model) -> str:
     raise ValueError(f"snapshots support TD3 and DDPG models, got {type(model).__name__}")
 
 
-def save_snapshot(model, path: str | Path) -> None:
-    """Write a weights-only snapshot of an SB3 TD3/DDPG model to ``path`` (atomic)."""
+SNAPSHOT_PARTS = ("actor", "actor_target", "critic", "critic_target")
+
+
+def save_snapshot(model, path: str | Path, parts: tuple[str, ...] = SNAPSHOT_PARTS) -> None:
+    """Write a weights-only snapshot of an SB3 TD3/DDPG model to ``path`` (atomic).
+
+    :param parts: which sub-networks to keep. The default keeps all four, so the policy round-trips
+        exactly; ``("actor",)`` keeps what is needed to play (the league's per-round snapshots, ~36 kB at
+        the paper preset instead of ~1 MB). Missing parts are rebuilt as SB3 builds them: targets as copies
+        of their networks, the critic freshly initialised.
+    """
+    unknown = set(parts) - set(SNAPSHOT_PARTS)
+    if unknown or "actor" not in parts:
+        raise ValueError(f"parts must include 'actor' and be among {SNAPSHOT_PARTS}, got {parts}")
     data = model.__dict__.copy()
     excluded = set(model._excluded_save_params()) | set(_LEFT_OUT)
     state_dicts, torch_variables = model._get_torch_save_params()
@@ -63,7 +77,8 @@ def save_snapshot(model, path: str | Path) -> None:
     for name in excluded:
         data.pop(name, None)
     data[_ALGO_KEY] = _algorithm_name(model)
-    params = {"policy": model.policy.state_dict()}
+    state = model.policy.state_dict()
+    params = {"policy": {k: v for k, v in state.items() if k.split(".")[0] in parts}}
     atomic_write(path, lambda tmp: save_to_zip_file(tmp, data=data, params=params))
 
 
@@ -77,13 +92,27 @@ def _read(path: str | Path, device: str) -> tuple[dict[str, Any], dict[str, Any]
     return data, params
 
 
+def _load_parts(policy, state: dict[str, th.Tensor]) -> None:
+    """Load a (possibly partial) policy state dict; targets missing from it copy their networks."""
+    missing, unexpected = policy.load_state_dict(state, strict=False)
+    if unexpected:
+        raise ValueError(f"snapshot holds unknown parameters: {unexpected[:3]}")
+    present = {k.split(".")[0] for k in state}
+    if "actor" not in present:
+        raise ValueError("snapshot holds no actor parameters")
+    for net in ("actor", "critic"):
+        target = f"{net}_target"
+        if net in present and target not in present and hasattr(policy, target):
+            getattr(policy, target).load_state_dict(getattr(policy, net).state_dict())
+
+
 def load_policy(path: str | Path, device: str = "cpu"):
     """Rebuild the policy (any SB3 ``.zip`` holding a ``policy`` state dict), in eval mode."""
     data, params = _read(path, device)
     policy_kwargs = dict(data.get("policy_kwargs", {}))
     policy_kwargs.pop("device", None)
     policy = data["policy_class"](data["observation_space"], data["action_space"], lambda _: 0.0, **policy_kwargs)
-    policy.load_state_dict(params["policy"])
+    _load_parts(policy, params["policy"])
     policy.to(device)
     policy.set_training_mode(False)
     return policy
@@ -105,10 +134,51 @@ def load_model(path: str | Path, env=None, device: str = "cpu"):
         model.env = model._wrap_env(env, data.get("verbose", 0))
         model.n_envs = model.env.num_envs
     model._setup_model()
-    model.policy.load_state_dict(params["policy"])
+    _load_parts(model.policy, params["policy"])
     return model
 
 
 def policy_parameters(policy) -> dict[str, th.Tensor]:
     """A detached copy of every tensor in a policy's state dict (for exact comparisons)."""
     return {k: v.detach().clone().cpu() for k, v in policy.state_dict().items()}
+
+
+_BUFFER_ARRAYS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
+
+
+def save_replay_buffer(buffer, path: str | Path) -> None:
+    """Write the filled part of an SB3 ``ReplayBuffer`` (compressed ``.npz``, atomic).
+
+    SB3's own ``save_replay_buffer`` pickles the whole preallocated buffer (1e6 rows at the paper preset,
+    gigabytes); this keeps only the rows written so far, so a resume checkpoint stays small.
+    """
+    filled = buffer.buffer_size if buffer.full else buffer.pos
+    arrays: dict[str, Any] = {"pos": np.array(buffer.pos), "full": np.array(buffer.full)}
+    for name in _BUFFER_ARRAYS:
+        array = getattr(buffer, name, None)
+        if array is None:
+            continue
+        rows = filled
+        if name == "observations" and buffer.optimize_memory_usage and not buffer.full:
+            rows = min(filled + 1, buffer.buffer_size)  # next_obs of the last row lives one row further
+        arrays[name] = array[:rows]
+
+    def write(tmp: str) -> None:
+        with open(tmp, "wb") as handle:
+            np.savez_compressed(handle, **arrays)
+
+    atomic_write(path, write)
+
+
+def load_replay_buffer(buffer, path: str | Path) -> None:
+    """Restore rows written by :func:`save_replay_buffer` into a buffer of the same shape."""
+    with np.load(path) as data:
+        for name in _BUFFER_ARRAYS:
+            if name in data.files:
+                target = getattr(buffer, name)
+                rows = data[name]
+                if rows.shape[1:] != target.shape[1:] or rows.shape[0] > target.shape[0]:
+                    raise ValueError(f"replay buffer {name} of shape {rows.shape} does not fit {target.shape}")
+                target[: rows.shape[0]] = rows
+        buffer.pos = int(data["pos"])
+        buffer.full = bool(data["full"])

@@ -74,13 +74,13 @@ class TeamEnv(gym.Env):
         self.action_space = gym.spaces.Box(-1.0, 1.0, (3 * n,), np.float32)
         self._episode_reward = 0.0
         self._seed_sequence = np.random.SeedSequence()
+        self._opponent_obs: np.ndarray | None = None
         self.set_opponent(opponent)
 
     # ------------------------------------------------------------------ opponent
     def set_opponent(self, opponent: Any) -> None:
         """Replace the frozen opponent (a scripted name, a .zip path, an SB3 model, or a predictor)."""
         self.opponent = make_opponent(opponent, 3 * self.n_agents)
-        self._opponent_obs = None
 
     # ------------------------------------------------------------------ observations
     def _team_observation(self, team_id: int) -> np.ndarray:

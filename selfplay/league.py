@@ -1,0 +1,578 @@
+"""The league: semi-static (S-MADDPG, Algorithm 1) and simultaneous (MADDPG, Algorithm 2) self-play.
+
+``python -m selfplay.league --rounds 100`` runs the paper's experiment with the defaults of SPEC §8.
+
+A round (SPEC §8):
+
+1. *Training.* Semi-static: round 1 trains both teams, later rounds only the loser of the last evaluation
+   (a tie trains both: there is no winner to keep). Simultaneous: both teams every round. A team trains
+   for ``episodes_per_round`` episodes of its own :class:`selfplay.team_env.TeamEnv`, against a frozen copy
+   of the other team's policy as it stood at the start of the round. (So a simultaneous round plays two
+   training episodes, one per team; a semi-static round one, after round 1.)
+2. *Evaluation.* Both current policies play ``eval_episodes`` episodes with Gaussian action noise
+   ``eval_noise`` (default: the training noise, as the paper judges on an episode played with
+   exploration noise; 0 = deterministic). The team with the higher cumulative team reward wins; equal
+   rewards are a tie.
+
+Repeated ``learn()`` calls behave like one long run: the timestep counter, the replay buffer, the
+action noise and ``learning_starts`` (applied once) carry over (``reset_num_timesteps=False``; see SB3
+issue #957). A training episode ends exactly at its last step: :class:`StopAfterEpisodes` stores the final
+transition itself and stops the rollout there.
+
+Reproducibility: one seed derives every stream. Model initialisation, each round's training-env reset,
+the global numpy / torch / random state used by SB3 (action noise, replay sampling, target smoothing),
+and each evaluation episode's hits and noise come from ``derive_seed(seed, ...)`` with the round and the
+team in the key, so a run resumed at round k replays rounds k+1... exactly, and the checkpoint needs no
+random-generator state.
+
+Run directory (``--out``): ``config.json``, ``rounds.csv``, ``summary.json`` (SPEC §9, whole run and last
+40 %), ``snapshots/{red,blue}/round_XXX.zip`` (actor weights + constructor data: plays the policy and
+rebuilds the SB3 model), ``checkpoint/`` (one rolling resume point: both full models with optimizers, their
+replay buffers, ``state.json``), ``tensorboard/``. Every file is written to a temporary name and renamed.
+The checkpoint is a folder per round; ``checkpoint/LATEST`` names the complete one and is switched by an
+atomic rename, so a run killed at any moment (SIGKILL included) resumes from its last completed round.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import json
+import math
+import platform
+import shutil
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.utils import set_random_seed
+
+from envs.config import UAVConfig, parse_env_overrides
+from policies.presets import PRESETS, AlgoPreset, make_model
+from selfplay.metrics import summarize
+from selfplay.opponents import FrozenPolicy, NoisyTeam
+from selfplay.snapshots import (
+    atomic_write,
+    load_replay_buffer,
+    save_replay_buffer,
+    save_snapshot,
+)
+from selfplay.team_env import TEAMS, TeamEnv, team_layout
+
+MODES = ("semi-static", "simultaneous")
+ROUND_FIELDS = ("round", "red_reward", "blue_reward", "winner", "trained", "train_seconds", "eval_seconds",
+                "env_steps", "gradient_steps", "red_kills", "blue_kills", "red_arrivals", "blue_arrivals")
+# config keys that may change on --resume (they do not change what the run computes)
+RESUMABLE_CHANGES = ("rounds", "quiet", "device", "out")
+_PURPOSE = {"model": 0, "train": 1, "eval": 2, "noise": 3}
+
+
+class LeagueError(Exception):
+    """A bad request (exit status 2): nothing has been written."""
+
+
+class DivergenceError(RuntimeError):
+    """Training produced NaN or inf; the last good round's files stay intact."""
+
+
+def derive_seed(seed: int, *path: int) -> int:
+    """A 32-bit seed derived from the run seed and a path of integers (SeedSequence)."""
+    return int(np.random.SeedSequence([int(seed), *[int(p) for p in path]]).generate_state(1)[0])
+
+
+# ---------------------------------------------------------------------------------------------- config
+@dataclass(frozen=True)
+class LeagueConfig:
+    """Everything that defines a league run (logged as ``config.json``)."""
+
+    mode: str = "semi-static"
+    """``semi-static`` (S-MADDPG: only the last loser trains) or ``simultaneous`` (MADDPG: both train)."""
+    algo: str = "maddpg"
+    """Algorithm preset of :mod:`policies.presets`: ``maddpg`` (DDPG-style) or ``matd3``."""
+    seed: int = 1
+    """The one seed every random stream is derived from."""
+    obstacle_speed: float = 0.05
+    """Peak obstacle speed v_max in m/s (the paper's experiments: 0.05 and 0.1)."""
+    rounds: int = 100
+    """Rounds to run (a resumed run may raise it to extend the run)."""
+    episodes_per_round: int = 1
+    """Training episodes per training team per round."""
+    eval_episodes: int = 1
+    """Evaluation episodes per round; the winner has the higher summed team reward."""
+    eval_noise: float | None = None
+    """Std of the Gaussian action noise in evaluation; None = the preset's training noise; 0 = deterministic."""
+    env: dict = field(default_factory=dict)
+    """UAVConfig overrides (``--env key=value``); obstacle_max_speed comes from ``obstacle_speed``."""
+    preset_overrides: dict = field(default_factory=dict)
+    """AlgoPreset field overrides (``--preset key=value``), e.g. smaller nets for tests."""
+    device: str = "cpu"
+    """Torch device for both teams' models."""
+    quiet: bool = False
+    """No progress bar."""
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise LeagueError(f"unknown mode {self.mode!r}: use one of {', '.join(MODES)}")
+        if self.algo not in PRESETS:
+            raise LeagueError(f"unknown algo {self.algo!r}: use one of {', '.join(PRESETS)}")
+        for name in ("rounds", "episodes_per_round", "eval_episodes"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise LeagueError(f"{name.replace('_', '-')} must be an integer >= 1, got {value!r}")
+        if not isinstance(self.seed, int) or self.seed < 0:
+            raise LeagueError(f"seed must be a non-negative integer, got {self.seed!r}")
+        if self.eval_noise is not None and not (math.isfinite(self.eval_noise) and self.eval_noise >= 0):
+            raise LeagueError(f"eval-noise must be a finite number >= 0, got {self.eval_noise!r}")
+        if "obstacle_max_speed" in self.env:
+            raise LeagueError("set the obstacle speed with --obstacle-speed, not --env obstacle_max_speed")
+        try:
+            self.env_config()
+        except ValueError as exc:
+            raise LeagueError(f"--env: {exc}") from exc
+        try:
+            self.preset()
+        except (ValueError, TypeError) as exc:
+            raise LeagueError(f"--preset: {exc}") from exc
+
+    def env_config(self) -> UAVConfig:
+        """The validated scenario."""
+        return UAVConfig.from_dict(self.env, obstacle_max_speed=self.obstacle_speed)
+
+    def preset(self) -> AlgoPreset:
+        """The validated algorithm preset with overrides applied."""
+        fields = {f.name for f in dataclasses.fields(AlgoPreset)}
+        unknown = sorted(set(self.preset_overrides) - fields)
+        if unknown:
+            raise ValueError(f"unknown preset field(s) {', '.join(unknown)}; valid: {', '.join(sorted(fields))}")
+        changes = {k: tuple(v) if isinstance(v, list) else v for k, v in self.preset_overrides.items()}
+        return dataclasses.replace(PRESETS[self.algo], **changes)
+
+    @property
+    def resolved_eval_noise(self) -> float:
+        """The evaluation noise actually used."""
+        return self.preset().action_noise_sigma if self.eval_noise is None else float(self.eval_noise)
+
+    @property
+    def run_name(self) -> str:
+        """A name that says what ran."""
+        return f"{self.mode}_{self.algo}_v{self.obstacle_speed:g}_seed{self.seed}"
+
+    def to_dict(self) -> dict[str, Any]:
+        out = dataclasses.asdict(self)
+        out["eval_noise_used"] = self.resolved_eval_noise
+        out["env_resolved"] = self.env_config().to_dict()
+        preset = dataclasses.asdict(self.preset())
+        out["preset_resolved"] = {k: list(v) if isinstance(v, tuple) else v for k, v in preset.items()}
+        out["run_name"] = self.run_name
+        return out
+
+    def identity(self) -> dict[str, Any]:
+        """The part of the config a resume must match."""
+        return {k: v for k, v in self.to_dict().items() if k not in RESUMABLE_CHANGES}
+
+
+def package_versions() -> dict[str, str]:
+    import gymnasium
+    import pettingzoo
+    import stable_baselines3
+    import supersuit
+
+    return {"python": platform.python_version(), "numpy": np.__version__, "torch": th.__version__,
+            "gymnasium": gymnasium.__version__, "pettingzoo": pettingzoo.__version__,
+            "stable_baselines3": stable_baselines3.__version__, "supersuit": supersuit.__version__}
+
+
+# ---------------------------------------------------------------------------------------------- training
+class StopAfterEpisodes(BaseCallback):
+    """Stops ``learn()`` exactly at the end of the n-th episode, keeping its final transition.
+
+    SB3 checks a callback before storing the step's transition; returning False there would drop the
+    terminal transition, so this callback stores it (with SB3's own method) before it stops.
+    """
+
+    def __init__(self, n_episodes: int):
+        super().__init__()
+        self.n_episodes = n_episodes
+        self.episodes = 0
+        self.steps = 0
+        self.last_infos: list[dict] = []
+
+    def _on_step(self) -> bool:
+        self.steps += 1
+        dones = self.locals["dones"]
+        if not dones.any():
+            return True
+        self.episodes += int(dones.sum())
+        self.last_infos = list(self.locals["infos"])
+        if self.episodes < self.n_episodes:
+            return True
+        model, loc = self.model, self.locals
+        model._update_info_buffer(loc["infos"], dones)
+        model._store_transition(model.replay_buffer, loc["buffer_actions"], loc["new_obs"], loc["rewards"],
+                                dones, loc["infos"])
+        model._episode_num += int(dones.sum())
+        if model.action_noise is not None:
+            model.action_noise.reset()
+        return False
+
+
+def policy_is_finite(model) -> bool:
+    """No NaN or inf in the policy's weights."""
+    return all(bool(th.isfinite(p).all()) for p in model.policy.parameters())
+
+
+class League:
+    """Runs a league into a run directory. Use :func:`run_league` or the command line."""
+
+    def __init__(self, config: LeagueConfig, out: Path, progress: Callable[[dict], None] | None = None):
+        self.config = config
+        self.out = Path(out)
+        self.progress = progress
+        self.env_config = config.env_config()
+        self.preset = config.preset()
+        n, local, _ = team_layout(self.env_config)
+        self.layout = (n, local)
+        self.train_envs = {team: TeamEnv(team, "idle", config=self.env_config) for team in TEAMS}
+        self.models = {team: self._make_model(team) for team in TEAMS}
+        self.rows: list[dict[str, Any]] = []
+        self.last_winner: str | None = None
+
+    def _make_model(self, team: str):
+        # optimize_memory_usage halves the replay buffer (next observations are not stored twice); SB3
+        # allows it only without timeout handling, and league episodes end by termination almost always.
+        return make_model(self.preset, self.train_envs[team], n_agents=self.layout[0],
+                          local_obs_dim=self.layout[1],
+                          seed=derive_seed(self.config.seed, _PURPOSE["model"], TEAMS.index(team)),
+                          device=self.config.device, tensorboard_log=str(self.out / "tensorboard"),
+                          overrides={"optimize_memory_usage": True, "verbose": 0,
+                                     "replay_buffer_kwargs": {"handle_timeout_termination": False}})
+
+    # ------------------------------------------------------------------ one round
+    def trainers(self, round_index: int) -> tuple[str, ...]:
+        """Teams that train in this round (SPEC §8)."""
+        if self.config.mode == "simultaneous" or round_index == 1 or self.last_winner in (None, "tie"):
+            return TEAMS
+        return (TEAMS[1 - TEAMS.index(self.last_winner)],)
+
+    def train_team(self, team: str, round_index: int) -> tuple[int, int]:
+        """Train one team for ``episodes_per_round`` episodes against the other's frozen policy."""
+        model = self.models[team]
+        other = TEAMS[1 - TEAMS.index(team)]
+        env = self.train_envs[team]
+        env.set_opponent(FrozenPolicy.from_model(self.models[other]))
+        stream = derive_seed(self.config.seed, _PURPOSE["train"], round_index, TEAMS.index(team))
+        set_random_seed(stream)
+        model.env.seed(stream)
+        model._last_obs = model.env.reset()
+        model._last_episode_starts = np.ones((model.env.num_envs,), dtype=bool)
+        updates_before = model._n_updates
+        callback = StopAfterEpisodes(self.config.episodes_per_round)
+        message = (f"training diverged: the {team} team's policy holds NaN or inf in round {round_index}; "
+                   f"the files of round {round_index - 1} are intact and resumable")
+        try:
+            model.learn(total_timesteps=10 ** 9, callback=callback, reset_num_timesteps=False, tb_log_name=team,
+                        progress_bar=False)
+        except ValueError as exc:  # the env rejects the NaN actions of a diverged policy
+            if policy_is_finite(model):
+                raise
+            raise DivergenceError(message) from exc
+        if not policy_is_finite(model):
+            raise DivergenceError(message)
+        return callback.steps, model._n_updates - updates_before
+
+    def evaluate(self, round_index: int) -> dict[str, Any]:
+        """Both current policies play ``eval_episodes`` episodes with evaluation noise."""
+        cfg = self.config
+        sigma = cfg.resolved_eval_noise
+        totals = {"red": 0.0, "blue": 0.0}
+        facts = {"red_kills": 0, "blue_kills": 0, "red_arrivals": 0, "blue_arrivals": 0}
+        red_player = FrozenPolicy.from_model(self.models["red"])
+        blue_player = FrozenPolicy.from_model(self.models["blue"])
+        env = TeamEnv("red", "idle", config=self.env_config)
+        for episode in range(cfg.eval_episodes):
+            key = (round_index, episode)
+            red = NoisyTeam(red_player, sigma, seed=derive_seed(cfg.seed, _PURPOSE["noise"], *key, 0))
+            blue = NoisyTeam(blue_player, sigma, seed=derive_seed(cfg.seed, _PURPOSE["noise"], *key, 1))
+            env.set_opponent(blue)
+            obs, _ = env.reset(seed=derive_seed(cfg.seed, _PURPOSE["eval"], *key))
+            done, info = False, {}
+            while not done:
+                action, _ = red.predict(obs)
+                obs, reward, terminated, truncated, info = env.step(action)
+                totals["red"] += reward
+                totals["blue"] += float(env.parallel_env.last_facts.team_reward[1])
+                done = terminated or truncated
+            facts["red_kills"] += info["kills"]
+            facts["blue_kills"] += info["losses"]
+            facts["red_arrivals"] += info["arrivals"]
+            facts["blue_arrivals"] += info["enemy_arrivals"]
+        if not all(math.isfinite(v) for v in totals.values()):
+            raise DivergenceError(f"evaluation of round {round_index} produced a non-finite reward")
+        winner = "tie" if totals["red"] == totals["blue"] else max(totals, key=totals.get)
+        return {"red_reward": totals["red"], "blue_reward": totals["blue"], "winner": winner, **facts}
+
+    def play_round(self, round_index: int) -> dict[str, Any]:
+        trainers = self.trainers(round_index)
+        start = time.perf_counter()
+        env_steps = gradient_steps = 0
+        for team in trainers:
+            steps, updates = self.train_team(team, round_index)
+            env_steps += steps
+            gradient_steps += updates
+        train_seconds = time.perf_counter() - start
+        start = time.perf_counter()
+        result = self.evaluate(round_index)
+        eval_seconds = time.perf_counter() - start
+        row = {"round": round_index, "red_reward": result["red_reward"], "blue_reward": result["blue_reward"],
+               "winner": result["winner"], "trained": "+".join(trainers), "train_seconds": train_seconds,
+               "eval_seconds": eval_seconds, "env_steps": env_steps, "gradient_steps": gradient_steps,
+               **{k: result[k] for k in ("red_kills", "blue_kills", "red_arrivals", "blue_arrivals")}}
+        self.last_winner = result["winner"]
+        return row
+
+    # ------------------------------------------------------------------ files
+    def write_round_files(self, row: dict[str, Any]) -> None:
+        """Snapshots, then the checkpoint (the commit point), then rounds.csv and summary.json."""
+        r = row["round"]
+        for team in TEAMS:
+            save_snapshot(self.models[team], self.out / "snapshots" / team / f"round_{r:03d}.zip", parts=("actor",))
+        self.rows.append(row)
+        self.write_checkpoint(r)
+        write_rounds_csv(self.out / "rounds.csv", self.rows)
+        summary = summarize(self.rows)
+        atomic_write(self.out / "summary.json", lambda tmp: Path(tmp).write_text(json.dumps(summary, indent=2)))
+        self.log_tensorboard(row)
+
+    def write_checkpoint(self, round_index: int) -> None:
+        root = self.out / "checkpoint"
+        folder = root / f"round_{round_index:03d}"
+        if folder.exists():
+            shutil.rmtree(folder)
+        folder.mkdir(parents=True)
+        for team in TEAMS:
+            model = self.models[team]
+            atomic_write(folder / f"{team}.zip", lambda tmp, m=model: m.save(tmp, exclude=["replay_buffer"]))
+            save_replay_buffer(model.replay_buffer, folder / f"{team}_buffer.npz")
+        state = {"round": round_index, "last_winner": self.last_winner,
+                 "rows": self.rows, "num_timesteps": {t: self.models[t].num_timesteps for t in TEAMS}}
+        atomic_write(folder / "state.json", lambda tmp: Path(tmp).write_text(json.dumps(state)))
+        atomic_write(root / "LATEST", lambda tmp: Path(tmp).write_text(folder.name))
+        for old in root.glob("round_*"):
+            if old.name != folder.name:
+                shutil.rmtree(old, ignore_errors=True)
+
+    def restore(self) -> int:
+        """Load the last completed round's checkpoint; returns that round (0 if none)."""
+        root = self.out / "checkpoint"
+        latest = root / "LATEST"
+        if not latest.is_file():
+            return 0
+        folder = root / latest.read_text().strip()
+        state = json.loads((folder / "state.json").read_text())
+        algo = type(self.models["red"])
+        for team in TEAMS:
+            model = algo.load(folder / f"{team}.zip", env=self.train_envs[team], device=self.config.device)
+            load_replay_buffer(model.replay_buffer, folder / f"{team}_buffer.npz")
+            model.tensorboard_log = str(self.out / "tensorboard")
+            self.models[team] = model
+        self.rows = state["rows"]
+        self.last_winner = state["last_winner"]
+        return int(state["round"])
+
+    def log_tensorboard(self, row: dict[str, Any]) -> None:
+        logger = getattr(self, "_league_writer", None)
+        if logger is None:
+            from torch.utils.tensorboard import SummaryWriter
+
+            logger = self._league_writer = SummaryWriter(str(self.out / "tensorboard" / "league"))
+        r = row["round"]
+        logger.add_scalar("league/red_reward", row["red_reward"], r)
+        logger.add_scalar("league/blue_reward", row["blue_reward"], r)
+        logger.add_scalar("league/reward_difference", abs(row["red_reward"] - row["blue_reward"]), r)
+        logger.add_scalar("league/red_won", float(row["winner"] == "red"), r)
+        logger.add_scalar("league/train_seconds", row["train_seconds"], r)
+        logger.flush()
+
+    def close(self) -> None:
+        writer = getattr(self, "_league_writer", None)
+        if writer is not None:
+            writer.close()
+
+
+def write_rounds_csv(path: Path, rows: list[dict[str, Any]]) -> None:
+    def write(tmp: str) -> None:
+        with open(tmp, "w", newline="") as handle:
+            writer = csv.DictWriter(handle, fieldnames=ROUND_FIELDS)
+            writer.writeheader()
+            for row in rows:
+                writer.writerow({k: (repr(row[k]) if isinstance(row[k], float) else row[k]) for k in ROUND_FIELDS})
+
+    atomic_write(path, write)
+
+
+# ---------------------------------------------------------------------------------------------- run
+def prepare_run_dir(config: LeagueConfig, out: Path, resume: bool) -> None:
+    """Check ``out`` against the request before anything is written (LeagueError = bad input)."""
+    config_path = out / "config.json"
+    if out.exists() and not out.is_dir():
+        raise LeagueError(f"--out {str(out)!r} exists and is not a directory")
+    if config_path.is_file():
+        try:
+            stored = json.loads(config_path.read_text())
+        except (OSError, ValueError) as exc:
+            raise LeagueError(f"--out {str(out)!r} holds an unreadable config.json: {exc}") from exc
+        if not resume:
+            raise LeagueError(f"--out {str(out)!r} already holds a run ({stored.get('run_name', '?')}); "
+                              "pass --resume to continue it or choose another --out")
+        mismatched = sorted(k for k, v in config.identity().items() if stored.get(k) != v)
+        if mismatched:
+            raise LeagueError(f"--resume: the config differs from the run in {str(out)!r} in: "
+                              f"{', '.join(mismatched)}")
+    elif resume:
+        raise LeagueError(f"--resume: no run to resume in {str(out)!r} (no config.json)")
+    elif out.is_dir() and any(out.iterdir()):
+        raise LeagueError(f"--out {str(out)!r} is not empty and holds no run; choose an empty or new directory")
+
+
+def run_league(config: LeagueConfig, out: str | Path, resume: bool = False,
+               progress: Callable[[dict], None] | None = None) -> list[dict[str, Any]]:
+    """Run (or resume) a league into ``out``; returns the rows of rounds.csv.
+
+    :raises LeagueError: for a bad request, before anything is written.
+    :raises DivergenceError: if training diverges (the last good round stays resumable).
+    """
+    out = Path(out)
+    prepare_run_dir(config, out, resume)
+    out.mkdir(parents=True, exist_ok=True)
+    record = config.to_dict()
+    record["package_versions"] = package_versions()
+    record["command"] = " ".join(sys.argv)
+    atomic_write(out / "config.json", lambda tmp: Path(tmp).write_text(json.dumps(record, indent=2)))
+    league = League(config, out, progress)
+    try:
+        done = league.restore() if resume else 0
+        if resume:
+            write_rounds_csv(out / "rounds.csv", league.rows)  # drop any row past the checkpoint
+        for round_index in range(done + 1, config.rounds + 1):
+            row = league.play_round(round_index)
+            league.write_round_files(row)
+            if progress is not None:
+                progress(row)
+    finally:
+        league.close()
+    return league.rows
+
+
+# ---------------------------------------------------------------------------------------------- CLI
+def _parse_overrides(pairs: list[str], flag: str) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for pair in pairs:
+        if "=" not in pair:
+            raise LeagueError(f"{flag} expects key=value, got {pair!r}")
+        key, raw = (s.strip() for s in pair.split("=", 1))
+        try:
+            value: Any = json.loads(raw)
+        except ValueError:
+            value = raw
+        out[key] = value
+    return out
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m selfplay.league",
+        description="Semi-static (S-MADDPG) or simultaneous (MADDPG) self-play of two UAV teams (SPEC §8).",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser.add_argument("--rounds", type=int, default=100, help="rounds to run")
+    parser.add_argument("--mode", default="semi-static", help="semi-static (only the loser trains) or simultaneous")
+    parser.add_argument("--algo", default="maddpg", help="algorithm preset: maddpg (DDPG-style) or matd3")
+    parser.add_argument("--seed", type=int, default=1, help="the one seed every random stream derives from")
+    parser.add_argument("--obstacle-speed", type=float, default=0.05, help="peak obstacle speed v_max, m/s")
+    parser.add_argument("--episodes-per-round", type=int, default=1, help="training episodes per training team")
+    parser.add_argument("--eval-episodes", type=int, default=1, help="evaluation episodes per round")
+    parser.add_argument("--eval-noise", type=float, default=None,
+                        help="std of the evaluation action noise (default: the training noise; 0: deterministic)")
+    parser.add_argument("--out", default=None, help="run directory (default: runs/<mode>_<algo>_v<speed>_seed<seed>)")
+    parser.add_argument("--resume", action="store_true", help="continue the run in --out from its last round")
+    parser.add_argument("--env", action="append", default=[], metavar="KEY=VALUE",
+                        help="scenario override (repeatable), a field of envs.config.UAVConfig")
+    parser.add_argument("--preset", action="append", default=[], metavar="KEY=VALUE",
+                        help="algorithm preset override (repeatable), a field of policies.presets.AlgoPreset")
+    parser.add_argument("--device", default="cpu", help="torch device")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    return parser
+
+
+def config_from_args(args: argparse.Namespace) -> LeagueConfig:
+    try:
+        env = parse_env_overrides(args.env)
+    except ValueError as exc:
+        raise LeagueError(str(exc)) from exc
+    return LeagueConfig(mode=args.mode, algo=args.algo, seed=args.seed, obstacle_speed=args.obstacle_speed,
+                        rounds=args.rounds, episodes_per_round=args.episodes_per_round,
+                        eval_episodes=args.eval_episodes, eval_noise=args.eval_noise, env=env,
+                        preset_overrides=_parse_overrides(args.preset, "--preset"), device=args.device,
+                        quiet=args.quiet)
+
+
+class _Progress:
+    """tqdm bar with round, winner, rewards and ETA; silent when not a terminal or with --quiet."""
+
+    def __init__(self, total: int, initial: int, enabled: bool):
+        self.bar = None
+        if enabled:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, initial=initial, unit="round", dynamic_ncols=True)
+
+    def __call__(self, row: dict) -> None:
+        if self.bar is not None:
+            self.bar.set_postfix_str(f"round {row['round']} winner {row['winner']} "
+                                     f"R {row['red_reward']:.1f} B {row['blue_reward']:.1f}")
+            self.bar.update(1)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        config = config_from_args(args)
+        out = Path(args.out) if args.out else Path("runs") / config.run_name
+        prepare_run_dir(config, out, args.resume)
+    except LeagueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    initial = 0
+    if args.resume and (out / "checkpoint" / "LATEST").is_file():
+        initial = len(json.loads((out / "checkpoint" / (out / "checkpoint" / "LATEST").read_text().strip()
+                                  / "state.json").read_text())["rows"])
+    progress = _Progress(config.rounds, initial, enabled=not config.quiet and sys.stderr.isatty())
+    try:
+        rows = run_league(config, out, resume=args.resume, progress=progress)
+    except LeagueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except DivergenceError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        progress.close()
+    if not config.quiet:
+        last = rows[-1] if rows else None
+        if last:
+            print(f"{config.run_name}: {len(rows)} rounds in {out}; last winner {last['winner']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,201 @@
+"""The league: mode rules, frozen winners, resume after a kill, determinism, summary, bad input."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch as th
+
+from selfplay import league as league_module
+from selfplay.league import DivergenceError, League, LeagueConfig, LeagueError, main, run_league
+from selfplay.metrics import read_rounds, summarize
+from selfplay.snapshots import load_policy
+
+REPO = Path(__file__).resolve().parents[1]
+TINY_ENV = {"max_steps": 40}
+TINY_PRESET = {"actor_hidden": [16], "critic_hidden": [32], "learning_starts": 10, "buffer_size": 5000}
+CLI_TINY = ["--env", "max_steps=40", "--preset", "actor_hidden=[16]", "--preset", "critic_hidden=[32]",
+            "--preset", "learning_starts=10", "--preset", "buffer_size=5000", "--quiet"]
+
+
+def tiny(mode="semi-static", rounds=4, **kw):
+    return LeagueConfig(mode=mode, rounds=rounds, seed=kw.pop("seed", 3), env=dict(TINY_ENV),
+                        preset_overrides=dict(TINY_PRESET), quiet=True, **kw)
+
+
+def rows_of(out: Path):
+    with open(out / "rounds.csv") as handle:
+        return list(csv.DictReader(handle))
+
+
+def without_times(rows):
+    return [{k: v for k, v in r.items() if k not in ("train_seconds", "eval_seconds")} for r in rows]
+
+
+def actor_state(path: Path):
+    return load_policy(path).actor.state_dict()
+
+
+def test_semi_static_trains_only_the_last_loser_and_freezes_the_winner(tmp_path):
+    rows = run_league(tiny(rounds=5, eval_noise=0.3), tmp_path)
+    assert rows[0]["trained"] == "red+blue"
+    for previous, row in zip(rows, rows[1:]):
+        expected = {"red": "blue", "blue": "red", "tie": "red+blue"}[previous["winner"]]
+        assert row["trained"] == expected
+    # a team that did not train keeps bit-identical weights from one round's snapshot to the next
+    frozen_checked = 0
+    for r in range(2, len(rows) + 1):
+        trained = rows[r - 1]["trained"].split("+")
+        for team in ("red", "blue"):
+            before = actor_state(tmp_path / "snapshots" / team / f"round_{r - 1:03d}.zip")
+            after = actor_state(tmp_path / "snapshots" / team / f"round_{r:03d}.zip")
+            same = all(th.equal(before[k], after[k]) for k in before)
+            assert same == (team not in trained), f"round {r}, {team}: trained={trained}"
+            frozen_checked += team not in trained
+    assert frozen_checked >= 3
+
+
+def test_simultaneous_trains_both_every_round(tmp_path):
+    rows = run_league(tiny(mode="simultaneous", rounds=3), tmp_path)
+    assert [r["trained"] for r in rows] == ["red+blue"] * 3
+    for r in (2, 3):
+        for team in ("red", "blue"):
+            before = actor_state(tmp_path / "snapshots" / team / f"round_{r - 1:03d}.zip")
+            after = actor_state(tmp_path / "snapshots" / team / f"round_{r:03d}.zip")
+            assert not all(th.equal(before[k], after[k]) for k in before)
+
+
+def test_run_directory_contents_and_summary_match_rounds_csv(tmp_path):
+    rows = run_league(tiny(rounds=4), tmp_path)
+    config = json.loads((tmp_path / "config.json").read_text())
+    assert config["mode"] == "semi-static" and config["eval_noise_used"] == pytest.approx(0.1)
+    assert "torch" in config["package_versions"] and config["env_resolved"]["max_steps"] == 40
+    assert len(rows_of(tmp_path)) == 4
+    for team in ("red", "blue"):
+        assert sorted(p.name for p in (tmp_path / "snapshots" / team).iterdir()) == \
+            [f"round_{r:03d}.zip" for r in range(1, 5)]
+    latest = (tmp_path / "checkpoint" / "LATEST").read_text().strip()
+    assert latest == "round_004" and [p.name for p in (tmp_path / "checkpoint").glob("round_*")] == [latest]
+    assert any((tmp_path / "tensorboard").rglob("events.out.tfevents.*"))
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary == json.loads(json.dumps(summarize(read_rounds(tmp_path / "rounds.csv"))))
+    recomputed = read_rounds(tmp_path / "rounds.csv")
+    assert summary["all"]["r_wins"] == sum(r["winner"] == "red" for r in recomputed)
+    diffs = [abs(r["red_reward"] - r["blue_reward"]) for r in recomputed]
+    assert summary["all"]["avg_reward_diff"] == pytest.approx(np.mean(diffs))
+    for row in rows:
+        assert row["env_steps"] > 0 and row["gradient_steps"] > 0
+
+
+def test_same_seed_same_rounds_and_different_seed_differs(tmp_path):
+    run_league(tiny(rounds=3), tmp_path / "a")
+    run_league(tiny(rounds=3), tmp_path / "b")
+    run_league(tiny(rounds=3, seed=4), tmp_path / "c")
+    a, b, c = (without_times(rows_of(tmp_path / x)) for x in "abc")
+    assert a == b
+    assert a != c
+
+
+def test_resume_after_sigkill_equals_an_uninterrupted_run(tmp_path):
+    reference = tmp_path / "reference"
+    run_league(tiny(rounds=5), reference)
+    killed = tmp_path / "killed"
+    command = [sys.executable, "-m", "selfplay.league", "--rounds", "5", "--seed", "3", "--out", str(killed),
+               *CLI_TINY]
+    process = subprocess.Popen(command, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while time.time() < deadline and process.poll() is None:
+        latest = killed / "checkpoint" / "LATEST"
+        if latest.is_file() and latest.read_text().strip() >= "round_002":
+            break
+        time.sleep(0.05)
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    done = len(rows_of(killed)) if (killed / "rounds.csv").exists() else 0
+    assert 1 <= done < 5, "the kill should land mid-run"
+    assert main(["--rounds", "5", "--seed", "3", "--out", str(killed), "--resume", *CLI_TINY]) == 0
+    assert without_times(rows_of(killed)) == without_times(rows_of(reference))
+    ref_actor = actor_state(reference / "snapshots" / "red" / "round_005.zip")
+    resumed_actor = actor_state(killed / "snapshots" / "red" / "round_005.zip")
+    assert all(th.equal(ref_actor[k], resumed_actor[k]) for k in ref_actor)
+
+
+def test_divergence_stops_with_a_clear_message_and_keeps_the_last_round(tmp_path, monkeypatch):
+    real_train = League.train_team
+
+    def poisoned(self, team, round_index):
+        model = self.models[team]
+        if round_index == 3:  # the first gradient update of round 3 blows the actor up
+            real_update = model.train
+
+            def update(*args, **kwargs):
+                real_update(*args, **kwargs)
+                with th.no_grad():
+                    next(model.policy.actor.parameters()).fill_(float("inf"))
+
+            model.train = update
+        try:
+            return real_train(self, team, round_index)
+        finally:
+            model.__dict__.pop("train", None)
+
+    monkeypatch.setattr(League, "train_team", poisoned)
+    with pytest.raises(DivergenceError, match=r"(red|blue) team.*round 3"):
+        run_league(tiny(rounds=5), tmp_path)
+    assert len(rows_of(tmp_path)) == 2
+    assert (tmp_path / "checkpoint" / "LATEST").read_text().strip() == "round_002"
+    assert not (tmp_path / "snapshots" / "red" / "round_003.zip").exists()
+    monkeypatch.setattr(League, "train_team", real_train)
+    rows = run_league(tiny(rounds=3), tmp_path, resume=True)
+    assert len(rows) == 3
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--mode", "lazy"], "unknown mode"),
+    (["--algo", "ppo"], "unknown algo"),
+    (["--rounds", "0"], "rounds"),
+    (["--env", "wind=3"], "wind"),
+    (["--env", "p_hit=2"], "p_hit"),
+    (["--preset", "depth=3"], "depth"),
+    (["--eval-noise", "-1"], "eval-noise"),
+])
+def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, capsys, args, message):
+    out = tmp_path / "run"
+    assert main(["--out", str(out), "--quiet", *args]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1
+    assert not out.exists()
+
+
+def test_out_with_another_experiment_or_a_changed_resume_is_refused(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["--rounds", "1", "--out", str(out), *CLI_TINY]) == 0
+    before = {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file()}
+    assert main(["--rounds", "1", "--out", str(out), "--seed", "9", *CLI_TINY]) == 2
+    assert "already holds a run" in capsys.readouterr().err
+    assert main(["--rounds", "2", "--out", str(out), "--seed", "9", "--resume", *CLI_TINY]) == 2
+    assert "seed" in capsys.readouterr().err
+    assert main(["--rounds", "2", "--out", str(tmp_path / "empty"), "--resume", *CLI_TINY]) == 2
+    assert "no run to resume" in capsys.readouterr().err
+    assert {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file()} == before
+    # resuming with more rounds extends the run
+    assert main(["--rounds", "2", "--out", str(out), "--resume", *CLI_TINY]) == 0
+    assert len(rows_of(out)) == 2
+
+
+def test_help_documents_every_flag(capsys):
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    text = capsys.readouterr().out
+    for flag in ("--mode", "--algo", "--seed", "--obstacle-speed", "--episodes-per-round", "--eval-episodes",
+                 "--eval-noise", "--out", "--resume", "--env", "--device", "--quiet", "--rounds", "--preset"):
+        assert flag in text
