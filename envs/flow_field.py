@@ -16,6 +16,7 @@ matrices M_k and M-bar so tests can check nᵀMu = 0 on the surface and M-bar �
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -41,6 +42,16 @@ class FlowParams:
     """Tangential weight scale."""
     saturation: float
     """Threshold of the saturation function tau."""
+
+    @cached_property
+    def inverse_radii(self) -> np.ndarray:
+        """(1/a, 1/b, 1/c): position offsets to super-ellipsoid units."""
+        return np.array([1.0 / self.radius, 1.0 / self.radius, 1.0 / self.vertical_radius])
+
+    @cached_property
+    def gradient_scale(self) -> np.ndarray:
+        """dΓ/d(offset) factors: 2/a, 2/b on the scaled offsets, 2r/c on the z power."""
+        return np.array([2.0 / self.radius, 2.0 / self.radius, 2.0 * self.z_exponent / self.vertical_radius])
 
     @classmethod
     def from_config(cls, config) -> "FlowParams":
@@ -113,40 +124,59 @@ def _saturation(value, threshold):
 
 
 def modulation_terms(positions, targets, flow, alpha, centres, obstacle_velocities, params, cos_sign=1.0):
-    """Everything M_k needs, per drone and obstacle, as ``(..., N, K)`` component arrays.
+    """Everything M_k needs, per drone and obstacle.
 
     ``flow`` is the initial flow u; against moving obstacles the relative flow w_k = u − v_k is modulated
     (pass zero velocities for the static field). ``normal_coef`` is 1 / (|Γ|^(1/ρ) nᵀn) and
     ``tangent_coef`` τ / (|Γ|^(1/σ) ‖t‖ ‖n‖), both zero where the flow already leaves the obstacle
     (nᵀw >= 0, M_k = I). ρ_k, σ_k use d_k = distance to the cylinder's axis (SPEC §3).
+
+    :return: dict of ``gamma``, ``n_dot_w``, ``normal_coef``, ``tangent_coef`` ``(..., N, K)`` and
+        ``normal``, ``tangent``, ``relative_flow`` ``(..., N, K, 3)``.
     """
-    c = _components(positions, centres, params)
-    gx, gy, gz, gamma = c["gx"], c["gy"], c["gz"], c["gamma"]
+    # Vectors are stacked on a trailing axis of 3, so each vector formula is one numpy call.
+    rel = positions[..., :, None, :] - centres[..., None, :, :]
+    scaled = rel * params.inverse_radii
+    sz = scaled[..., 2]
+    sz_pow = sz ** (2 * params.z_exponent - 1)
+    squares = scaled * scaled
+    horizontal_sq = squares[..., 0] + squares[..., 1]
+    gamma = horizontal_sq + sz_pow * sz
+    normal = scaled * params.gradient_scale
+    normal[..., 2] = params.gradient_scale[2] * sz_pow
+    gx, gy, gz = normal[..., 0], normal[..., 1], normal[..., 2]
+    # t(alpha) = cos(alpha) (Γy, −Γx, 0) + sin(alpha) (ΓxΓz, ΓyΓz, −(Γx² + Γy²))
     cos_a = (cos_sign * np.cos(alpha))[..., None]
-    tx, ty, tz = _tangent(gx, gy, gz, cos_a, np.sin(alpha)[..., None])
-    wx = flow[..., :, None, 0] - obstacle_velocities[..., None, :, 0]
-    wy = flow[..., :, None, 1] - obstacle_velocities[..., None, :, 1]
-    wz = flow[..., :, None, 2] - obstacle_velocities[..., None, :, 2]
-    n_dot_w = gx * wx + gy * wy + gz * wz
-    t_dot_w = tx * wx + ty * wy + tz * wz
-    n_sq = gx * gx + gy * gy + gz * gz
-    t_norm = np.sqrt(tx * tx + ty * ty + tz * tz)
+    sin_a = np.sin(alpha)[..., None]
+    tangent = normal * (sin_a * gz)[..., None]
+    tangent[..., 0] += cos_a * gy
+    tangent[..., 1] -= cos_a * gx
+    tangent[..., 2] = -sin_a * (gx * gx + gy * gy)
+    relative_flow = flow[..., :, None, :] - obstacle_velocities[..., None, :, :]
+    n_dot_w = (normal * relative_flow).sum(axis=-1)
+    t_dot_w = (tangent * relative_flow).sum(axis=-1)
+    n_sq = (normal * normal).sum(axis=-1)
+    t_norm = np.sqrt((tangent * tangent).sum(axis=-1))
     approaching = n_dot_w < 0.0
     tau = _saturation(t_dot_w * n_dot_w, params.saturation)
     # 1 / rho_k = exp(1 / (d_k d) - 1) / rho0 (likewise sigma), capped so it stays finite near the target
+    axis_distance = np.sqrt(horizontal_sq) * params.radius
     target_distance = norm(positions - targets)
-    product = np.maximum(c["axis_distance"] * target_distance[..., None], _TINY)
+    product = np.maximum(axis_distance * target_distance[..., None], _TINY)
     base = np.exp(np.minimum(1.0 / product - 1.0, _MAX_EXPONENT))
     # 1 / |Gamma|^(1/weight) in log space, so it never overflows
-    log_gamma = np.log(np.maximum(np.abs(gamma), _TINY))
-    inv_pow_rho = np.exp(np.minimum(np.maximum(-log_gamma * (base / params.rho0), -_MAX_EXPONENT), _MAX_EXPONENT))
-    inv_pow_sigma = np.exp(np.minimum(np.maximum(-log_gamma * (base / params.sigma0), -_MAX_EXPONENT), _MAX_EXPONENT))
+    minus_log_gamma = -np.log(np.maximum(np.abs(gamma), _TINY))
+    inv_pow_rho = np.exp(_clip_exponent(minus_log_gamma * (base / params.rho0)))
+    inv_pow_sigma = np.exp(_clip_exponent(minus_log_gamma * (base / params.sigma0)))
     normal_coef = np.where(approaching, inv_pow_rho / np.maximum(n_sq, _TINY), 0.0)
     tangent_coef = np.where(approaching & (t_norm > _TINY),
                             tau * inv_pow_sigma / np.maximum(t_norm * np.sqrt(n_sq), _TINY), 0.0)
-    return {"gamma": gamma, "gx": gx, "gy": gy, "gz": gz, "tx": tx, "ty": ty, "tz": tz,
-            "wx": wx, "wy": wy, "wz": wz, "n_dot_w": n_dot_w,
-            "normal_coef": normal_coef, "tangent_coef": tangent_coef}
+    return {"gamma": gamma, "normal": normal, "tangent": tangent, "relative_flow": relative_flow,
+            "n_dot_w": n_dot_w, "normal_coef": normal_coef, "tangent_coef": tangent_coef}
+
+
+def _clip_exponent(x):
+    return np.minimum(np.maximum(x, -_MAX_EXPONENT), _MAX_EXPONENT)
 
 
 def modulation_matrices(positions, targets, flow, alpha, centres, obstacle_velocities, params, cos_sign=1.0):
@@ -155,8 +185,7 @@ def modulation_matrices(positions, targets, flow, alpha, centres, obstacle_veloc
     :return: ``(matrices, terms)`` with ``terms`` from :func:`modulation_terms`.
     """
     terms = modulation_terms(positions, targets, flow, alpha, centres, obstacle_velocities, params, cos_sign)
-    n = np.stack((terms["gx"], terms["gy"], terms["gz"]), axis=-1)
-    t = np.stack((terms["tx"], terms["ty"], terms["tz"]), axis=-1)
+    n, t = terms["normal"], terms["tangent"]
     outer_nn = n[..., :, None] * n[..., None, :]
     outer_tn = t[..., :, None] * n[..., None, :]
     return (np.eye(3) - terms["normal_coef"][..., None, None] * outer_nn
@@ -172,9 +201,9 @@ def obstacle_weights(gamma: np.ndarray) -> np.ndarray:
     k = excess.shape[-1]
     if k == 1:
         return np.ones_like(excess)
-    # ratio[..., k, i] = G_i / (G_i + G_k), with the i == k factor set to 1
+    # ratio[..., k, i] = G_i / (G_i + G_k). The i == k factor is exactly 1/2 for every k; multiplying by
+    # a power of two is exact, and the common factor cancels in the normalisation below.
     ratio = excess[..., None, :] / (excess[..., None, :] + excess[..., :, None])
-    ratio = np.where(np.eye(k, dtype=bool), 1.0, ratio)
     omega = np.prod(ratio, axis=-1)
     return omega / np.maximum(omega.sum(axis=-1, keepdims=True), _TINY)
 
@@ -199,10 +228,8 @@ def ifds_velocity(positions, targets, flow, alpha, centres, obstacle_velocities,
         return flow.copy()
     terms = modulation_terms(positions, targets, flow, alpha, centres, obstacle_velocities, params, cos_sign)
     weights = obstacle_weights(terms["gamma"])
-    normal_part = terms["normal_coef"] * terms["n_dot_w"]
-    tangent_part = terms["tangent_coef"] * terms["n_dot_w"]
-    out = []
-    for axis, (w, g, t) in enumerate((("wx", "gx", "tx"), ("wy", "gy", "ty"), ("wz", "gz", "tz"))):
-        modulated = terms[w] - normal_part * terms[g] + tangent_part * terms[t] + obstacle_velocities[..., None, :, axis]
-        out.append((weights * modulated).sum(axis=-1))
-    return np.stack(out, axis=-1)
+    n_dot_w = terms["n_dot_w"]
+    modulated = (terms["relative_flow"]
+                 + terms["tangent"] * (terms["tangent_coef"] * n_dot_w)[..., None]
+                 - terms["normal"] * (terms["normal_coef"] * n_dot_w)[..., None])
+    return (weights[..., None] * modulated).sum(axis=-2) + weights @ obstacle_velocities

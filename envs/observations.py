@@ -32,6 +32,8 @@ and velocity (3).
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 PAPER_OBS_DIM = 9
@@ -75,6 +77,21 @@ def _take(values, index):
     return np.take_along_axis(values, index[..., None, None], axis=-2)[..., 0, :]
 
 
+@lru_cache(maxsize=None)
+def off_diagonal(n: int) -> np.ndarray:
+    """Read-only (n, n) mask, True off the diagonal (pairs of different drones)."""
+    mask = ~np.eye(n, dtype=bool)
+    mask.flags.writeable = False
+    return mask
+
+
+def _rows(values, index):
+    """values ``(..., N, D)`` (one row per drone) gathered at drone index ``(..., N)`` -> ``(..., N, D)``."""
+    if values.ndim == 2:
+        return values[index]
+    return np.take_along_axis(values, index[..., None], axis=-2)
+
+
 def _take_scalar(values, index):
     """values ``(..., N, M)`` gathered at index ``(..., N)`` along M -> ``(..., N)``."""
     if values.ndim == 2:
@@ -99,7 +116,7 @@ def local_observations(*, positions, velocities, targets, blood_fraction, alive,
     n = positions.shape[-2]
     k = obstacle_distance.shape[-1]
     active = alive & ~done
-    other = active[..., None, :] & ~np.eye(n, dtype=bool)
+    other = active[..., None, :] & off_diagonal(n)
     out = np.zeros(positions.shape[:-1] + (obs_dim(obs_mode),))
 
     # nearest neighbour: the drone or cylinder with the smallest surface gap d - s
@@ -111,26 +128,29 @@ def local_observations(*, positions, velocities, targets, blood_fraction, alive,
         nearest_obstacle = np.argmin(obstacle_distance, axis=-1)
         obstacle_dist = _take_scalar(obstacle_distance, nearest_obstacle)
         obstacle_vec = _take(obstacle_delta, nearest_obstacle)
-        obstacle_vel = obstacle_velocities[..., nearest_obstacle, :] if obstacle_velocities.ndim == 2 else \
-            _take(np.broadcast_to(obstacle_velocities[..., None, :, :], obstacle_delta.shape), nearest_obstacle)
+        obstacle_vel = _rows(obstacle_velocities, nearest_obstacle)
         use_drone = drone_exists & (drone_distance - drone_contact <= obstacle_dist - obstacle_contact)
     else:
         use_drone = drone_exists
     drone_vec = _take(pair_delta, mate_or_enemy)
-    drone_vel = _take(np.broadcast_to(velocities[..., None, :, :], pair_delta.shape), mate_or_enemy)
+    drone_vel = _rows(velocities, mate_or_enemy)
     if k:
         nb_delta = np.where(use_drone[..., None], drone_vec, obstacle_vec)
         nb_velocity = np.where(use_drone[..., None], drone_vel, obstacle_vel)
         nb_distance = np.where(use_drone, drone_distance, obstacle_dist)
         nb_contact = np.where(use_drone, drone_contact, obstacle_contact)
-        nb_exists = np.ones_like(use_drone)
+        nb_exists = None  # a cylinder is always there
     else:
         nb_delta, nb_velocity, nb_distance = drone_vec, drone_vel, drone_distance
         nb_contact, nb_exists = drone_contact, drone_exists
     out[..., 0:3] = targets - positions
-    out[..., 3:6] = np.where(nb_exists[..., None], nb_velocity, 0.0)
-    out[..., 6:9] = np.where(nb_exists[..., None],
-                             nb_delta * ((nb_distance - nb_contact) / np.maximum(nb_distance, 1e-12))[..., None], 0.0)
+    gap_vector = nb_delta * ((nb_distance - nb_contact) / np.maximum(nb_distance, 1e-12))[..., None]
+    if nb_exists is None:
+        out[..., 3:6] = nb_velocity
+        out[..., 6:9] = gap_vector
+    else:
+        out[..., 3:6] = np.where(nb_exists[..., None], nb_velocity, 0.0)
+        out[..., 6:9] = np.where(nb_exists[..., None], gap_vector, 0.0)
     if obs_mode == "paper":
         out *= sign_mask
         return np.where(active[..., None], out, 0.0)
@@ -140,7 +160,7 @@ def local_observations(*, positions, velocities, targets, blood_fraction, alive,
     mate, mate_exists = _nearest(pair_distance, other & same_team)
     out[..., 9:12] = velocities
     out[..., 12:15] = np.where(enemy_exists[..., None], _take(pair_delta, enemy), 0.0)
-    enemy_velocity = _take(np.broadcast_to(velocities[..., None, :, :], pair_delta.shape), enemy)
+    enemy_velocity = _rows(velocities, enemy)
     out[..., 15:18] = np.where(enemy_exists[..., None], enemy_velocity - velocities, 0.0)
     out[..., 18:21] = np.where(mate_exists[..., None], _take(pair_delta, mate), 0.0)
     if k:

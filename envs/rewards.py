@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .observations import off_diagonal
+
 
 def collision_reward(obstacle_distance, pair_distance, active, drone_radius, obstacle_radius, k_collision):
     """r_c = k_c (d − s) / s summed over every obstacle and drone closer than its contact distance s.
@@ -16,8 +18,7 @@ def collision_reward(obstacle_distance, pair_distance, active, drone_radius, obs
     s_obs = drone_radius + obstacle_radius
     obs_pen = np.minimum(obstacle_distance - s_obs, 0.0) / s_obs
     s_drone = 2.0 * drone_radius
-    n = pair_distance.shape[-1]
-    other_active = active[..., None, :] & ~np.eye(n, dtype=bool)
+    other_active = active[..., None, :] & off_diagonal(pair_distance.shape[-1])
     drone_pen = np.where(other_active, np.minimum(pair_distance - s_drone, 0.0), 0.0) / s_drone
     penalty = obs_pen.sum(axis=-1) + drone_pen.sum(axis=-1)
     penalty = np.where(active, penalty, 0.0)

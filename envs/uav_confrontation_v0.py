@@ -107,29 +107,50 @@ class UAVConfrontationEnv(ParallelEnv):
     def step(self, actions: dict[str, Any]):
         if not self.agents:
             raise RuntimeError("step() called on a finished episode; call reset() first")
-        action_array = self._action_array(actions)
-        world = self.world
-        facts = world.step(action_array, self.np_random)
-        self.last_facts = facts
-        self.trails.append(world.positions.copy())
-        obs = self._observation_dict()
-        finished = ~world.alive | world.done
         names = self.agents
+        facts = self.advance(self._action_array(actions))
         index = [self.agent_index[a] for a in names]
+        obs = dict(zip(names, self.last_observations[index]))
         rewards = dict(zip(names, facts.drone_reward[index].tolist()))
         if facts.terminated:
             terminations = dict.fromkeys(names, True)
         else:
-            terminations = {a: bool(finished[i]) for a, i in zip(names, index)}
+            finished = ~self.world._alive | self.world._done
+            terminations = dict(zip(names, finished[index].tolist()))
         truncations = dict.fromkeys(names, facts.truncated)
         infos = self._info_dict(names, index, facts)
-        if facts.terminated or facts.truncated:
-            self.agents = []
-        else:
-            self.agents = [a for a in names if not terminations[a]]
         if self.render_mode == "human":
             self.render()
         return obs, rewards, terminations, truncations, infos
+
+    def advance(self, actions: np.ndarray):
+        """Step with one ``(N, 3)`` array holding every drone's action (rows of inactive drones are ignored),
+        without building PettingZoo's dicts: the fast path of :meth:`step`, used by the team view.
+
+        Updates ``agents``, ``last_observations``, ``last_facts`` and the trails as :meth:`step` does.
+
+        :raises ValueError: for a wrong shape or a NaN / inf in an active drone's row.
+        """
+        if not self.agents:
+            raise RuntimeError("advance() called on a finished episode; call reset() first")
+        actions = np.asarray(actions, dtype=np.float64)
+        if actions.shape != self._zero_actions.shape:
+            raise ValueError(f"actions must have shape {self._zero_actions.shape}, got {actions.shape}")
+        world = self.world
+        active = world._alive & ~world._done
+        if not np.isfinite(actions[active]).all():
+            bad = [self.possible_agents[i] for i in np.flatnonzero(active & ~np.isfinite(actions).all(axis=1))]
+            raise ValueError(f"action for {', '.join(bad)} holds NaN or inf")
+        facts = world.step(np.where(active[:, None], actions, 0.0), self.np_random)
+        self.last_facts = facts
+        self.trails.append(world._positions.copy())
+        self.last_observations = world.observations().astype(np.float32)
+        if facts.terminated or facts.truncated:
+            self.agents = []
+        else:
+            still = world._alive & ~world._done
+            self.agents = [a for a in self.agents if still[self.agent_index[a]]]
+        return facts
 
     def state(self) -> np.ndarray:
         return self.world.state("red").astype(np.float32)
@@ -177,24 +198,21 @@ class UAVConfrontationEnv(ParallelEnv):
     def _observation_dict(self) -> dict[str, np.ndarray]:
         obs = self.world.observations().astype(np.float32)
         self.last_observations = obs
-        return {a: obs[self.agent_index[a]] for a in self.agents}
+        return dict(zip(self.agents, obs[[self.agent_index[a] for a in self.agents]]))
+
+    _INFO_VECTORS = ("position", "velocity")
+    _INFO_SCALARS = ("blood", "alive", "reached", "collided", "hits_dealt", "hits_taken", "r_collision",
+                     "r_detect", "r_attack", "r_distance", "team_reward")
 
     def _info_dict(self, names, index, facts) -> dict[str, dict]:
         w = self.world
-        columns = {
-            "position": w._positions, "velocity": w._velocities, "blood": w._blood, "alive": w._alive,
-            "reached": w._reached, "collided": facts.collided, "hits_dealt": w._hits_dealt,
-            "hits_taken": w._hits_taken, "r_collision": facts.r_collision, "r_detect": facts.r_detect,
-            "r_attack": facts.r_attack, "r_distance": facts.r_distance,
-        }
-        team_reward = facts.team_reward[w.team_index].tolist()
-        rows = {key: value[index] for key, value in columns.items()}
-        infos = {}
-        for row, (a, i) in enumerate(zip(names, index)):
-            info = {key: value[row] for key, value in rows.items()}
-            info["team_reward"] = team_reward[i]
-            infos[a] = info
-        return infos
+        vectors = (w._positions[index], w._velocities[index])
+        scalars = (w._blood, w._alive, w._reached, facts.collided, w._hits_dealt, w._hits_taken,
+                   facts.r_collision, facts.r_detect, facts.r_attack, facts.r_distance,
+                   facts.team_reward[w.team_index])
+        columns = [list(v) for v in vectors] + [column[index].tolist() for column in scalars]
+        keys = self._INFO_VECTORS + self._INFO_SCALARS
+        return {a: dict(zip(keys, values)) for a, values in zip(names, zip(*columns))}
 
 
 def parallel_env(**kwargs: Any) -> UAVConfrontationEnv:

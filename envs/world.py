@@ -131,10 +131,11 @@ class World:
         p = self._positions
         self._pair_delta = p[None, :, :] - p[:, None, :]
         self._pair_distance = norm(self._pair_delta)
-        # closest point of each cylinder's axis segment z in [0, H]
-        closest = np.broadcast_to(self._obstacle_centres[None, :, :], (p.shape[0],) + self._obstacle_centres.shape).copy()
-        closest[..., 2] = np.minimum(np.maximum(p[:, None, 2], 0.0), self.config.obstacle_height)
-        self._obstacle_delta = closest - p[:, None, :]
+        # vector to the closest point of each cylinder's axis segment z in [0, H]
+        delta = self._obstacle_centres[None, :, :] - p[:, None, :]
+        z = p[:, None, 2]
+        delta[..., 2] = np.minimum(np.maximum(z, 0.0), self.config.obstacle_height) - z
+        self._obstacle_delta = delta
         self._obstacle_distance = norm(self._obstacle_delta)
         self._target_distance = norm(self.targets - p)
 

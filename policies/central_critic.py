@@ -499,3 +499,11 @@ class CentralCriticTD3Policy(TD3Policy):
             critic_uses_local_obs=self.critic_uses_local_obs,
             **critic_kwargs,
         ).to(self.device)
+
+    def set_training_mode(self, mode: bool) -> None:
+        """As SB3's, but a no-op when the mode is unchanged: SB3 calls it on every ``predict`` (each env
+        step), and walking every sub-module each time costs more than the small actor's forward pass."""
+        if getattr(self, "_mode_set", None) is mode and self.actor.training is mode and self.critic.training is mode:
+            return
+        super().set_training_mode(mode)
+        self._mode_set = mode

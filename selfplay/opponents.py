@@ -7,7 +7,6 @@ action in [-1, 1]^(n*3). None of them draws from the env's random stream.
 
 from __future__ import annotations
 
-import copy
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -48,14 +47,21 @@ class RandomTeam:
 
 
 class FrozenPolicy:
-    """A private copy of an SB3 policy, in eval mode, with gradients off: later training of the source
-    model does not change it, and it cannot be trained."""
+    """A private copy of an SB3 TD3/DDPG policy's actor, in eval mode, with gradients off: later training
+    of the source model does not change it, and it cannot be trained. Its actions equal the source
+    policy's deterministic ``predict`` bit for bit."""
 
     def __init__(self, policy: th.nn.Module):
-        self.policy = copy.deepcopy(policy)
-        self.policy.set_training_mode(False)
-        for parameter in self.policy.parameters():
+        actor = policy.make_actor(None)  # a fresh actor: no optimizer state rides along in the copy
+        actor.load_state_dict(policy.actor.state_dict())
+        actor.set_training_mode(False)
+        for parameter in actor.parameters():
             parameter.requires_grad_(False)
+        self.actor = actor
+        self.device = policy.device
+        self.squash_output = policy.squash_output
+        self._low = policy.action_space.low
+        self._high = policy.action_space.high
 
     @classmethod
     def from_model(cls, model) -> "FrozenPolicy":
@@ -70,12 +76,21 @@ class FrozenPolicy:
         return cls(load_policy(path, device=device))
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        with th.no_grad():
-            return self.policy.predict(observation, state, episode_start, deterministic=deterministic)
+        """The deterministic action, as SB3's ``policy.predict`` computes it (actor, then ``unscale_action``,
+        then clipping to the action space), without its per-call overhead."""
+        obs = np.asarray(observation, dtype=np.float32)
+        single = obs.ndim == 1
+        with th.inference_mode():
+            tensor = th.as_tensor(obs[None] if single else obs, device=self.device)
+            actions = self.actor(tensor).cpu().numpy()
+        if self.squash_output:  # BasePolicy.unscale_action, same arithmetic
+            actions = self._low + (0.5 * (actions + 1.0) * (self._high - self._low))
+        actions = np.clip(actions, self._low, self._high)
+        return (actions[0] if single else actions), state
 
-    def parameters_vector(self) -> np.ndarray:
-        """All parameters, flattened (for frozen-ness checks)."""
-        return th.cat([p.detach().flatten().cpu() for p in self.policy.parameters()]).numpy()
+    def state_dict(self) -> dict[str, th.Tensor]:
+        """The frozen actor's parameters (for frozen-ness checks)."""
+        return {k: v.detach().clone() for k, v in self.actor.state_dict().items()}
 
 
 class NoisyTeam:

@@ -75,6 +75,7 @@ class TeamEnv(gym.Env):
         self._episode_reward = 0.0
         self._seed_sequence = np.random.SeedSequence()
         self._opponent_obs: np.ndarray | None = None
+        self._joint_action = np.zeros((2 * n, 3))
         self.set_opponent(opponent)
 
     # ------------------------------------------------------------------ opponent
@@ -93,15 +94,15 @@ class TeamEnv(gym.Env):
     def _team_facts(self) -> dict[str, Any]:
         world, facts = self.parallel_env.world, self.parallel_env.last_facts
         i = self.own_index
-        out = {
-            "position": world.positions[i].copy(), "velocity": world.velocities[i].copy(),
-            "blood": world.blood[i].copy(), "alive": world.alive[i].copy(), "reached": world.reached[i].copy(),
-            "hits_dealt": world.hits_dealt[i].copy(), "hits_taken": world.hits_taken[i].copy(),
+        out = {  # fancy indexing copies: the info never aliases the world's arrays
+            "position": world._positions[i], "velocity": world._velocities[i], "blood": world._blood[i],
+            "alive": world._alive[i], "reached": world._reached[i], "hits_dealt": world._hits_dealt[i],
+            "hits_taken": world._hits_taken[i],
         }
         if facts is not None:
             for key in ("r_collision", "r_detect", "r_attack", "r_distance"):
-                out[key] = getattr(facts, key)[i].copy()
-            out["collided"] = facts.collided[i].copy()
+                out[key] = getattr(facts, key)[i]
+            out["collided"] = facts.collided[i]
         return out
 
     # ------------------------------------------------------------------ gym API
@@ -126,13 +127,11 @@ class TeamEnv(gym.Env):
         if not np.all(np.isfinite(action)):
             raise ValueError(f"{self.team} team action holds NaN or inf")
         enemy_action, _ = self.opponent.predict(self._opponent_obs, deterministic=True)
-        enemy_action = np.asarray(enemy_action, dtype=np.float64).reshape(self.n_agents, 3)
-        own_action = action.reshape(self.n_agents, 3)
         penv = self.parallel_env
-        live = set(penv.agents)
-        actions = {name: own_action[k] for k, name in enumerate(self.own_names) if name in live}
-        actions.update({name: enemy_action[k] for k, name in enumerate(self.enemy_names) if name in live})
-        penv.step(actions)
+        joint = self._joint_action
+        joint[self.own_index] = action.reshape(self.n_agents, 3)
+        joint[self.enemy_index] = np.asarray(enemy_action, dtype=np.float64).reshape(self.n_agents, 3)
+        penv.advance(joint)
         facts = penv.last_facts
         reward = float(facts.team_reward[self.team_id])
         self._episode_reward += reward

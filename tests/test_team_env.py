@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 import torch as th
@@ -142,16 +144,20 @@ def test_frozen_opponent_stays_bit_identical_across_learn_calls():
     blue = tiny_model(blue_env, seed=1)
     red_env.set_opponent(blue)  # a live model is frozen as a private copy
     frozen = red_env.opponent
-    assert isinstance(frozen, FrozenPolicy) and not frozen.policy.training
-    assert all(not p.requires_grad for p in frozen.policy.parameters())
-    before = policy_parameters(frozen.policy)
+    frozen_source = copy.deepcopy(blue.policy)  # what blue was when it was frozen
+    assert isinstance(frozen, FrozenPolicy) and not frozen.actor.training
+    assert all(not p.requires_grad for p in frozen.actor.parameters())
+    before = frozen.state_dict()
     red = tiny_model(red_env, seed=0)
     for _ in range(3):
         red.learn(150, reset_num_timesteps=False)
         blue.learn(150, reset_num_timesteps=False)  # the source keeps training: the copy must not follow
-        after = policy_parameters(frozen.policy)
+        after = frozen.state_dict()
         assert all(th.equal(before[k], after[k]) for k in before)
-    assert not all(th.equal(before[k], v) for k, v in policy_parameters(blue.policy).items())
+        obs = red_env.observation_space.sample()
+        assert np.array_equal(frozen.predict(obs)[0], frozen_source.predict(obs, deterministic=True)[0])
+    trained = blue.policy.actor.state_dict()  # the source did change
+    assert not all(th.equal(before[k], trained[k]) for k in before)
 
 
 def test_opponents_draw_nothing_from_the_env_stream():
