@@ -1,0 +1,476 @@
+"""The paper's experiment grid, run in parallel: seeds × obstacle speeds × {semi-static, simultaneous}.
+
+Usage::
+
+    python -m selfplay.compare [--seeds 1 4 5 8 16] [--obstacle-speeds 0.05 0.1]
+                               [--modes semi-static simultaneous] [--rounds 100] [--out runs/compare]
+                               [--backend local|ray] [--address ADDR] [--workers N]
+                               [--algo maddpg] [--episodes-per-round 1] [--eval-episodes 1] [--eval-noise S]
+                               [--env key=value ...] [--preset key=value ...] [--device cpu] [--quiet]
+
+Every cell of the grid is one league run (:func:`selfplay.league.run_league`) in its own run directory
+``OUT/<LeagueConfig.run_name>`` (e.g. ``semi-static_maddpg_v0.05_seed4``); ``--env``, ``--preset`` and the
+other league flags apply to every run. Backends:
+
+* ``local`` (default): a :class:`concurrent.futures.ProcessPoolExecutor` of ``--workers`` processes (default:
+  the number of CPUs) started with ``spawn`` (safe with torch); each run's torch uses
+  ``max(1, CPUs // workers)`` threads. If a worker process dies (killed, out of memory), the pool is
+  rebuilt and the runs it took down are retried; a run whose worker died twice is failed.
+* ``ray``: each run is a Ray task (``num_cpus=1``) calling :func:`run_one`. With ``--address`` (``auto``,
+  ``HOST:PORT`` or ``ray://HOST:10001``) the grid spreads over that cluster; the cluster's nodes need
+  this package installed and ``--out`` on a filesystem every node sees. Without ``--address`` a local Ray
+  instance of ``--workers`` CPUs is started (and shut down after); a Ray instance already initialised in
+  the calling process is used as it is.
+
+Restarting the same command continues the grid: a finished run (``rounds.csv`` has ``--rounds`` rows and
+``checkpoint/LATEST`` names the last round) is not redone, a partly finished one is resumed from its
+checkpoint (``run_league(..., resume=True)``), so raising ``--rounds`` extends every run. A run that fails
+(any exception, :class:`~selfplay.league.DivergenceError` included) is reported on the console, in
+``OUT/failures.json`` and at the end of ``OUT/report.md``; the other runs go on and the exit status is 1.
+
+When the runs are done, :func:`selfplay.report.write_report` writes the report into ``OUT`` (``report.md``,
+``report_tables.csv``, ``claims.csv``, Figure 2 ``fig_reward_difference_speed{v}.png``) with
+:func:`selfplay.figures.figure3_callback` for Figure 3 (``fig3_trajectories_speed{v}_{mode}.png`` and
+``figure3.json``). The report covers every run directory under ``OUT``. ``OUT/compare.json`` records the
+status of every run of this invocation.
+
+Bad input (an unknown mode or algorithm, a bad ``--env`` / ``--preset``, a run directory in ``OUT`` that holds
+another configuration, ``--backend ray`` without Ray, ...) is a one-line error with exit status 2, and
+nothing is written: every run's :class:`~selfplay.league.LeagueConfig` and directory is checked first.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import multiprocessing
+import os
+import sys
+import time
+import traceback
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from selfplay.league import (
+    MODES,
+    LeagueConfig,
+    LeagueError,
+    _parse_overrides,
+    prepare_run_dir,
+    run_league,
+)
+
+__all__ = ["DEFAULT_SEEDS", "DEFAULT_SPEEDS", "GridRun", "grid_configs", "finished", "plan_grid", "run_one",
+           "run_grid", "main"]
+
+DEFAULT_SEEDS = (1, 4, 5, 8, 16)
+DEFAULT_SPEEDS = (0.05, 0.1)
+BACKENDS = ("local", "ray")
+MAX_WORKER_DEATHS = 2
+"""A run is retried after its local worker process died, up to this many deaths."""
+
+
+# ---------------------------------------------------------------------------------------------- plan
+@dataclass(frozen=True)
+class GridRun:
+    """One cell of the grid: its config, its run directory and what is to be done (``new``, ``resume``,
+    ``finished``)."""
+
+    config: LeagueConfig
+    run_dir: Path
+    state: str
+
+
+def grid_configs(seeds: Iterable[int], speeds: Iterable[float], modes: Iterable[str], **common: Any
+                 ) -> list[LeagueConfig]:
+    """Every (speed, mode, seed) LeagueConfig, validated (``common``: the other LeagueConfig fields).
+
+    :raises LeagueError: for a bad value or two cells with the same run name.
+    """
+    configs: list[LeagueConfig] = []
+    names: dict[str, tuple] = {}
+    for speed in speeds:
+        if not (isinstance(speed, (int, float)) and math.isfinite(speed)):
+            raise LeagueError(f"obstacle speeds must be finite numbers, got {speed!r}")
+        for mode in modes:
+            for seed in seeds:
+                config = LeagueConfig(mode=mode, seed=seed, obstacle_speed=float(speed), **common)
+                key = (speed, mode, seed)
+                if config.run_name in names:
+                    if names[config.run_name] == key:
+                        continue  # a value listed twice
+                    raise LeagueError(f"grid cells {names[config.run_name]} and {key} share the run name "
+                                      f"{config.run_name!r}")
+                names[config.run_name] = key
+                configs.append(config)
+    if not configs:
+        raise LeagueError("the grid is empty")
+    return configs
+
+
+def _latest_round(run_dir: Path) -> int | None:
+    latest = run_dir / "checkpoint" / "LATEST"
+    try:
+        name = latest.read_text().strip()
+    except OSError:
+        return None
+    if not name.startswith("round_") or not name[6:].isdigit():
+        return None
+    return int(name[6:])
+
+
+def _csv_rows(run_dir: Path) -> int | None:
+    try:
+        with open(run_dir / "rounds.csv", newline="") as handle:
+            return sum(1 for _ in csv.DictReader(handle))
+    except (OSError, csv.Error):
+        return None
+
+
+def finished(config: LeagueConfig, run_dir: str | os.PathLike[str]) -> bool:
+    """A run is finished when its checkpoint names round ``config.rounds`` (or later) and ``rounds.csv`` has
+    exactly as many rows."""
+    run_dir = Path(run_dir)
+    if not (run_dir / "config.json").is_file():
+        return False
+    latest = _latest_round(run_dir)
+    return latest is not None and latest >= config.rounds and _csv_rows(run_dir) == latest
+
+
+def plan_grid(configs: Sequence[LeagueConfig], out: str | os.PathLike[str]) -> list[GridRun]:
+    """Check every run directory under ``out`` against its config (writes nothing).
+
+    :raises LeagueError: if ``out`` is not a directory, or a run directory holds another configuration or
+        unrelated files.
+    """
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise LeagueError(f"--out {str(out)!r} exists and is not a directory")
+    plan = []
+    for config in configs:
+        run_dir = out / config.run_name
+        resume = (run_dir / "config.json").is_file()
+        prepare_run_dir(config, run_dir, resume)
+        state = "finished" if finished(config, run_dir) else "resume" if resume else "new"
+        plan.append(GridRun(config, run_dir, state))
+    return plan
+
+
+# ---------------------------------------------------------------------------------------------- worker
+def run_one(config: LeagueConfig, run_dir: str, torch_threads: int | None = None) -> dict[str, Any]:
+    """Run (or resume, or skip if finished) one grid cell; never raises: a failure comes back as a record.
+
+    This is the function a local worker process or a Ray task executes.
+
+    :returns: ``run_name``, ``run_dir``, ``status`` (``done``, ``skipped`` or ``failed``), ``resumed``,
+        ``rounds`` (rows in ``rounds.csv`` afterwards), ``seconds``, ``host``, ``pid`` and, on failure,
+        ``error_type``, ``error`` and ``traceback``.
+    """
+    import platform
+
+    start = time.perf_counter()
+    path = Path(run_dir)
+    record: dict[str, Any] = {"run_name": config.run_name, "run_dir": str(path), "status": "done",
+                              "resumed": False, "rounds": 0, "seconds": 0.0, "host": platform.node(),
+                              "pid": os.getpid()}
+    try:
+        if torch_threads is not None:
+            import torch
+
+            torch.set_num_threads(max(1, int(torch_threads)))
+        if finished(config, path):
+            record["status"] = "skipped"
+        else:
+            record["resumed"] = (path / "config.json").is_file()
+            rows = run_league(config, path, resume=record["resumed"])
+            record["last_winner"] = rows[-1]["winner"] if rows else None
+    except Exception as exc:  # noqa: BLE001 - every failure is reported, the grid goes on
+        record.update(status="failed", error_type=type(exc).__name__, error=str(exc),
+                      traceback=traceback.format_exc())
+    record["rounds"] = _csv_rows(path) or 0
+    record["seconds"] = time.perf_counter() - start
+    return record
+
+
+def _failure(item: GridRun, exc: BaseException, what: str | None = None) -> dict[str, Any]:
+    return {"run_name": item.config.run_name, "run_dir": str(item.run_dir), "status": "failed",
+            "resumed": item.state == "resume", "rounds": _csv_rows(item.run_dir) or 0, "seconds": 0.0,
+            "error_type": type(exc).__name__, "error": what or str(exc) or type(exc).__name__,
+            "traceback": "".join(traceback.format_exception(type(exc), exc, exc.__traceback__))}
+
+
+def _run_local(todo: list[GridRun], workers: int, threads: int | None,
+               report: Callable[[dict[str, Any]], None]) -> None:
+    context = multiprocessing.get_context("spawn")
+    deaths = {item.run_dir: 0 for item in todo}
+    pending = list(todo)
+    while pending:
+        again: list[GridRun] = []
+        with ProcessPoolExecutor(max_workers=min(workers, len(pending)), mp_context=context) as pool:
+            futures = {pool.submit(run_one, item.config, str(item.run_dir), threads): item for item in pending}
+            for future in as_completed(futures):
+                item = futures[future]
+                try:
+                    result = future.result()
+                except BrokenProcessPool as exc:
+                    deaths[item.run_dir] += 1
+                    if deaths[item.run_dir] < MAX_WORKER_DEATHS:
+                        again.append(item)
+                        continue
+                    result = _failure(item, exc, f"its worker process died {deaths[item.run_dir]} times "
+                                                 "(killed or out of memory?)")
+                except Exception as exc:  # noqa: BLE001 - e.g. a config that cannot be pickled
+                    result = _failure(item, exc)
+                report(result)
+        pending = again
+
+
+def _run_ray(todo: list[GridRun], workers: int, address: str | None, threads: int | None,
+             report: Callable[[dict[str, Any]], None]) -> None:
+    import ray
+
+    started = False
+    if not ray.is_initialized():
+        if address:
+            ray.init(address=address, log_to_driver=False)
+        else:
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+        started = True
+    try:
+        task = ray.remote(num_cpus=1)(run_one)
+        refs = {task.remote(item.config, str(item.run_dir), threads): item for item in todo}
+        remaining = list(refs)
+        while remaining:
+            done, remaining = ray.wait(remaining, num_returns=1)
+            item = refs[done[0]]
+            try:
+                result = ray.get(done[0])
+            except Exception as exc:  # noqa: BLE001 - a worker or node died, the task could not run, ...
+                result = _failure(item, exc, f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}")
+            report(result)
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def run_grid(plan: Sequence[GridRun], backend: str = "local", workers: int | None = None,
+             address: str | None = None, torch_threads: int | None = None,
+             report: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
+    """Run every unfinished cell of ``plan`` on ``backend``; finished ones are reported as ``skipped``.
+
+    :param workers: parallel runs (local processes, or the CPUs of a local Ray instance); default: CPUs.
+    :param torch_threads: torch threads per run; default ``max(1, CPUs // workers)`` locally, Ray's own
+        setting (one per task) on Ray.
+    :param report: called with each run's record as it completes.
+    :returns: one :func:`run_one` record per cell, in plan order.
+    """
+    if backend not in BACKENDS:
+        raise LeagueError(f"unknown backend {backend!r}: use one of {', '.join(BACKENDS)}")
+    cpus = os.cpu_count() or 1
+    workers = workers or cpus
+    results: dict[Path, dict[str, Any]] = {}
+
+    def collect(record: dict[str, Any]) -> None:
+        results[Path(record["run_dir"])] = record
+        if report is not None:
+            report(record)
+
+    todo = []
+    for item in plan:
+        if item.state == "finished":
+            collect({"run_name": item.config.run_name, "run_dir": str(item.run_dir), "status": "skipped",
+                     "resumed": False, "rounds": _csv_rows(item.run_dir) or 0, "seconds": 0.0})
+        else:
+            todo.append(item)
+    if todo:
+        if backend == "local":
+            threads = torch_threads if torch_threads is not None else max(1, cpus // min(workers, len(todo)))
+            _run_local(todo, workers, threads, collect)
+        else:
+            _run_ray(todo, workers, address, torch_threads, collect)
+    return [results[item.run_dir] for item in plan]
+
+
+# ---------------------------------------------------------------------------------------------- CLI
+def _split(values: Sequence[str]) -> list[str]:
+    return [part for value in values for part in value.replace(",", " ").split()]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m selfplay.compare",
+        description="Run the paper's grid (seeds x obstacle speeds x modes) of league runs in parallel, "
+                    "then write the report with Figures 2 and 3.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser.add_argument("--seeds", nargs="+", default=[str(s) for s in DEFAULT_SEEDS], help="run seeds")
+    parser.add_argument("--obstacle-speeds", nargs="+", default=[f"{v:g}" for v in DEFAULT_SPEEDS],
+                        help="peak obstacle speeds v_max, m/s")
+    parser.add_argument("--modes", nargs="+", default=list(MODES), help="league modes")
+    parser.add_argument("--rounds", type=int, default=100, help="rounds per run")
+    parser.add_argument("--out", default=str(Path("runs") / "compare"), help="folder of the run directories "
+                        "and the report")
+    parser.add_argument("--backend", default="local", help="local (process pool) or ray (Ray tasks)")
+    parser.add_argument("--address", default=None, help="Ray cluster address (--backend ray; default: start "
+                        "a local instance)")
+    parser.add_argument("--workers", type=int, default=None,
+                        help="parallel runs (local processes / CPUs of a local Ray instance); default: CPUs")
+    parser.add_argument("--threads-per-run", type=int, default=None,
+                        help="torch threads per run (default: CPUs // workers locally, 1 on Ray)")
+    parser.add_argument("--algo", default="maddpg", help="algorithm preset: maddpg (DDPG-style) or matd3")
+    parser.add_argument("--episodes-per-round", type=int, default=1, help="training episodes per training team")
+    parser.add_argument("--eval-episodes", type=int, default=1, help="evaluation episodes per round")
+    parser.add_argument("--eval-noise", type=float, default=None,
+                        help="std of the evaluation action noise (default: the training noise; 0: deterministic)")
+    parser.add_argument("--env", action="append", default=[], metavar="KEY=VALUE",
+                        help="scenario override for every run (repeatable), a field of envs.config.UAVConfig")
+    parser.add_argument("--preset", action="append", default=[], metavar="KEY=VALUE",
+                        help="algorithm preset override for every run (repeatable), a field of "
+                             "policies.presets.AlgoPreset")
+    parser.add_argument("--device", default="cpu", help="torch device of every run")
+    parser.add_argument("--quiet", action="store_true", help="print only the final summary")
+    return parser
+
+
+def _ints(values: Sequence[str], flag: str) -> list[int]:
+    out = []
+    for value in _split(values):
+        try:
+            out.append(int(value))
+        except ValueError:
+            raise LeagueError(f"{flag} expects integers, got {value!r}") from None
+    return out
+
+
+def _floats(values: Sequence[str], flag: str) -> list[float]:
+    out = []
+    for value in _split(values):
+        try:
+            number = float(value)
+        except ValueError:
+            raise LeagueError(f"{flag} expects numbers, got {value!r}") from None
+        if not math.isfinite(number) or number < 0:
+            raise LeagueError(f"{flag} expects finite numbers >= 0, got {value!r}")
+        out.append(number)
+    return out
+
+
+def configs_from_args(args: argparse.Namespace) -> list[LeagueConfig]:
+    """The grid's validated configs (LeagueError for bad input)."""
+    from envs.config import parse_env_overrides
+
+    try:
+        env = parse_env_overrides(args.env)
+    except ValueError as exc:
+        raise LeagueError(f"--env: {exc}") from exc
+    common = dict(algo=args.algo, rounds=args.rounds, episodes_per_round=args.episodes_per_round,
+                  eval_episodes=args.eval_episodes, eval_noise=args.eval_noise, env=env,
+                  preset_overrides=_parse_overrides(args.preset, "--preset"), device=args.device, quiet=True)
+    return grid_configs(_ints(args.seeds, "--seeds"), _floats(args.obstacle_speeds, "--obstacle-speeds"),
+                        _split(args.modes), **common)
+
+
+def _check_backend(args: argparse.Namespace) -> None:
+    if args.backend not in BACKENDS:
+        raise LeagueError(f"unknown --backend {args.backend!r}: use one of {', '.join(BACKENDS)}")
+    if args.address and args.backend != "ray":
+        raise LeagueError("--address needs --backend ray")
+    for flag, value in (("--workers", args.workers), ("--threads-per-run", args.threads_per_run)):
+        if value is not None and value < 1:
+            raise LeagueError(f"{flag} must be >= 1, got {value}")
+    if args.backend == "ray":
+        try:
+            import ray  # noqa: F401
+        except ImportError:
+            raise LeagueError("--backend ray needs Ray: pip install 'ray>=2.9' (or the package's [ray] extra)") \
+                from None
+
+
+def _write_json(path: Path, data: Any) -> None:
+    from selfplay.snapshots import atomic_write
+
+    atomic_write(path, lambda tmp: Path(tmp).write_text(json.dumps(data, indent=2, default=str)))
+
+
+def _describe(record: dict[str, Any], rounds: int) -> str:
+    name = record["run_name"]
+    if record["status"] == "skipped":
+        return f"{name}: already finished ({record['rounds']} rounds), skipped"
+    if record["status"] == "failed":
+        return (f"{name}: FAILED after {record['rounds']} of {rounds} rounds: "
+                f"{record.get('error_type', 'Error')}: {record.get('error', '')}".splitlines()[0])
+    how = "resumed, now" if record.get("resumed") else "ran"
+    last = f", last winner {record['last_winner']}" if record.get("last_winner") else ""
+    return f"{name}: {how} {record['rounds']} rounds in {record['seconds']:.1f} s{last}"
+
+
+def _append_failures(report_md: Path, failures: list[dict[str, Any]]) -> None:
+    lines = ["", "## Failed runs", "",
+             f"{len(failures)} run(s) of the last `selfplay.compare` invocation failed (details in "
+             "`failures.json`); a run directory that holds completed rounds is still in the tables above.", ""]
+    for f in failures:
+        lines.append(f"* `{f['run_name']}` after {f['rounds']} round(s): {f.get('error_type', 'Error')}: "
+                     f"{(f.get('error') or '').splitlines()[0] if f.get('error') else ''}")
+    with open(report_md, "a", encoding="utf-8") as handle:
+        handle.write("\n".join(lines) + "\n")
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        _check_backend(args)
+        configs = configs_from_args(args)
+        out = Path(args.out)
+        plan = plan_grid(configs, out)
+    except LeagueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    say = (lambda *_, **__: None) if args.quiet else print
+    todo = sum(item.state != "finished" for item in plan)
+    where = args.address or ("a local Ray instance" if args.backend == "ray" else "local processes")
+    say(f"grid: {len(plan)} runs ({todo} to run or resume, {len(plan) - todo} finished) on {where}, "
+        f"{args.rounds} rounds each, into {out}", flush=True)
+    out.mkdir(parents=True, exist_ok=True)
+    counter = {"n": 0}
+
+    def report(record: dict[str, Any]) -> None:
+        counter["n"] += 1
+        say(f"[{counter['n']}/{len(plan)}] {_describe(record, args.rounds)}", flush=True)
+
+    start = time.perf_counter()
+    results = run_grid(plan, backend=args.backend, workers=args.workers, address=args.address,
+                       torch_threads=args.threads_per_run, report=report)
+    seconds = time.perf_counter() - start
+    failures = [r for r in results if r["status"] == "failed"]
+    _write_json(out / "failures.json", failures)
+    _write_json(out / "compare.json", {"command": " ".join(sys.argv), "backend": args.backend,
+                                       "address": args.address, "workers": args.workers or os.cpu_count(),
+                                       "rounds": args.rounds, "seconds": seconds, "runs": results})
+
+    from selfplay.figures import figure3_callback
+    from selfplay.report import write_report
+
+    report_md = None
+    try:
+        written = write_report(out, figure3_callback=figure3_callback)
+        report_md = Path(written["report_md"])
+    except ValueError as exc:
+        print(f"no report: {exc}", file=sys.stderr)
+    if report_md is not None and failures:
+        _append_failures(report_md, failures)
+
+    counts = {status: sum(r["status"] == status for r in results) for status in ("done", "skipped", "failed")}
+    print(f"grid finished in {seconds:.1f} s: {counts['done']} ran, {counts['skipped']} already finished, "
+          f"{counts['failed']} failed" + (f"; report: {report_md}" if report_md else ""))
+    for f in failures:
+        print(f"  failed: {_describe(f, args.rounds)}", file=sys.stderr)
+    return 1 if failures else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

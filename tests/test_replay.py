@@ -1,0 +1,140 @@
+"""Replays: play_match reproduces the league's evaluation, the CLI writes an animated GIF, bad input exits 2."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from selfplay import replay
+from selfplay.league import _PURPOSE, LeagueConfig, derive_seed, run_league
+from selfplay.metrics import read_rounds
+from selfplay.replay import ReplayError, episode_seed, play_match
+
+TINY_ENV = {"max_steps": 40}
+TINY_PRESET = {"actor_hidden": [16], "critic_hidden": [32], "learning_starts": 10, "buffer_size": 5000}
+RUN_SEED = 7
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory) -> Path:
+    """A tiny simultaneous run of 2 rounds, judged deterministically (eval noise 0)."""
+    out = tmp_path_factory.mktemp("replay") / "run"
+    config = LeagueConfig(mode="simultaneous", rounds=2, seed=RUN_SEED, env=dict(TINY_ENV),
+                          preset_overrides=dict(TINY_PRESET), eval_noise=0.0, quiet=True)
+    run_league(config, out)
+    return out
+
+
+def snap(run: Path, team: str, r: int) -> Path:
+    return run / "snapshots" / team / f"round_{r:03d}.zip"
+
+
+def env_of(run: Path) -> dict:
+    return json.loads((run / "config.json").read_text())["env_resolved"]
+
+
+def test_play_match_reproduces_the_league_evaluation(run):
+    """Round r's snapshots, replayed with the evaluation's seed and noise 0, give rounds.csv's rewards."""
+    rows = read_rounds(run / "rounds.csv")
+    for row in rows:
+        r = row["round"]
+        seed = derive_seed(RUN_SEED, _PURPOSE["eval"], r, 0)
+        result = play_match(snap(run, "red", r), snap(run, "blue", r), env_of(run), seed=seed)
+        assert result["rewards"]["red"] == pytest.approx(row["red_reward"], abs=1e-9)
+        assert result["rewards"]["blue"] == pytest.approx(row["blue_reward"], abs=1e-9)
+        assert result["winner"] == row["winner"]
+        for key in ("red_kills", "blue_kills", "red_arrivals", "blue_arrivals"):
+            assert result[key] == row[key]
+
+
+def test_play_match_is_deterministic_and_records(run):
+    kwargs = dict(env_config=env_of(run), seed=123)
+    a = play_match(snap(run, "red", 2), snap(run, "blue", 1), **kwargs, render_every=20)
+    b = play_match(snap(run, "red", 2), snap(run, "blue", 1), **kwargs, record=False)
+    assert a["rewards"] == b["rewards"] and a["winner"] == b["winner"] and a["steps"] == b["steps"]
+    expected_winner = ("tie" if a["rewards"]["red"] == a["rewards"]["blue"]
+                       else max(a["rewards"], key=a["rewards"].get))
+    assert a["winner"] == expected_winner
+    assert len(a["trails"]) == a["steps"] + 1 and a["trails"][0].shape == (8, 3)
+    assert b["trails"] is None and "frames" not in b
+    steps = a["steps"]
+    assert len(a["frames"]) == a["n_frames"] == 1 + steps // 20 + (1 if steps % 20 else 0)
+    assert a["frames"][0].dtype == np.uint8 and a["frames"][0].ndim == 3 and a["frames"][0].shape[2] == 3
+    assert not np.array_equal(a["frames"][0], a["frames"][-1])
+    # noise: reproducible for a seed
+    n1 = play_match(snap(run, "red", 2), snap(run, "blue", 2), **kwargs, noise=0.3)
+    n2 = play_match(snap(run, "red", 2), snap(run, "blue", 2), **kwargs, noise=0.3)
+    assert n1["rewards"] == n2["rewards"]
+
+
+def test_cli_writes_an_animated_gif(run, tmp_path, capsys):
+    out = tmp_path / "sub" / "match.gif"
+    rc = replay.main([str(snap(run, "red", 2)), str(snap(run, "blue", 1)), "--out", str(out), "--every", "10",
+                      "--fps", "4"])
+    assert rc == 0
+    printed = capsys.readouterr().out
+    # without --run-dir the scenario and the default seed come from the snapshot's own run
+    assert f"seed {episode_seed(RUN_SEED)}" in printed
+    with Image.open(out) as gif:
+        assert gif.format == "GIF"
+        assert 1 < gif.n_frames <= 1 + math.ceil(40 / 10)  # steps 0, 10, ..., 40 (fewer if it ended early)
+        first = np.asarray(gif.convert("RGB"))
+        gif.seek(gif.n_frames - 1)
+        last = np.asarray(gif.convert("RGB"))
+    assert first.shape == last.shape and first.shape[2] == 3
+    assert not np.array_equal(first, last)
+    assert list(out.parent.iterdir()) == [out]  # no temporary file left
+
+
+def test_cli_with_run_dir_env_and_noise(run, tmp_path):
+    out = tmp_path / "m.gif"
+    rc = replay.main([str(snap(run, "red", 1)), str(snap(run, "blue", 2)), "--out", str(out), "--run-dir",
+                      str(run), "--env", "max_steps=12", "--seed", "5", "--noise", "0.2", "--every", "6"])
+    assert rc == 0
+    with Image.open(out) as gif:
+        assert gif.n_frames == 3  # steps 0, 6, 12
+
+
+@pytest.mark.parametrize("case", ["missing", "extension", "scenario", "run_dir", "every", "mp4"])
+def test_bad_input_exits_2_and_writes_nothing(run, tmp_path, capsys, monkeypatch, case):
+    red, blue = str(snap(run, "red", 2)), str(snap(run, "blue", 2))
+    out = tmp_path / "out" / "x.gif"
+    extra: list[str] = []
+    if case == "missing":
+        blue = str(tmp_path / "nope.zip")
+    elif case == "extension":
+        out = out.with_suffix(".avi")
+    elif case == "scenario":
+        extra = ["--env", "obs_mode=paper"]  # the snapshots expect the extended observation
+    elif case == "run_dir":
+        extra = ["--run-dir", str(tmp_path)]
+    elif case == "every":
+        extra = ["--every", "0"]
+    elif case == "mp4":
+        monkeypatch.setattr(replay, "find_ffmpeg", lambda: None)
+        out = out.with_suffix(".mp4")
+    rc = replay.main([red, blue, "--out", str(out), *extra])
+    assert rc == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error:") and "\n" not in err
+    assert not out.parent.exists()
+
+
+def test_play_match_rejects_bad_snapshots(run, tmp_path):
+    with pytest.raises(ReplayError, match="does not exist"):
+        play_match(tmp_path / "none.zip", snap(run, "blue", 1), env_of(run))
+    with pytest.raises(ReplayError, match="observations of shape"):
+        play_match(snap(run, "red", 1), snap(run, "blue", 1), {**env_of(run), "obs_mode": "paper"})
+
+
+@pytest.mark.skipif(replay.find_ffmpeg() is None, reason="no ffmpeg available")
+def test_cli_writes_mp4_with_ffmpeg(run, tmp_path):
+    out = tmp_path / "m.mp4"
+    assert replay.main([str(snap(run, "red", 2)), str(snap(run, "blue", 2)), "--out", str(out),
+                        "--every", "10"]) == 0
+    assert out.stat().st_size > 0
