@@ -19,7 +19,7 @@ def detection_matrix(pair_delta, pair_distance, facing, active, enemy_mask, dete
     :param enemy_mask: ``(N, N)`` true where j and i are on different teams.
     """
     in_range = pair_distance <= detect_radius
-    along = np.einsum("...jd,...jid->...ji", facing, pair_delta)
+    along = (facing[..., :, None, :] * pair_delta).sum(axis=-1)  # facing_j · (p_i - p_j)
     in_cone = along >= cos_half_angle * pair_distance
     both_active = active[..., :, None] & active[..., None, :]
     return in_range & in_cone & both_active & enemy_mask

@@ -6,6 +6,7 @@ Arrays broadcast over leading batch axes: positions ``(..., N, 3)``, per-drone s
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -44,12 +45,12 @@ class KinematicParams:
             max_path_length=config.max_path_length,
         )
 
-    @property
+    @cached_property
     def low(self) -> np.ndarray:
         """Lower corner (0, 0, z_min) of the flyable box."""
         return np.array([0.0, 0.0, self.z_min])
 
-    @property
+    @cached_property
     def high(self) -> np.ndarray:
         """Upper corner (arena_x, arena_y, z_max) of the flyable box."""
         return np.array([self.arena_x, self.arena_y, self.z_max])

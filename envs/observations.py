@@ -101,8 +101,7 @@ def _take_scalar(values, index):
 
 def _nearest(gaps, valid):
     """Index of the smallest valid gap per row and whether any exists."""
-    masked = np.where(valid, gaps, np.inf)
-    return np.argmin(masked, axis=-1), np.isfinite(masked.min(axis=-1))
+    return np.where(valid, gaps, np.inf).argmin(axis=-1), valid.any(axis=-1)
 
 
 def local_observations(*, positions, velocities, targets, blood_fraction, alive, done, steps_left_fraction,

@@ -30,15 +30,14 @@ def distance_reward(target_distance, start_target_distance, complete_distance):
     return np.where(target_distance < complete_distance, 0.0, -target_distance / start_target_distance)
 
 
-def team_rewards(drone_reward, attack_reward, team_index, n_teams: int, enemy_attack_weight: float):
+def team_rewards(drone_reward, attack_reward, team_one_hot, enemy_attack_weight: float):
     """Team reward: Σ of the team's drone rewards − λ Σ of the enemy's attack rewards (two teams).
 
     :param drone_reward: ``(..., N)`` r = r_c + r_d + r_a + r_e of each drone.
     :param attack_reward: ``(..., N)`` r_a of each drone.
-    :param team_index: ``(N,)`` team of each drone (0 = red, 1 = blue).
-    :return: ``(..., n_teams)``.
+    :param team_one_hot: ``(N, 2)`` with a 1 in each drone's team column (0 = red, 1 = blue).
+    :return: ``(..., 2)``.
     """
-    one_hot = team_index[:, None] == np.arange(n_teams)[None, :]
-    own = drone_reward @ one_hot
-    attack = attack_reward @ one_hot
+    own = drone_reward @ team_one_hot
+    attack = attack_reward @ team_one_hot
     return own - enemy_attack_weight * attack[..., ::-1]

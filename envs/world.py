@@ -12,6 +12,7 @@ Step order (SPEC §2–§7): actions -> flow field at the current obstacle posit
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -91,6 +92,9 @@ class World:
             (np.asarray(config.obstacle_x), np.asarray(config.obstacle_y), np.full(k, config.obstacle_height / 2.0)),
             axis=-1,
         ).reshape(k, 3)
+        self._y_axis = np.array([0.0, 1.0, 0.0])
+        self._y_axis_k = np.broadcast_to(self._y_axis, self.obstacle_base.shape).copy()
+        self.team_one_hot = (self.team_index[:, None] == np.arange(2)[None, :]).astype(np.float64)
         self.step_count = 0
         self._positions = self.starts.copy()
         self.reset()
@@ -120,11 +124,11 @@ class World:
     def _set_obstacles(self, time: float) -> None:
         cfg = self.config
         omega = cfg.obstacle_omega
-        self._obstacle_centres = self.obstacle_base.copy()
-        self._obstacle_velocities = np.zeros_like(self.obstacle_base)
-        if omega > 0.0:
-            self._obstacle_centres[:, 1] += cfg.obstacle_amplitude * np.sin(omega * time)
-            self._obstacle_velocities[:, 1] = cfg.obstacle_amplitude * omega * np.cos(omega * time)
+        # in phase (SPEC §2): one offset and one velocity for every cylinder, computed on Python floats
+        offset = cfg.obstacle_amplitude * math.sin(omega * time) if omega > 0.0 else 0.0
+        speed = cfg.obstacle_amplitude * omega * math.cos(omega * time) if omega > 0.0 else 0.0
+        self._obstacle_centres = self.obstacle_base + self._y_axis * offset
+        self._obstacle_velocities = self._y_axis_k * speed
 
     def _update_geometry(self) -> None:
         """Pairwise drone and drone-obstacle geometry, shared by engagement, rewards and observations."""
@@ -183,7 +187,7 @@ class World:
         r_distance = cfg.k_distance * rewards.distance_reward(
             self._target_distance, self.start_target_distance, cfg.complete_distance)
         drone_reward = r_collision + r_detect + r_attack + r_distance
-        team_reward = rewards.team_rewards(drone_reward, r_attack, self.team_index, 2, cfg.enemy_attack_weight)
+        team_reward = rewards.team_rewards(drone_reward, r_attack, self.team_one_hot, cfg.enemy_attack_weight)
         self._collided = self._collided | collided
 
         reached = active & alive & (self._target_distance < cfg.complete_distance)
