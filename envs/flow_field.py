@@ -65,11 +65,15 @@ class FlowParams:
         )
 
 
-def attractive_flow(positions: np.ndarray, targets: np.ndarray, speed: float) -> np.ndarray:
-    """Initial flow u(P) = -C (P - P_d) / ||P - P_d|| (SPEC §3); zero at the target itself."""
+def attractive_flow(positions: np.ndarray, targets: np.ndarray, speed: float, return_distance: bool = False):
+    """Initial flow u(P) = -C (P - P_d) / ||P - P_d|| (SPEC §3); zero at the target itself.
+
+    With ``return_distance`` also returns ||P - P_d||, ``(..., N)``.
+    """
     delta = positions - targets
-    dist = norm(delta)[..., None]
-    return -speed * delta / np.maximum(dist, _TINY)
+    dist = norm(delta)
+    flow = delta * (-speed / np.maximum(dist, _TINY))[..., None]
+    return (flow, dist) if return_distance else flow
 
 
 def cylinder_gamma(positions: np.ndarray, centres: np.ndarray, params: FlowParams):
@@ -123,7 +127,8 @@ def _saturation(value, threshold):
     return np.minimum(np.maximum(value / threshold, -1.0), 1.0)
 
 
-def modulation_terms(positions, targets, flow, alpha, centres, obstacle_velocities, params, cos_sign=1.0):
+def modulation_terms(positions, targets, flow, alpha, centres, obstacle_velocities, params, cos_sign=1.0,
+                     target_distance=None):
     """Everything M_k needs, per drone and obstacle.
 
     ``flow`` is the initial flow u; against moving obstacles the relative flow w_k = u − v_k is modulated
@@ -161,7 +166,8 @@ def modulation_terms(positions, targets, flow, alpha, centres, obstacle_velociti
     tau = _saturation(t_dot_w * n_dot_w, params.saturation)
     # 1 / rho_k = exp(1 / (d_k d) - 1) / rho0 (likewise sigma), capped so it stays finite near the target
     axis_distance = np.sqrt(horizontal_sq) * params.radius
-    target_distance = norm(positions - targets)
+    if target_distance is None:
+        target_distance = norm(positions - targets)
     product = np.maximum(axis_distance * target_distance[..., None], _TINY)
     base = np.exp(np.minimum(1.0 / product - 1.0, _MAX_EXPONENT))
     # 1 / |Gamma|^(1/weight) in log space, so it never overflows
@@ -169,8 +175,8 @@ def modulation_terms(positions, targets, flow, alpha, centres, obstacle_velociti
     inv_pow_rho = np.exp(_clip_exponent(minus_log_gamma * (base / params.rho0)))
     inv_pow_sigma = np.exp(_clip_exponent(minus_log_gamma * (base / params.sigma0)))
     normal_coef = np.where(approaching, inv_pow_rho / np.maximum(n_sq, _TINY), 0.0)
-    tangent_coef = np.where(approaching & (t_norm > _TINY),
-                            tau * inv_pow_sigma / np.maximum(t_norm * np.sqrt(n_sq), _TINY), 0.0)
+    # where t = 0 the coefficient is irrelevant (it multiplies t); the floor only keeps it finite
+    tangent_coef = np.where(approaching, tau * inv_pow_sigma / np.maximum(t_norm * np.sqrt(n_sq), _TINY), 0.0)
     return {"gamma": gamma, "normal": normal, "tangent": tangent, "relative_flow": relative_flow,
             "n_dot_w": n_dot_w, "normal_coef": normal_coef, "tangent_coef": tangent_coef}
 
@@ -218,15 +224,17 @@ def combined_modulation(positions, targets, flow, alpha, centres, obstacle_veloc
     return np.einsum("...k,...kij->...ij", weights, matrices)
 
 
-def ifds_velocity(positions, targets, flow, alpha, centres, obstacle_velocities, params, cos_sign=1.0):
+def ifds_velocity(positions, targets, flow, alpha, centres, obstacle_velocities, params, cos_sign=1.0,
+                  target_distance=None):
     """Disturbed flow ū = Σ_k ω̃_k [M_k (u − v_k) + v_k] (SPEC §3), shape ``(..., N, 3)``.
 
     Computed without forming the 3×3 matrices: M_k w = w − c_n n (nᵀw) + c_t t (nᵀw).
-    Not rescaled: the caller sets the speed.
+    Not rescaled: the caller sets the speed. ``target_distance`` (‖P − P_d‖) may be passed if known.
     """
     if centres.shape[-2] == 0:
         return flow.copy()
-    terms = modulation_terms(positions, targets, flow, alpha, centres, obstacle_velocities, params, cos_sign)
+    terms = modulation_terms(positions, targets, flow, alpha, centres, obstacle_velocities, params, cos_sign,
+                             target_distance)
     weights = obstacle_weights(terms["gamma"])
     n_dot_w = terms["n_dot_w"]
     modulated = (terms["relative_flow"]

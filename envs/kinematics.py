@@ -93,9 +93,9 @@ def flight_directions(positions, targets, headings, actions, centres, obstacle_v
     :return: ``(direction (..., N, 3) unit vectors, heading (..., N), pitch (..., N),
         flow_ratio (..., N) = ||ū|| / C)``.
     """
-    flow = attractive_flow(positions, targets, kin.speed)
+    flow, target_distance = attractive_flow(positions, targets, kin.speed, return_distance=True)
     disturbed = ifds_velocity(positions, targets, flow, np.pi * actions[..., 0], centres, obstacle_velocities,
-                              flow_params, cos_sign=x_sign)
+                              flow_params, cos_sign=x_sign, target_distance=target_distance)
     horizontal = np.hypot(disturbed[..., 0], disturbed[..., 1])
     flow_heading = np.arctan2(disturbed[..., 1], disturbed[..., 0])
     flow_pitch = np.arctan2(disturbed[..., 2], horizontal)
