@@ -49,6 +49,11 @@ class FlowParams:
         return np.array([1.0 / self.radius, 1.0 / self.radius, 1.0 / self.vertical_radius])
 
     @cached_property
+    def inverse_weight_scales(self) -> np.ndarray:
+        """(1/rho0, 1/sigma0): 1/rho_k and 1/sigma_k share exp(1/(d_k d) - 1) and differ by these factors."""
+        return np.array([1.0 / self.rho0, 1.0 / self.sigma0])
+
+    @cached_property
     def gradient_scale(self) -> np.ndarray:
         """dΓ/d(offset) factors: 2/a, 2/b on the scaled offsets, 2r/c on the z power."""
         return np.array([2.0 / self.radius, 2.0 / self.radius, 2.0 * self.z_exponent / self.vertical_radius])
@@ -172,8 +177,8 @@ def modulation_terms(positions, targets, flow, alpha, centres, obstacle_velociti
     base = np.exp(np.minimum(1.0 / product - 1.0, _MAX_EXPONENT))
     # 1 / |Gamma|^(1/weight) in log space, so it never overflows
     minus_log_gamma = -np.log(np.maximum(np.abs(gamma), _TINY))
-    inv_pow_rho = np.exp(_clip_exponent(minus_log_gamma * (base / params.rho0)))
-    inv_pow_sigma = np.exp(_clip_exponent(minus_log_gamma * (base / params.sigma0)))
+    inv_pow = np.exp(_clip_exponent((minus_log_gamma * base)[..., None] * params.inverse_weight_scales))
+    inv_pow_rho, inv_pow_sigma = inv_pow[..., 0], inv_pow[..., 1]
     normal_coef = np.where(approaching, inv_pow_rho / np.maximum(n_sq, _TINY), 0.0)
     # where t = 0 the coefficient is irrelevant (it multiplies t); the floor only keeps it finite
     tangent_coef = np.where(approaching, tau * inv_pow_sigma / np.maximum(t_norm * np.sqrt(n_sq), _TINY), 0.0)
