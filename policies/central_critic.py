@@ -502,7 +502,7 @@ class CentralCriticTD3Policy(TD3Policy):
 
     def set_training_mode(self, mode: bool) -> None:
         """As SB3's, but a no-op when the mode is unchanged: SB3 calls it on every ``predict`` (each env
-        step), and walking every sub-module each time costs more than the small actor's forward pass."""
+        step), and walking every sub-module each time is a measurable share of a small-network step."""
         if getattr(self, "_mode_set", None) is mode and self.actor.training is mode and self.critic.training is mode:
             return
         super().set_training_mode(mode)

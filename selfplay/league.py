@@ -268,6 +268,7 @@ class League:
         env.set_opponent(FrozenPolicy.from_model(self.models[other]))
         stream = derive_seed(self.config.seed, _PURPOSE["train"], round_index, TEAMS.index(team))
         set_random_seed(stream)
+        model.action_space.seed(stream)  # SB3 samples warm-up actions from it (learning_starts)
         model.env.seed(stream)
         model._last_obs = model.env.reset()
         model._last_episode_starts = np.ones((model.env.num_envs,), dtype=bool)
