@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._linalg import dot
+
 
 def detection_matrix(pair_delta, pair_distance, facing, active, enemy_mask, detect_radius, cos_half_angle):
     """D[j, i]: active drone j detects active enemy i (distance <= R_u, angle to j's facing <= chi/2).
@@ -19,7 +21,7 @@ def detection_matrix(pair_delta, pair_distance, facing, active, enemy_mask, dete
     :param enemy_mask: ``(N, N)`` true where j and i are on different teams.
     """
     in_range = pair_distance <= detect_radius
-    along = (facing[..., :, None, :] * pair_delta).sum(axis=-1)  # facing_j · (p_i - p_j)
+    along = dot(facing[..., :, None, :], pair_delta)  # facing_j · (p_i - p_j)
     in_cone = along >= cos_half_angle * pair_distance
     both_active = active[..., :, None] & active[..., None, :]
     return in_range & in_cone & both_active & enemy_mask

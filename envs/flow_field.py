@@ -20,7 +20,7 @@ from functools import cached_property
 
 import numpy as np
 
-from ._linalg import norm
+from ._linalg import dot, norm
 
 _TINY = 1e-12
 _MAX_EXPONENT = 50.0  # caps exp() inside grown obstacles so the field stays finite
@@ -163,10 +163,10 @@ def modulation_terms(positions, targets, flow, alpha, centres, obstacle_velociti
     tangent[..., 1] -= cos_a * gx
     tangent[..., 2] = -sin_a * (gx * gx + gy * gy)
     relative_flow = flow[..., :, None, :] - obstacle_velocities[..., None, :, :]
-    n_dot_w = (normal * relative_flow).sum(axis=-1)
-    t_dot_w = (tangent * relative_flow).sum(axis=-1)
-    n_sq = (normal * normal).sum(axis=-1)
-    t_norm = np.sqrt((tangent * tangent).sum(axis=-1))
+    n_dot_w = dot(normal, relative_flow)
+    t_dot_w = dot(tangent, relative_flow)
+    n_sq = dot(normal, normal)
+    t_norm = norm(tangent)
     approaching = n_dot_w < 0.0
     tau = _saturation(t_dot_w * n_dot_w, params.saturation)
     # 1 / rho_k = exp(1 / (d_k d) - 1) / rho0 (likewise sigma), capped so it stays finite near the target

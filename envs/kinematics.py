@@ -104,7 +104,10 @@ def flight_directions(positions, targets, headings, actions, centres, obstacle_v
     heading = wrap_angle(headings + turn)
     pitch = _clip(flow_pitch + kin.max_pitch * actions[..., 2], -kin.max_pitch, kin.max_pitch)
     cos_p = np.cos(pitch)
-    direction = np.stack((cos_p * np.cos(heading), cos_p * np.sin(heading), np.sin(pitch)), axis=-1)
+    direction = np.empty(heading.shape + (3,))
+    direction[..., 0] = cos_p * np.cos(heading)
+    direction[..., 1] = cos_p * np.sin(heading)
+    direction[..., 2] = np.sin(pitch)
     flow_ratio = np.sqrt(horizontal * horizontal + disturbed[..., 2] * disturbed[..., 2]) / kin.speed
     return direction, heading, pitch, flow_ratio
 
