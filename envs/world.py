@@ -151,6 +151,7 @@ class World:
         cfg = self.config
         actions = np.minimum(np.maximum(actions, -1.0), 1.0)
         active = self._alive & ~self._done
+        # SPEC §3-§4 and §2: flow field, action mapping, stall, then the kinematic limits
         flow_velocities = self._obstacle_velocities if cfg.moving_obstacle_flow else np.zeros_like(self._obstacle_velocities)
         direction, heading, _, flow_ratio = flight_directions(
             self._positions, self.targets, self._headings, actions, self._obstacle_centres,
@@ -167,6 +168,7 @@ class World:
         self._set_obstacles(self.step_count * cfg.dt)
         self._update_geometry()
 
+        # SPEC §5: detection cones, simultaneous attacks, blood
         detections = engagement.detection_matrix(
             self._pair_delta, self._pair_distance, self._facing, active, self.enemy_mask,
             cfg.detect_radius, self.cos_half_angle)
@@ -179,6 +181,7 @@ class World:
         self._hits_dealt += hits_dealt
         self._hits_taken += hits_taken
 
+        # SPEC §7: r = r_c + r_d + r_a + r_e per drone; team reward minus lambda * enemy r_a
         r_collision, collided = rewards.collision_reward(
             self._obstacle_distance, self._pair_distance, active, cfg.drone_radius, cfg.obstacle_radius,
             cfg.k_collision)
@@ -190,6 +193,7 @@ class World:
         team_reward = rewards.team_rewards(drone_reward, r_attack, self.team_one_hot, cfg.enemy_attack_weight)
         self._collided = self._collided | collided
 
+        # SPEC §2: mission complete, L_max, episode end
         reached = active & alive & (self._target_distance < cfg.complete_distance)
         exhausted = active & alive & (self._path_length >= cfg.max_path_length - _LENGTH_EPS)
         self._reached = self._reached | reached
@@ -225,7 +229,7 @@ class World:
         return observations.global_state(rows, self._obstacle_centres, self._obstacle_velocities,
                                          self.state_orders[view], view == "blue", self.config.arena_x)
 
-    # ------------------------------------------------------------------ read-only views
+    # ------------------------------------------------------------------ read-only copies
     positions = property(lambda self: _read_only(self._positions), doc="(N, 3) drone positions, m.")
     velocities = property(lambda self: _read_only(self._velocities), doc="(N, 3) drone velocities, m/s.")
     headings = property(lambda self: _read_only(self._headings), doc="(N,) headings, rad.")
