@@ -224,10 +224,15 @@ class World:
 
     def state(self, view: str = "red") -> np.ndarray:
         """Global state from ``view``'s side: own team first, mirrored in x for blue (SPEC §6)."""
+        return self.states((view,))[0]
+
+    def states(self, views: tuple[str, ...] = TEAMS) -> list[np.ndarray]:
+        """The global state from each of ``views`` (the per-drone rows are built once for all of them)."""
         rows = observations.drone_state_features(
             self._positions, self._velocities, self._blood / self.config.blood, self._alive, self._done)
-        return observations.global_state(rows, self._obstacle_centres, self._obstacle_velocities,
-                                         self.state_orders[view], view == "blue", self.config.arena_x)
+        return [observations.global_state(rows, self._obstacle_centres, self._obstacle_velocities,
+                                          self.state_orders[view], view == "blue", self.config.arena_x)
+                for view in views]
 
     # ------------------------------------------------------------------ read-only copies
     positions = property(lambda self: _read_only(self._positions), doc="(N, 3) drone positions, m.")

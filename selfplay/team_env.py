@@ -84,12 +84,14 @@ class TeamEnv(gym.Env):
         self.opponent = make_opponent(opponent, 3 * self.n_agents)
 
     # ------------------------------------------------------------------ observations
-    def _team_observation(self, team_id: int) -> np.ndarray:
+    def _team_observations(self) -> tuple[np.ndarray, np.ndarray]:
+        """(own team's observation, opponent's observation), each in its team's layout."""
         penv = self.parallel_env
-        index = self.own_index if team_id == self.team_id else self.enemy_index
-        local = penv.last_observations[index].reshape(-1)
-        state = penv.world.state(TEAMS[team_id]).astype(np.float32)
-        return np.concatenate((local, state))
+        own_state, enemy_state = penv.world.states((self.team, self.enemy))
+        local = penv.last_observations
+        own = np.concatenate((local[self.own_index].reshape(-1), own_state.astype(np.float32)))
+        enemy = np.concatenate((local[self.enemy_index].reshape(-1), enemy_state.astype(np.float32)))
+        return own, enemy
 
     def _team_facts(self) -> dict[str, Any]:
         world, facts = self.parallel_env.world, self.parallel_env.last_facts
@@ -117,8 +119,8 @@ class TeamEnv(gym.Env):
         else:
             self.parallel_env.reset()
         self._episode_reward = 0.0
-        self._opponent_obs = self._team_observation(1 - self.team_id)
-        return self._team_observation(self.team_id), self._team_facts()
+        obs, self._opponent_obs = self._team_observations()
+        return obs, self._team_facts()
 
     def step(self, action: np.ndarray):
         action = np.asarray(action, dtype=np.float64)
@@ -136,8 +138,7 @@ class TeamEnv(gym.Env):
         reward = float(facts.team_reward[self.team_id])
         self._episode_reward += reward
         terminated, truncated = facts.terminated, facts.truncated
-        obs = self._team_observation(self.team_id)
-        self._opponent_obs = self._team_observation(1 - self.team_id)
+        obs, self._opponent_obs = self._team_observations()
         info = self._team_facts()
         if terminated or truncated:
             world = penv.world
