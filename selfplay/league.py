@@ -453,6 +453,7 @@ def run_league(config: LeagueConfig, out: str | Path, resume: bool = False,
     out.mkdir(parents=True, exist_ok=True)
     record = config.to_dict()
     record["package_versions"] = package_versions()
+    record["torch_threads"] = th.get_num_threads()  # results are bit-exact for the same thread count
     record["command"] = " ".join(sys.argv)
     atomic_write(out / "config.json", lambda tmp: Path(tmp).write_text(json.dumps(record, indent=2)))
     league = League(config, out, progress)
