@@ -132,8 +132,9 @@ def test_play_match_rejects_bad_snapshots(run, tmp_path):
         play_match(snap(run, "red", 1), snap(run, "blue", 1), {**env_of(run), "obs_mode": "paper"})
 
 
-@pytest.mark.skipif(replay.find_ffmpeg() is None, reason="no ffmpeg available")
 def test_cli_writes_mp4_with_ffmpeg(run, tmp_path):
+    # the test extra brings ffmpeg (imageio-ffmpeg), so this runs everywhere the suite runs
+    assert replay.find_ffmpeg() is not None
     out = tmp_path / "m.mp4"
     assert replay.main([str(snap(run, "red", 2)), str(snap(run, "blue", 2)), "--out", str(out),
                         "--every", "10"]) == 0
