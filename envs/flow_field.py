@@ -179,9 +179,10 @@ def modulation_terms(positions, targets, flow, alpha, centres, obstacle_velociti
     minus_log_gamma = -np.log(np.maximum(np.abs(gamma), _TINY))
     inv_pow = np.exp(_clip_exponent((minus_log_gamma * base)[..., None] * params.inverse_weight_scales))
     inv_pow_rho, inv_pow_sigma = inv_pow[..., 0], inv_pow[..., 1]
-    normal_coef = np.where(approaching, inv_pow_rho / np.maximum(n_sq, _TINY), 0.0)
-    # where t = 0 the coefficient is irrelevant (it multiplies t); the floor only keeps it finite
-    tangent_coef = np.where(approaching, tau * inv_pow_sigma / np.maximum(t_norm * np.sqrt(n_sq), _TINY), 0.0)
+    # both coefficients are finite (floors keep them so), so multiplying by the mask zeroes them where M_k = I;
+    # where t = 0 the tangential coefficient is irrelevant (it multiplies t)
+    normal_coef = inv_pow_rho / np.maximum(n_sq, _TINY) * approaching
+    tangent_coef = tau * inv_pow_sigma / np.maximum(t_norm * np.sqrt(n_sq), _TINY) * approaching
     return {"gamma": gamma, "normal": normal, "tangent": tangent, "relative_flow": relative_flow,
             "n_dot_w": n_dot_w, "normal_coef": normal_coef, "tangent_coef": tangent_coef}
 

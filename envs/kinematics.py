@@ -137,7 +137,7 @@ def constrained_move(positions, direction, path_length, active, kin: KinematicPa
     remaining = np.maximum(kin.max_path_length - path_length, 0.0)
     scale = np.where(length > remaining, remaining / np.maximum(length, _TINY), 1.0)
     step = step * scale[..., None]
-    step = np.where(active[..., None], step, 0.0)
-    length = np.where(active, length * scale, 0.0)
+    step = step * active[..., None]  # finite values: multiplying by the mask zeroes inactive drones
+    length = length * scale * active
     boundary_hit = boundary_hit & active
     return positions + step, length, boundary_hit

@@ -158,10 +158,11 @@ def local_observations(*, positions, velocities, targets, blood_fraction, alive,
     enemy, enemy_exists = _nearest(pair_distance, other & ~same_team)
     mate, mate_exists = _nearest(pair_distance, other & same_team)
     out[..., 9:12] = velocities
-    out[..., 12:15] = np.where(enemy_exists[..., None], _take(pair_delta, enemy), 0.0)
+    # missing entities give zeros: the gathered rows are finite, so a multiply by the mask does it
+    out[..., 12:15] = _take(pair_delta, enemy) * enemy_exists[..., None]
     enemy_velocity = _rows(velocities, enemy)
-    out[..., 15:18] = np.where(enemy_exists[..., None], enemy_velocity - velocities, 0.0)
-    out[..., 18:21] = np.where(mate_exists[..., None], _take(pair_delta, mate), 0.0)
+    out[..., 15:18] = (enemy_velocity - velocities) * enemy_exists[..., None]
+    out[..., 18:21] = _take(pair_delta, mate) * mate_exists[..., None]
     if k:
         out[..., 21:24] = obstacle_vec
         out[..., 24:27] = obstacle_vel

@@ -19,9 +19,8 @@ def collision_reward(obstacle_distance, pair_distance, active, drone_radius, obs
     obs_pen = np.minimum(obstacle_distance - s_obs, 0.0) / s_obs
     s_drone = 2.0 * drone_radius
     other_active = active[..., None, :] & off_diagonal(pair_distance.shape[-1])
-    drone_pen = np.where(other_active, np.minimum(pair_distance - s_drone, 0.0), 0.0) / s_drone
-    penalty = obs_pen.sum(axis=-1) + drone_pen.sum(axis=-1)
-    penalty = np.where(active, penalty, 0.0)
+    drone_pen = np.minimum(pair_distance - s_drone, 0.0) * other_active / s_drone
+    penalty = (obs_pen.sum(axis=-1) + drone_pen.sum(axis=-1)) * active
     return k_collision * penalty, penalty < 0.0
 
 
