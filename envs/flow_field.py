@@ -88,28 +88,22 @@ def cylinder_gamma(positions: np.ndarray, centres: np.ndarray, params: FlowParam
     :param centres: ``(..., K, 3)`` cylinder centres (x0, y0, z0 = H / 2).
     :return: ``gamma (..., N, K)``, ``grad (..., N, K, 3)``, ``axis_distance (..., N, K)``.
     """
-    c = _components(positions, centres, params)
-    return c["gamma"], np.stack((c["gx"], c["gy"], c["gz"]), axis=-1), c["axis_distance"]
+    gamma, normal, horizontal_sq = _gamma_and_normal(positions, centres, params)
+    return gamma, normal, np.sqrt(horizontal_sq) * params.radius
 
 
-def _components(positions, centres, params: FlowParams) -> dict[str, np.ndarray]:
-    """Gamma and its gradient as separate ``(..., N, K)`` arrays (one array per vector component keeps
-    the step free of stacking and einsum overhead)."""
-    rel_x = positions[..., :, None, 0] - centres[..., None, :, 0]
-    rel_y = positions[..., :, None, 1] - centres[..., None, :, 1]
-    rel_z = positions[..., :, None, 2] - centres[..., None, :, 2]
-    sx = rel_x / params.radius
-    sy = rel_y / params.radius
-    sz = rel_z / params.vertical_radius
-    two_r = 2 * params.z_exponent
-    sz_pow = sz ** (two_r - 1)
-    return {
-        "gamma": sx * sx + sy * sy + sz_pow * sz,
-        "gx": (2.0 / params.radius) * sx,
-        "gy": (2.0 / params.radius) * sy,
-        "gz": (two_r / params.vertical_radius) * sz_pow,
-        "axis_distance": np.sqrt(rel_x * rel_x + rel_y * rel_y),
-    }
+def _gamma_and_normal(positions, centres, params: FlowParams):
+    """Gamma ``(..., N, K)``, its gradient ``(..., N, K, 3)`` and the scaled horizontal offset squared
+    ``((x−x0)/a)² + ((y−y0)/b)²``. Vectors sit on a trailing axis of 3, so each formula is one numpy call."""
+    scaled = (positions[..., :, None, :] - centres[..., None, :, :]) * params.inverse_radii
+    sz = scaled[..., 2]
+    sz_pow = sz ** (2 * params.z_exponent - 1)
+    squares = scaled * scaled
+    horizontal_sq = squares[..., 0] + squares[..., 1]
+    gamma = horizontal_sq + sz_pow * sz
+    normal = scaled * params.gradient_scale
+    normal[..., 2] = params.gradient_scale[2] * sz_pow
+    return gamma, normal, horizontal_sq
 
 
 def tangent_vectors(grad: np.ndarray, alpha: np.ndarray) -> np.ndarray:
@@ -118,13 +112,18 @@ def tangent_vectors(grad: np.ndarray, alpha: np.ndarray) -> np.ndarray:
     :param grad: ``(..., N, K, 3)`` gradients.
     :param alpha: ``(..., N)`` tangent direction angle of each drone (broadcast over obstacles).
     """
-    tx, ty, tz = _tangent(grad[..., 0], grad[..., 1], grad[..., 2], np.cos(alpha)[..., None], np.sin(alpha)[..., None])
-    return np.stack((tx, ty, tz), axis=-1)
+    return _tangent(grad, np.cos(alpha)[..., None], np.sin(alpha)[..., None])
 
 
-def _tangent(gx, gy, gz, cos_a, sin_a):
-    """Components of t(alpha) = cos(alpha) (Γy, −Γx, 0) + sin(alpha) (ΓxΓz, ΓyΓz, −(Γx²+Γy²))."""
-    return cos_a * gy + sin_a * gx * gz, sin_a * gy * gz - cos_a * gx, -sin_a * (gx * gx + gy * gy)
+def _tangent(normal, cos_a, sin_a):
+    """t(alpha) = cos(alpha) (Γy, −Γx, 0) + sin(alpha) (ΓxΓz, ΓyΓz, −(Γx² + Γy²)); ``cos_a``/``sin_a`` are
+    ``(..., N, 1)``."""
+    gx, gy, gz = normal[..., 0], normal[..., 1], normal[..., 2]
+    tangent = normal * (sin_a * gz)[..., None]
+    tangent[..., 0] += cos_a * gy
+    tangent[..., 1] -= cos_a * gx
+    tangent[..., 2] = -sin_a * (gx * gx + gy * gy)
+    return tangent
 
 
 def _saturation(value, threshold):
@@ -144,24 +143,8 @@ def modulation_terms(positions, targets, flow, alpha, centres, obstacle_velociti
     :return: dict of ``gamma``, ``n_dot_w``, ``normal_coef``, ``tangent_coef`` ``(..., N, K)`` and
         ``normal``, ``tangent``, ``relative_flow`` ``(..., N, K, 3)``.
     """
-    # Vectors are stacked on a trailing axis of 3, so each vector formula is one numpy call.
-    rel = positions[..., :, None, :] - centres[..., None, :, :]
-    scaled = rel * params.inverse_radii
-    sz = scaled[..., 2]
-    sz_pow = sz ** (2 * params.z_exponent - 1)
-    squares = scaled * scaled
-    horizontal_sq = squares[..., 0] + squares[..., 1]
-    gamma = horizontal_sq + sz_pow * sz
-    normal = scaled * params.gradient_scale
-    normal[..., 2] = params.gradient_scale[2] * sz_pow
-    gx, gy, gz = normal[..., 0], normal[..., 1], normal[..., 2]
-    # t(alpha) = cos(alpha) (Γy, −Γx, 0) + sin(alpha) (ΓxΓz, ΓyΓz, −(Γx² + Γy²))
-    cos_a = (cos_sign * np.cos(alpha))[..., None]
-    sin_a = np.sin(alpha)[..., None]
-    tangent = normal * (sin_a * gz)[..., None]
-    tangent[..., 0] += cos_a * gy
-    tangent[..., 1] -= cos_a * gx
-    tangent[..., 2] = -sin_a * (gx * gx + gy * gy)
+    gamma, normal, horizontal_sq = _gamma_and_normal(positions, centres, params)
+    tangent = _tangent(normal, (cos_sign * np.cos(alpha))[..., None], np.sin(alpha)[..., None])
     relative_flow = flow[..., :, None, :] - obstacle_velocities[..., None, :, :]
     n_dot_w = dot(normal, relative_flow)
     t_dot_w = dot(tangent, relative_flow)

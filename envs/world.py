@@ -71,7 +71,6 @@ class World:
         self.team_index = np.repeat(np.arange(2), n)
         self.x_sign = np.where(self.team_index == 0, 1.0, -1.0)
         self.enemy_mask = self.team_index[:, None] != self.team_index[None, :]
-        self.team_masks = self.team_index[None, :] == np.arange(2)[:, None]
         self.flow_params = FlowParams.from_config(config)
         self.kin_params = KinematicParams.from_config(config)
         self.cos_half_angle = float(np.cos(np.deg2rad(config.detect_angle_deg / 2.0)))
@@ -95,8 +94,6 @@ class World:
         self._y_axis = np.array([0.0, 1.0, 0.0])
         self._y_axis_k = np.broadcast_to(self._y_axis, self.obstacle_base.shape).copy()
         self.team_one_hot = (self.team_index[:, None] == np.arange(2)[None, :]).astype(np.float64)
-        self.step_count = 0
-        self._positions = self.starts.copy()
         self.reset()
 
     # ------------------------------------------------------------------ hooks
@@ -200,7 +197,7 @@ class World:
         newly_done = reached | exhausted
         self._done = self._done | newly_done
         finished = ~self._alive | self._done
-        team_alive = (self.team_masks & self._alive).any(axis=-1)
+        team_alive = (self._alive @ self.team_one_hot) > 0.0
         terminated = bool(not team_alive.all() or finished.all())
         truncated = bool(not terminated and self.step_count >= cfg.max_steps)
         return StepFacts(

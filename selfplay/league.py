@@ -230,15 +230,15 @@ def policy_is_finite(model) -> bool:
 class League:
     """Runs a league into a run directory. Use :func:`run_league` or the command line."""
 
-    def __init__(self, config: LeagueConfig, out: Path, progress: Callable[[dict], None] | None = None):
+    def __init__(self, config: LeagueConfig, out: Path):
         self.config = config
         self.out = Path(out)
-        self.progress = progress
         self.env_config = config.env_config()
         self.preset = config.preset()
         n, local, _ = team_layout(self.env_config)
         self.layout = (n, local)
         self.train_envs = {team: TeamEnv(team, "idle", config=self.env_config) for team in TEAMS}
+        self.eval_env = TeamEnv("red", "idle", config=self.env_config)  # reseeded per evaluation episode
         self.models = {team: self._make_model(team) for team in TEAMS}
         self.rows: list[dict[str, Any]] = []
         self.last_winner: str | None = None
@@ -295,7 +295,7 @@ class League:
         facts = {"red_kills": 0, "blue_kills": 0, "red_arrivals": 0, "blue_arrivals": 0}
         red_player = FrozenPolicy.from_model(self.models["red"])
         blue_player = FrozenPolicy.from_model(self.models["blue"])
-        env = TeamEnv("red", "idle", config=self.env_config)
+        env = self.eval_env
         for episode in range(cfg.eval_episodes):
             key = (round_index, episode)
             red = NoisyTeam(red_player, sigma, seed=derive_seed(cfg.seed, _PURPOSE["noise"], *key, 0))
@@ -456,7 +456,7 @@ def run_league(config: LeagueConfig, out: str | Path, resume: bool = False,
     record["torch_threads"] = th.get_num_threads()  # results are bit-exact for the same thread count
     record["command"] = " ".join(sys.argv)
     atomic_write(out / "config.json", lambda tmp: Path(tmp).write_text(json.dumps(record, indent=2)))
-    league = League(config, out, progress)
+    league = League(config, out)
     try:
         done = league.restore() if resume else 0
         if resume:

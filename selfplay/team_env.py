@@ -33,9 +33,9 @@ import numpy as np
 from envs import uav_confrontation_v0
 from envs.config import UAVConfig
 from envs.observations import obs_dim, observation_bound, state_dim
+from envs.world import TEAMS
 from selfplay.opponents import make_opponent
 
-TEAMS = ("red", "blue")
 
 
 def team_layout(config: UAVConfig) -> tuple[int, int, int]:
