@@ -8,20 +8,20 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._linalg import dot
+from ._linalg import cdot
 
 
 def detection_matrix(pair_delta, pair_distance, facing, active, enemy_mask, detect_radius, cos_half_angle):
     """D[j, i]: active drone j detects active enemy i (distance <= R_u, angle to j's facing <= chi/2).
 
-    :param pair_delta: ``(..., N, N, 3)`` with ``pair_delta[j, i] = p_i - p_j``.
+    :param pair_delta: ``(3, ..., N, N)`` component-first, ``pair_delta[:, j, i] = p_i - p_j``.
     :param pair_distance: ``(..., N, N)`` norms of ``pair_delta``.
-    :param facing: ``(..., N, 3)`` unit flight directions.
+    :param facing: ``(3, ..., N)`` component-first unit flight directions.
     :param active: ``(..., N)`` alive and not done.
     :param enemy_mask: ``(N, N)`` true where j and i are on different teams.
     """
     in_range = pair_distance <= detect_radius
-    along = dot(facing[..., :, None, :], pair_delta)  # facing_j · (p_i - p_j)
+    along = cdot(facing[..., :, None], pair_delta)  # facing_j · (p_i - p_j)
     in_cone = along >= cos_half_angle * pair_distance
     both_active = active[..., :, None] & active[..., None, :]
     return in_range & in_cone & both_active & enemy_mask

@@ -9,18 +9,21 @@ passing over the rim cuts into the cylinder; growing c by the drone's radius kee
 The tangent angle alpha may be read in the x-mirrored frame: ``cos_sign = -1`` negates cos(alpha), which is
 exactly what x -> -x does to t(alpha) (blue drones use it, so mirrored play stays mirrored to rounding).
 
-The step uses :func:`ifds_velocity`; :func:`modulation_matrices` and :func:`combined_modulation` expose the
+The step uses :func:`disturbed_flow`; :func:`modulation_matrices` and :func:`combined_modulation` expose the
 matrices M_k and M-bar so tests can check nᵀMu = 0 on the surface and M-bar → I far away.
+
+Layout: the public functions take and return trailing-axis vectors ``(..., 3)``. Each is a view-only wrapper
+over one component-first kernel (vectors as ``(3, ...)``, see :mod:`envs._linalg`), which the step calls
+directly: there every numpy call works on contiguous blocks.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
 
 import numpy as np
 
-from ._linalg import dot, norm
+from ._linalg import cdot, cnorm, components, norm, vectors
 
 _TINY = 1e-12
 _MAX_EXPONENT = 50.0  # caps exp() inside grown obstacles so the field stays finite
@@ -43,21 +46,6 @@ class FlowParams:
     saturation: float
     """Threshold of the saturation function tau."""
 
-    @cached_property
-    def inverse_radii(self) -> np.ndarray:
-        """(1/a, 1/b, 1/c): position offsets to super-ellipsoid units."""
-        return np.array([1.0 / self.radius, 1.0 / self.radius, 1.0 / self.vertical_radius])
-
-    @cached_property
-    def inverse_weight_scales(self) -> np.ndarray:
-        """(1/rho0, 1/sigma0): 1/rho_k and 1/sigma_k share exp(1/(d_k d) - 1) and differ by these factors."""
-        return np.array([1.0 / self.rho0, 1.0 / self.sigma0])
-
-    @cached_property
-    def gradient_scale(self) -> np.ndarray:
-        """dΓ/d(offset) factors: 2/a, 2/b on the scaled offsets, 2r/c on the z power."""
-        return np.array([2.0 / self.radius, 2.0 / self.radius, 2.0 * self.z_exponent / self.vertical_radius])
-
     @classmethod
     def from_config(cls, config) -> "FlowParams":
         return cls(
@@ -73,12 +61,20 @@ class FlowParams:
 def attractive_flow(positions: np.ndarray, targets: np.ndarray, speed: float, return_distance: bool = False):
     """Initial flow u(P) = -C (P - P_d) / ||P - P_d|| (SPEC §3); zero at the target itself.
 
-    With ``return_distance`` also returns ||P - P_d||, ``(..., N)``.
+    Trailing-axis or component-first alike (the norm is taken over the last axis; for component-first
+    vectors use :func:`attractive_flow_cf`). With ``return_distance`` also returns ||P - P_d||, ``(..., N)``.
     """
     delta = positions - targets
     dist = norm(delta)
     flow = delta * (-speed / np.maximum(dist, _TINY))[..., None]
     return (flow, dist) if return_distance else flow
+
+
+def attractive_flow_cf(positions, targets, speed: float):
+    """:func:`attractive_flow` on component-first vectors ``(3, ..., N)``; returns ``(flow, distance)``."""
+    delta = positions - targets
+    dist = cnorm(delta)
+    return delta * (-speed / np.maximum(dist, _TINY)), dist
 
 
 def cylinder_gamma(positions: np.ndarray, centres: np.ndarray, params: FlowParams):
@@ -88,21 +84,23 @@ def cylinder_gamma(positions: np.ndarray, centres: np.ndarray, params: FlowParam
     :param centres: ``(..., K, 3)`` cylinder centres (x0, y0, z0 = H / 2).
     :return: ``gamma (..., N, K)``, ``grad (..., N, K, 3)``, ``axis_distance (..., N, K)``.
     """
-    gamma, normal, horizontal_sq = _gamma_and_normal(positions, centres, params)
-    return gamma, normal, np.sqrt(horizontal_sq) * params.radius
+    gamma, normal, horizontal_sq = _gamma_and_normal(components(positions), components(centres), params)
+    return gamma, vectors(normal), np.sqrt(horizontal_sq) * params.radius
 
 
 def _gamma_and_normal(positions, centres, params: FlowParams):
-    """Gamma ``(..., N, K)``, its gradient ``(..., N, K, 3)`` and the scaled horizontal offset squared
-    ``((x−x0)/a)² + ((y−y0)/b)²``. Vectors sit on a trailing axis of 3, so each formula is one numpy call."""
-    scaled = (positions[..., :, None, :] - centres[..., None, :, :]) * params.inverse_radii
-    sz = scaled[..., 2]
-    sz_pow = sz ** (2 * params.z_exponent - 1)
-    squares = scaled * scaled
-    horizontal_sq = squares[..., 0] + squares[..., 1]
-    gamma = horizontal_sq + sz_pow * sz
-    normal = scaled * params.gradient_scale
-    normal[..., 2] = params.gradient_scale[2] * sz_pow
+    """Component-first kernel: positions ``(3, ..., N)``, centres ``(3, ..., K)`` -> Gamma ``(..., N, K)``,
+    its gradient ``(3, ..., N, K)`` and the scaled horizontal offset squared ``((x−x0)/a)² + ((y−y0)/b)²``."""
+    scaled = positions[..., :, None] - centres[..., None, :]
+    scaled[:2] *= 1.0 / params.radius
+    scaled[2] *= 1.0 / params.vertical_radius
+    sx, sy, sz = scaled
+    sz_odd = sz * (sz * sz) ** (params.z_exponent - 1)  # ((z - z0) / c)^(2r - 1)
+    horizontal_sq = sx * sx + sy * sy
+    gamma = horizontal_sq + sz_odd * sz
+    normal = np.empty_like(scaled)
+    np.multiply(scaled[:2], 2.0 / params.radius, out=normal[:2])
+    np.multiply(sz_odd, 2.0 * params.z_exponent / params.vertical_radius, out=normal[2])
     return gamma, normal, horizontal_sq
 
 
@@ -112,17 +110,18 @@ def tangent_vectors(grad: np.ndarray, alpha: np.ndarray) -> np.ndarray:
     :param grad: ``(..., N, K, 3)`` gradients.
     :param alpha: ``(..., N)`` tangent direction angle of each drone (broadcast over obstacles).
     """
-    return _tangent(grad, np.cos(alpha)[..., None], np.sin(alpha)[..., None])
+    return vectors(_tangent(components(grad), np.cos(alpha)[..., None], np.sin(alpha)[..., None]))
 
 
 def _tangent(normal, cos_a, sin_a):
-    """t(alpha) = cos(alpha) (Γy, −Γx, 0) + sin(alpha) (ΓxΓz, ΓyΓz, −(Γx² + Γy²)); ``cos_a``/``sin_a`` are
-    ``(..., N, 1)``."""
-    gx, gy, gz = normal[..., 0], normal[..., 1], normal[..., 2]
-    tangent = normal * (sin_a * gz)[..., None]
-    tangent[..., 0] += cos_a * gy
-    tangent[..., 1] -= cos_a * gx
-    tangent[..., 2] = -sin_a * (gx * gx + gy * gy)
+    """Component-first kernel: t(alpha) = cos(alpha) (Γy, −Γx, 0) + sin(alpha) (ΓxΓz, ΓyΓz, −(Γx² + Γy²)) for
+    ``normal`` ``(3, ..., N, K)``; ``cos_a``/``sin_a`` are ``(..., N, 1)``."""
+    gx, gy, gz = normal
+    sin_gz = sin_a * gz
+    tangent = np.empty_like(normal)
+    tangent[0] = gx * sin_gz + cos_a * gy
+    tangent[1] = gy * sin_gz - cos_a * gx
+    tangent[2] = -sin_a * (gx * gx + gy * gy)
     return tangent
 
 
@@ -143,25 +142,36 @@ def modulation_terms(positions, targets, flow, alpha, centres, obstacle_velociti
     :return: dict of ``gamma``, ``n_dot_w``, ``normal_coef``, ``tangent_coef`` ``(..., N, K)`` and
         ``normal``, ``tangent``, ``relative_flow`` ``(..., N, K, 3)``.
     """
+    if target_distance is None:
+        target_distance = norm(positions - targets)
+    terms = _modulation_terms(components(positions), components(flow), np.cos(alpha) * cos_sign, np.sin(alpha),
+                              components(centres), components(obstacle_velocities), target_distance, params)
+    for name in ("normal", "tangent", "relative_flow"):
+        terms[name] = vectors(terms[name])
+    return terms
+
+
+def _modulation_terms(positions, flow, cos_alpha, sin_alpha, centres, obstacle_velocities, target_distance,
+                      params):
+    """Component-first kernel of :func:`modulation_terms`: vectors ``(3, ..., N)`` / ``(3, ..., K)``;
+    ``cos_alpha`` (cos_sign applied), ``sin_alpha`` and ``target_distance`` ``(..., N)``."""
     gamma, normal, horizontal_sq = _gamma_and_normal(positions, centres, params)
-    tangent = _tangent(normal, (cos_sign * np.cos(alpha))[..., None], np.sin(alpha)[..., None])
-    relative_flow = flow[..., :, None, :] - obstacle_velocities[..., None, :, :]
-    n_dot_w = dot(normal, relative_flow)
-    t_dot_w = dot(tangent, relative_flow)
-    n_sq = dot(normal, normal)
-    t_norm = norm(tangent)
+    tangent = _tangent(normal, cos_alpha[..., None], sin_alpha[..., None])
+    relative_flow = flow[..., :, None] - obstacle_velocities[..., None, :]
+    n_dot_w = cdot(normal, relative_flow)
+    t_dot_w = cdot(tangent, relative_flow)
+    n_sq = cdot(normal, normal)
+    t_norm = cnorm(tangent)
     approaching = n_dot_w < 0.0
     tau = _saturation(t_dot_w * n_dot_w, params.saturation)
     # 1 / rho_k = exp(1 / (d_k d) - 1) / rho0 (likewise sigma), capped so it stays finite near the target
     axis_distance = np.sqrt(horizontal_sq) * params.radius
-    if target_distance is None:
-        target_distance = norm(positions - targets)
     product = np.maximum(axis_distance * target_distance[..., None], _TINY)
     base = np.exp(np.minimum(1.0 / product - 1.0, _MAX_EXPONENT))
     # 1 / |Gamma|^(1/weight) in log space, so it never overflows
-    minus_log_gamma = -np.log(np.maximum(np.abs(gamma), _TINY))
-    inv_pow = np.exp(_clip_exponent((minus_log_gamma * base)[..., None] * params.inverse_weight_scales))
-    inv_pow_rho, inv_pow_sigma = inv_pow[..., 0], inv_pow[..., 1]
+    exponent = -np.log(np.maximum(np.abs(gamma), _TINY)) * base
+    inv_pow_rho = np.exp(_clip_exponent(exponent * (1.0 / params.rho0)))
+    inv_pow_sigma = np.exp(_clip_exponent(exponent * (1.0 / params.sigma0)))
     # both coefficients are finite (floors keep them so), so multiplying by the mask zeroes them where M_k = I;
     # where t = 0 the tangential coefficient is irrelevant (it multiplies t)
     normal_coef = inv_pow_rho / np.maximum(n_sq, _TINY) * approaching
@@ -199,8 +209,8 @@ def obstacle_weights(gamma: np.ndarray) -> np.ndarray:
     # ratio[..., k, i] = G_i / (G_i + G_k). The i == k factor is exactly 1/2 for every k; multiplying by
     # a power of two is exact, and the common factor cancels in the normalisation below.
     ratio = excess[..., None, :] / (excess[..., None, :] + excess[..., :, None])
-    omega = np.prod(ratio, axis=-1)
-    return omega / np.maximum(omega.sum(axis=-1, keepdims=True), _TINY)
+    omega = np.multiply.reduce(ratio, axis=-1)
+    return omega / np.maximum(np.add.reduce(omega, axis=-1, keepdims=True), _TINY)
 
 
 def combined_modulation(positions, targets, flow, alpha, centres, obstacle_velocities, params, cos_sign=1.0):
@@ -217,16 +227,28 @@ def ifds_velocity(positions, targets, flow, alpha, centres, obstacle_velocities,
                   target_distance=None):
     """Disturbed flow ū = Σ_k ω̃_k [M_k (u − v_k) + v_k] (SPEC §3), shape ``(..., N, 3)``.
 
-    Computed without forming the 3×3 matrices: M_k w = w − c_n n (nᵀw) + c_t t (nᵀw).
     Not rescaled: the caller sets the speed. ``target_distance`` (‖P − P_d‖) may be passed if known.
     """
-    if centres.shape[-2] == 0:
+    if target_distance is None:
+        target_distance = norm(positions - targets)
+    return vectors(disturbed_flow(components(positions), components(flow), np.cos(alpha) * cos_sign,
+                                  np.sin(alpha), components(centres), components(obstacle_velocities),
+                                  target_distance, params))
+
+
+def disturbed_flow(positions, flow, cos_alpha, sin_alpha, centres, obstacle_velocities, target_distance,
+                   params: FlowParams) -> np.ndarray:
+    """Component-first kernel of :func:`ifds_velocity`: ū ``(3, ..., N)`` from vectors ``(3, ..., N)`` /
+    ``(3, ..., K)``; ``cos_alpha`` (times cos_sign), ``sin_alpha`` and ``target_distance`` are ``(..., N)``.
+
+    Computed without forming the 3×3 matrices: M_k w = w − c_n n (nᵀw) + c_t t (nᵀw). With w_k = u − v_k and
+    Σ_k ω̃_k = 1 the weighted sum collapses to ū = u + Σ_k ω̃_k (nᵀw_k) (c_t t − c_n n)_k.
+    """
+    if centres.shape[-1] == 0:
         return flow.copy()
-    terms = modulation_terms(positions, targets, flow, alpha, centres, obstacle_velocities, params, cos_sign,
-                             target_distance)
-    weights = obstacle_weights(terms["gamma"])
-    n_dot_w = terms["n_dot_w"]
-    modulated = (terms["relative_flow"]
-                 + terms["tangent"] * (terms["tangent_coef"] * n_dot_w)[..., None]
-                 - terms["normal"] * (terms["normal_coef"] * n_dot_w)[..., None])
-    return (weights[..., None] * modulated).sum(axis=-2) + weights @ obstacle_velocities
+    terms = _modulation_terms(positions, flow, cos_alpha, sin_alpha, centres, obstacle_velocities,
+                              target_distance, params)
+    weighted = obstacle_weights(terms["gamma"]) * terms["n_dot_w"]
+    correction = (terms["tangent"] * (weighted * terms["tangent_coef"])
+                  - terms["normal"] * (weighted * terms["normal_coef"]))
+    return flow + np.add.reduce(correction, axis=-1)

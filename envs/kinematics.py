@@ -1,6 +1,8 @@
 """Action mapping and kinematic constraints (SPEC §4 and §2), in pure numpy.
 
-Arrays broadcast over leading batch axes: positions ``(..., N, 3)``, per-drone scalars ``(..., N)``.
+Arrays broadcast over leading batch axes: positions ``(..., N, 3)``, per-drone scalars ``(..., N)``. The
+public functions are view-only wrappers over component-first kernels (suffix ``_cf``, vectors ``(3, ..., N)``,
+see :mod:`envs._linalg`) that the world's step calls directly.
 """
 
 from __future__ import annotations
@@ -10,9 +12,9 @@ from functools import cached_property
 
 import numpy as np
 
-from ._linalg import dot, norm
+from ._linalg import cnorm, components, vectors
 
-from .flow_field import FlowParams, attractive_flow, ifds_velocity
+from .flow_field import FlowParams, attractive_flow_cf, disturbed_flow
 
 _TINY = 1e-12
 
@@ -55,6 +57,11 @@ class KinematicParams:
         """Upper corner (arena_x, arena_y, z_max) of the flyable box."""
         return np.array([self.arena_x, self.arena_y, self.z_max])
 
+    def box_columns(self, ndim: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(low, high)`` shaped ``(3, 1, ...)`` to broadcast against component-first arrays of ``ndim`` axes."""
+        shape = (3,) + (1,) * (ndim - 1)
+        return self.low.reshape(shape), self.high.reshape(shape)
+
 
 def _clip(x, low, high):
     """np.clip without its Python-level overhead (two ufunc calls)."""
@@ -93,22 +100,35 @@ def flight_directions(positions, targets, headings, actions, centres, obstacle_v
     :return: ``(direction (..., N, 3) unit vectors, heading (..., N), pitch (..., N),
         flow_ratio (..., N) = ||ū|| / C)``.
     """
-    flow, target_distance = attractive_flow(positions, targets, kin.speed, return_distance=True)
-    disturbed = ifds_velocity(positions, targets, flow, np.pi * actions[..., 0], centres, obstacle_velocities,
-                              flow_params, cos_sign=x_sign, target_distance=target_distance)
-    horizontal = np.hypot(disturbed[..., 0], disturbed[..., 1])
-    flow_heading = np.arctan2(disturbed[..., 1], disturbed[..., 0])
-    flow_pitch = np.arctan2(disturbed[..., 2], horizontal)
-    wanted_heading = flow_heading + (x_sign * kin.max_yaw_step) * actions[..., 1]
+    direction, heading, pitch, flow_ratio = flight_directions_cf(
+        components(positions), components(targets), headings, components(actions), components(centres),
+        components(obstacle_velocities), flow_params, kin, x_sign)
+    return vectors(direction), heading, pitch, flow_ratio
+
+
+def flight_directions_cf(positions, targets, headings, actions, centres, obstacle_velocities,
+                         flow_params: FlowParams, kin: KinematicParams, x_sign=1.0):
+    """Component-first kernel of :func:`flight_directions`: positions, targets, actions ``(3, ..., N)``,
+    centres and velocities ``(3, ..., K)``; returns the direction as ``(3, ..., N)``."""
+    flow, target_distance = attractive_flow_cf(positions, targets, kin.speed)
+    alpha = np.pi * actions[0]
+    disturbed = disturbed_flow(positions, flow, np.cos(alpha) * x_sign, np.sin(alpha), centres,
+                               obstacle_velocities, target_distance, flow_params)
+    ux, uy, uz = disturbed
+    horizontal_sq = ux * ux + uy * uy
+    horizontal = np.sqrt(horizontal_sq)
+    flow_heading = np.arctan2(uy, ux)
+    flow_pitch = np.arctan2(uz, horizontal)
+    wanted_heading = flow_heading + (x_sign * kin.max_yaw_step) * actions[1]
     turn = _clip(wrap_angle(wanted_heading - headings), -kin.max_yaw_step, kin.max_yaw_step)
     heading = wrap_angle(headings + turn)
-    pitch = _clip(flow_pitch + kin.max_pitch * actions[..., 2], -kin.max_pitch, kin.max_pitch)
+    pitch = _clip(flow_pitch + kin.max_pitch * actions[2], -kin.max_pitch, kin.max_pitch)
     cos_p = np.cos(pitch)
-    direction = np.empty(heading.shape + (3,))
-    direction[..., 0] = cos_p * np.cos(heading)
-    direction[..., 1] = cos_p * np.sin(heading)
-    direction[..., 2] = np.sin(pitch)
-    flow_ratio = np.sqrt(horizontal * horizontal + disturbed[..., 2] * disturbed[..., 2]) / kin.speed
+    direction = np.empty((3,) + heading.shape)
+    np.multiply(cos_p, np.cos(heading), out=direction[0])
+    np.multiply(cos_p, np.sin(heading), out=direction[1])
+    np.sin(pitch, out=direction[2])
+    flow_ratio = np.sqrt(horizontal_sq + uz * uz) / kin.speed
     return direction, heading, pitch, flow_ratio
 
 
@@ -129,15 +149,21 @@ def constrained_move(positions, direction, path_length, active, kin: KinematicPa
 
     :return: ``(new_positions, segment_length (..., N), boundary_hit (..., N) bool)``.
     """
-    proposed = positions + ((kin.speed * kin.dt) * speed_factor)[..., None] * direction
-    clipped = _clip(proposed, kin.low, kin.high)
-    boundary_hit = (clipped != proposed).any(axis=-1)
+    new_positions, length, boundary_hit = constrained_move_cf(
+        components(positions), components(direction), path_length, active, kin, speed_factor)
+    return vectors(new_positions), length, boundary_hit
+
+
+def constrained_move_cf(positions, direction, path_length, active, kin: KinematicParams, speed_factor=1.0):
+    """Component-first kernel of :func:`constrained_move`: positions and direction ``(3, ..., N)``."""
+    low, high = kin.box_columns(positions.ndim)
+    proposed = positions + direction * ((kin.speed * kin.dt) * speed_factor)
+    clipped = _clip(proposed, low, high)
+    boundary_hit = (clipped != proposed).any(axis=0)
     step = clipped - positions
-    length = norm(step)
+    length = cnorm(step)
     remaining = np.maximum(kin.max_path_length - path_length, 0.0)
-    scale = np.where(length > remaining, remaining / np.maximum(length, _TINY), 1.0)
-    step = step * scale[..., None]
-    step = step * active[..., None]  # finite values: multiplying by the mask zeroes inactive drones
-    length = length * scale * active
-    boundary_hit = boundary_hit & active
-    return positions + step, length, boundary_hit
+    # 1 where the segment fits, else the fraction of it that does; 0 for inactive drones (finite values, so a
+    # multiply by the mask zeroes them)
+    scale = np.minimum(remaining / np.maximum(length, _TINY), 1.0) * active
+    return positions + step * scale, length * scale, boundary_hit & active

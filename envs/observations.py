@@ -36,6 +36,8 @@ from functools import lru_cache
 
 import numpy as np
 
+from ._linalg import vectors
+
 PAPER_OBS_DIM = 9
 EXTENDED_OBS_DIM = 31
 DRONE_STATE_DIM = 9
@@ -61,20 +63,21 @@ def observation_bound(config) -> float:
 
 
 def x_sign_mask(x_sign: np.ndarray, obs_mode: str) -> np.ndarray:
-    """``(N, obs_dim)`` multipliers that mirror each drone's x components into its own frame."""
+    """``(obs_dim, N)`` multipliers (component-first, like the kernel's output) that mirror each drone's x
+    components into its own frame."""
     dim = obs_dim(obs_mode)
-    mask = np.ones((x_sign.shape[0], dim))
+    mask = np.ones((dim, x_sign.shape[0]))
     for col in _X_COLUMNS:
         if col < dim:
-            mask[:, col] = x_sign
+            mask[col] = x_sign
     return mask
 
 
 def _take(values, index):
-    """values ``(..., N, M, D)`` gathered at index ``(..., N)`` along M -> ``(..., N, D)``."""
+    """Component-first vectors ``(3, ..., N, M)`` gathered at index ``(..., N)`` along M -> ``(3, ..., N)``."""
     if values.ndim == 3:  # one arena: plain fancy indexing is several times faster
-        return values[np.arange(values.shape[0]), index]
-    return np.take_along_axis(values, index[..., None, None], axis=-2)[..., 0, :]
+        return values[:, np.arange(values.shape[1]), index]
+    return np.take_along_axis(values, index[None, ..., None], axis=-1)[..., 0]
 
 
 @lru_cache(maxsize=None)
@@ -86,10 +89,10 @@ def off_diagonal(n: int) -> np.ndarray:
 
 
 def _rows(values, index):
-    """values ``(..., N, D)`` (one row per drone) gathered at drone index ``(..., N)`` -> ``(..., N, D)``."""
+    """Component-first vectors ``(3, ..., M)`` gathered at index ``(..., N)`` -> ``(3, ..., N)``."""
     if values.ndim == 2:
-        return values[index]
-    return np.take_along_axis(values, index[..., None], axis=-2)
+        return values[:, index]
+    return np.take_along_axis(values, index[None], axis=-1)
 
 
 def _take_scalar(values, index):
@@ -109,14 +112,17 @@ def local_observations(*, positions, velocities, targets, blood_fraction, alive,
                        team_index, drone_radius, obstacle_radius, sign_mask, obs_mode):
     """Every drone's local observation, ``(..., N, obs_dim)`` float64 (see the module docstring).
 
-    :param pair_delta: ``[j, i] = p_i - p_j``; :param obstacle_delta: ``(..., N, K, 3)`` vector from each
-        drone to the closest point of each cylinder's axis; ``obstacle_distance`` its norm.
+    Vectors are component-first (:mod:`envs._linalg`): ``positions``, ``velocities``, ``targets`` ``(3, ..., N)``,
+    ``obstacle_velocities`` ``(3, ..., K)``. :param pair_delta: ``(3, ..., N, N)``, ``[:, j, i] = p_i - p_j``;
+    :param obstacle_delta: ``(3, ..., N, K)`` vector from each drone to the closest point of each cylinder's
+    axis, ``obstacle_distance`` ``(..., N, K)`` its norm; :param sign_mask: from :func:`x_sign_mask`.
+    The result is a view of a component-first ``(obs_dim, ..., N)`` array.
     """
-    n = positions.shape[-2]
+    n = positions.shape[-1]
     k = obstacle_distance.shape[-1]
     active = alive & ~done
     other = active[..., None, :] & off_diagonal(n)
-    out = np.zeros(positions.shape[:-1] + (obs_dim(obs_mode),))
+    out = np.zeros((obs_dim(obs_mode),) + positions.shape[1:])
 
     # nearest neighbour: the drone or cylinder with the smallest surface gap d - s
     drone_contact = 2.0 * drone_radius
@@ -134,64 +140,63 @@ def local_observations(*, positions, velocities, targets, blood_fraction, alive,
     drone_vec = _take(pair_delta, mate_or_enemy)
     drone_vel = _rows(velocities, mate_or_enemy)
     if k:
-        nb_delta = np.where(use_drone[..., None], drone_vec, obstacle_vec)
-        nb_velocity = np.where(use_drone[..., None], drone_vel, obstacle_vel)
+        nb_delta = np.where(use_drone, drone_vec, obstacle_vec)
+        nb_velocity = np.where(use_drone, drone_vel, obstacle_vel)
         nb_distance = np.where(use_drone, drone_distance, obstacle_dist)
         nb_contact = np.where(use_drone, drone_contact, obstacle_contact)
         nb_exists = None  # a cylinder is always there
     else:
         nb_delta, nb_velocity, nb_distance = drone_vec, drone_vel, drone_distance
         nb_contact, nb_exists = drone_contact, drone_exists
-    out[..., 0:3] = targets - positions
-    gap_vector = nb_delta * ((nb_distance - nb_contact) / np.maximum(nb_distance, 1e-12))[..., None]
+    out[0:3] = targets - positions
+    gap_vector = nb_delta * ((nb_distance - nb_contact) / np.maximum(nb_distance, 1e-12))
     if nb_exists is None:
-        out[..., 3:6] = nb_velocity
-        out[..., 6:9] = gap_vector
-    else:
-        out[..., 3:6] = np.where(nb_exists[..., None], nb_velocity, 0.0)
-        out[..., 6:9] = np.where(nb_exists[..., None], gap_vector, 0.0)
+        out[3:6] = nb_velocity
+        out[6:9] = gap_vector
+    else:  # the gathered rows are finite, so a multiply by the mask gives the zeros of a missing neighbour
+        out[3:6] = nb_velocity * nb_exists
+        out[6:9] = gap_vector * nb_exists
     if obs_mode == "paper":
         out *= sign_mask
-        return np.where(active[..., None], out, 0.0)
+        out *= active
+        return vectors(out)
 
     same_team = team_index[:, None] == team_index[None, :]
     enemy, enemy_exists = _nearest(pair_distance, other & ~same_team)
     mate, mate_exists = _nearest(pair_distance, other & same_team)
-    out[..., 9:12] = velocities
+    out[9:12] = velocities
     # missing entities give zeros: the gathered rows are finite, so a multiply by the mask does it
-    out[..., 12:15] = _take(pair_delta, enemy) * enemy_exists[..., None]
-    enemy_velocity = _rows(velocities, enemy)
-    out[..., 15:18] = (enemy_velocity - velocities) * enemy_exists[..., None]
-    out[..., 18:21] = _take(pair_delta, mate) * mate_exists[..., None]
+    out[12:15] = _take(pair_delta, enemy) * enemy_exists
+    out[15:18] = (_rows(velocities, enemy) - velocities) * enemy_exists
+    out[18:21] = _take(pair_delta, mate) * mate_exists
     if k:
-        out[..., 21:24] = obstacle_vec
-        out[..., 24:27] = obstacle_vel
+        out[21:24] = obstacle_vec
+        out[24:27] = obstacle_vel
     out *= sign_mask
-    out[..., 27] = blood_fraction
-    out[..., 28] = steps_left_fraction
-    out[..., 29] = alive
-    out[..., 30] = done
-    out[..., :29] *= active[..., None]  # inactive: zeros plus blood fraction and the two flags
-    out[..., 27] = blood_fraction
-    return out
+    out[28] = steps_left_fraction
+    out[29] = alive
+    out[30] = done
+    out[:29] *= active  # inactive: zeros plus blood fraction and the two flags
+    out[27] = blood_fraction
+    return vectors(out)
 
 
 def drone_state_features(positions, velocities, blood_fraction, alive, done):
-    """``(..., N, 9)`` per-drone state rows in the world frame."""
-    return np.concatenate(
-        (positions, velocities, blood_fraction[..., None],
-         alive[..., None].astype(np.float64), done[..., None].astype(np.float64)), axis=-1)
+    """``(..., N, 9)`` per-drone state rows in the world frame, from component-first ``(3, ..., N)``
+    positions and velocities."""
+    return vectors(np.concatenate((positions, velocities, blood_fraction[None], alive[None], done[None]), axis=0))
 
 
 def global_state(drone_rows, obstacle_centres, obstacle_velocities, order, mirror, arena_x):
     """The flat global state from one team's view.
 
     :param drone_rows: ``(..., N, 9)`` from :func:`drone_state_features`.
+    :param obstacle_centres: ``(3, ..., K)`` component-first, like ``obstacle_velocities``.
     :param order: drone indices, own team first.
     :param mirror: mirror x (blue's view).
     """
     rows = drone_rows[..., order, :]
-    obstacles = np.concatenate((obstacle_centres, obstacle_velocities), axis=-1)
+    obstacles = vectors(np.concatenate((obstacle_centres, obstacle_velocities), axis=0))
     if mirror:
         rows = rows.copy()
         rows[..., 0] = arena_x - rows[..., 0]

@@ -144,7 +144,7 @@ class UAVConfrontationEnv(ParallelEnv):
         facts = world.step(np.where(active[:, None], actions, 0.0), self.np_random)
         self.last_facts = facts
         self.trails.append(world._positions.copy())
-        self.last_observations = world.observations().astype(np.float32)
+        self.last_observations = np.ascontiguousarray(world.observations(), dtype=np.float32)
         if facts.terminated or facts.truncated:
             self.agents = []
         else:
@@ -196,7 +196,7 @@ class UAVConfrontationEnv(ParallelEnv):
                 raise ValueError(f"action for {agent} holds NaN or inf: {a.tolist()}")
 
     def _observation_dict(self) -> dict[str, np.ndarray]:
-        obs = self.world.observations().astype(np.float32)
+        obs = np.ascontiguousarray(self.world.observations(), dtype=np.float32)
         self.last_observations = obs
         return dict(zip(self.agents, obs[[self.agent_index[a] for a in self.agents]]))
 

@@ -2,9 +2,10 @@
 
 VMAS-style hooks: :func:`make_world` builds the static layout from a config, :meth:`World.reset` lays the
 initial state, :meth:`World.step` advances one step and returns its facts, :meth:`World.observations` and
-:meth:`World.state` read the views. State lives in numpy arrays whose first axis is the drone (or
-obstacle), so a batch of arenas can later stack them under a leading axis; every physics function
-already broadcasts over one.
+:meth:`World.state` read the views. State lives in numpy arrays whose last axis is the drone (or
+obstacle), vectors component-first (``(3, N)``, see :mod:`envs._linalg`), so a batch of arenas can later
+stack them under an axis in between (``(3, B, N)``); every physics function already broadcasts over one. The
+read-only properties give the usual ``(N, 3)`` layout.
 
 Step order (SPEC §2–§7): actions -> flow field at the current obstacle positions -> constraints and motion
 -> obstacles advance -> detection and hits -> rewards -> mission complete / length / episode end.
@@ -17,12 +18,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._linalg import dot, norm
+from ._linalg import cnorm, components, vectors
 
 from . import engagement, observations, rewards
 from .config import UAVConfig
 from .flow_field import FlowParams
-from .kinematics import KinematicParams, constrained_move, flight_directions, stall_factor
+from .kinematics import KinematicParams, constrained_move_cf, flight_directions_cf, stall_factor
 
 TEAMS = ("red", "blue")
 _LENGTH_EPS = 1e-9
@@ -85,14 +86,15 @@ class World:
         blue[:, 0] = config.arena_x - red[:, 0]
         self.starts = np.concatenate((red, blue))
         self.targets = np.concatenate((blue, red))
-        self.start_target_distance = norm(self.targets - self.starts)
+        self._targets = components(self.targets).copy()
+        self.start_target_distance = cnorm(self._targets - components(self.starts))
         k = config.n_obstacles
         self.obstacle_base = np.stack(
             (np.asarray(config.obstacle_x), np.asarray(config.obstacle_y), np.full(k, config.obstacle_height / 2.0)),
             axis=-1,
         ).reshape(k, 3)
-        self._y_axis = np.array([0.0, 1.0, 0.0])
-        self._y_axis_k = np.broadcast_to(self._y_axis, self.obstacle_base.shape).copy()
+        self._obstacle_base = components(self.obstacle_base).copy()
+        self._y_axis = np.array([0.0, 1.0, 0.0])[:, None]
         self.team_one_hot = (self.team_index[:, None] == np.arange(2)[None, :]).astype(np.float64)
         self.reset()
 
@@ -102,11 +104,11 @@ class World:
         cfg = self.config
         n = self.n_agents
         self.step_count = 0
-        self._positions = self.starts.copy()
-        to_target = self.targets - self.starts
-        self._headings = np.arctan2(to_target[:, 1], to_target[:, 0])
-        self._facing = np.stack((np.cos(self._headings), np.sin(self._headings), np.zeros(n)), axis=-1)
-        self._velocities = np.zeros((n, 3))
+        self._pos = components(self.starts).copy()
+        to_target = self._targets - self._pos
+        self._headings = np.arctan2(to_target[1], to_target[0])
+        self._facing = np.stack((np.cos(self._headings), np.sin(self._headings), np.zeros(n)))
+        self._vel = np.zeros((3, n))
         self._blood = np.full(n, cfg.blood, dtype=np.int64)
         self._alive = np.ones(n, dtype=bool)
         self._done = np.zeros(n, dtype=bool)
@@ -124,21 +126,22 @@ class World:
         # in phase (SPEC §2): one offset and one velocity for every cylinder, computed on Python floats
         offset = cfg.obstacle_amplitude * math.sin(omega * time) if omega > 0.0 else 0.0
         speed = cfg.obstacle_amplitude * omega * math.cos(omega * time) if omega > 0.0 else 0.0
-        self._obstacle_centres = self.obstacle_base + self._y_axis * offset
-        self._obstacle_velocities = self._y_axis_k * speed
+        self._centres = self._obstacle_base + self._y_axis * offset
+        self._obstacle_vel = np.zeros_like(self._centres)
+        self._obstacle_vel[1] = speed
 
     def _update_geometry(self) -> None:
         """Pairwise drone and drone-obstacle geometry, shared by engagement, rewards and observations."""
-        p = self._positions
-        self._pair_delta = p[None, :, :] - p[:, None, :]
-        self._pair_distance = norm(self._pair_delta)
+        p = self._pos
+        self._pair_delta = p[:, None, :] - p[:, :, None]  # [:, j, i] = p_i - p_j
+        self._pair_distance = cnorm(self._pair_delta)
         # vector to the closest point of each cylinder's axis segment z in [0, H]
-        delta = self._obstacle_centres[None, :, :] - p[:, None, :]
-        z = p[:, None, 2]
-        delta[..., 2] = np.minimum(np.maximum(z, 0.0), self.config.obstacle_height) - z
+        delta = self._centres[:, None, :] - p[:, :, None]
+        z = p[2][:, None]
+        delta[2] = np.minimum(np.maximum(z, 0.0), self.config.obstacle_height) - z
         self._obstacle_delta = delta
-        self._obstacle_distance = norm(self._obstacle_delta)
-        self._target_distance = norm(self.targets - p)
+        self._obstacle_distance = cnorm(delta)
+        self._target_distance = cnorm(self._targets - p)
 
     def step(self, actions: np.ndarray, rng: np.random.Generator) -> StepFacts:
         """Advance one step. ``actions`` is ``(N, 3)`` in each drone's own (egocentric) frame, finite.
@@ -146,21 +149,21 @@ class World:
         Values outside [-1, 1] are clipped. Inactive drones' actions are ignored.
         """
         cfg = self.config
-        actions = np.minimum(np.maximum(actions, -1.0), 1.0)
+        actions = components(np.minimum(np.maximum(actions, -1.0), 1.0)).copy()
         active = self._alive & ~self._done
         # SPEC §3-§4 and §2: flow field, action mapping, stall, then the kinematic limits
-        flow_velocities = self._obstacle_velocities if cfg.moving_obstacle_flow else np.zeros_like(self._obstacle_velocities)
-        direction, heading, _, flow_ratio = flight_directions(
-            self._positions, self.targets, self._headings, actions, self._obstacle_centres,
+        flow_velocities = self._obstacle_vel if cfg.moving_obstacle_flow else np.zeros_like(self._obstacle_vel)
+        direction, heading, _, flow_ratio = flight_directions_cf(
+            self._pos, self._targets, self._headings, actions, self._centres,
             flow_velocities, self.flow_params, self.kin_params, self.x_sign)
         speed_factor = stall_factor(flow_ratio, cfg.stall_ratio)
-        new_positions, segment, boundary_hit = constrained_move(
-            self._positions, direction, self._path_length, active, self.kin_params, speed_factor)
-        self._velocities = (new_positions - self._positions) / cfg.dt
-        self._positions = new_positions
+        new_positions, segment, boundary_hit = constrained_move_cf(
+            self._pos, direction, self._path_length, active, self.kin_params, speed_factor)
+        self._vel = (new_positions - self._pos) / cfg.dt
+        self._pos = new_positions
         self._path_length = self._path_length + segment
         self._headings = np.where(active, heading, self._headings)
-        self._facing = np.where(active[:, None], direction, self._facing)
+        self._facing = np.where(active, direction, self._facing)
         self.step_count += 1
         self._set_obstacles(self.step_count * cfg.dt)
         self._update_geometry()
@@ -210,12 +213,12 @@ class World:
         """``(N, obs_dim)`` local observations, each in its drone's own frame (SPEC §6)."""
         cfg = self.config
         return observations.local_observations(
-            positions=self._positions, velocities=self._velocities, targets=self.targets,
+            positions=self._pos, velocities=self._vel, targets=self._targets,
             blood_fraction=self._blood / cfg.blood, alive=self._alive, done=self._done,
             steps_left_fraction=1.0 - self.step_count / cfg.max_steps,
             pair_delta=self._pair_delta, pair_distance=self._pair_distance,
             obstacle_delta=self._obstacle_delta, obstacle_distance=self._obstacle_distance,
-            obstacle_velocities=self._obstacle_velocities, team_index=self.team_index,
+            obstacle_velocities=self._obstacle_vel, team_index=self.team_index,
             drone_radius=cfg.drone_radius, obstacle_radius=cfg.obstacle_radius,
             sign_mask=self.sign_mask, obs_mode=cfg.obs_mode)
 
@@ -226,16 +229,16 @@ class World:
     def states(self, views: tuple[str, ...] = TEAMS) -> list[np.ndarray]:
         """The global state from each of ``views`` (the per-drone rows are built once for all of them)."""
         rows = observations.drone_state_features(
-            self._positions, self._velocities, self._blood / self.config.blood, self._alive, self._done)
-        return [observations.global_state(rows, self._obstacle_centres, self._obstacle_velocities,
+            self._pos, self._vel, self._blood / self.config.blood, self._alive, self._done)
+        return [observations.global_state(rows, self._centres, self._obstacle_vel,
                                           self.state_orders[view], view == "blue", self.config.arena_x)
                 for view in views]
 
     # ------------------------------------------------------------------ read-only copies
-    positions = property(lambda self: _read_only(self._positions), doc="(N, 3) drone positions, m.")
-    velocities = property(lambda self: _read_only(self._velocities), doc="(N, 3) drone velocities, m/s.")
+    positions = property(lambda self: _read_only(self._pos.T), doc="(N, 3) drone positions, m.")
+    velocities = property(lambda self: _read_only(self._vel.T), doc="(N, 3) drone velocities, m/s.")
     headings = property(lambda self: _read_only(self._headings), doc="(N,) headings, rad.")
-    facing = property(lambda self: _read_only(self._facing), doc="(N, 3) unit flight directions (cone axes).")
+    facing = property(lambda self: _read_only(self._facing.T), doc="(N, 3) unit flight directions (cone axes).")
     blood = property(lambda self: _read_only(self._blood), doc="(N,) hit points left.")
     alive = property(lambda self: _read_only(self._alive), doc="(N,) not destroyed.")
     done = property(lambda self: _read_only(self._done), doc="(N,) reached its target or L_max.")
@@ -244,10 +247,13 @@ class World:
     path_length = property(lambda self: _read_only(self._path_length), doc="(N,) flown length, m.")
     hits_dealt = property(lambda self: _read_only(self._hits_dealt), doc="(N,) hits dealt so far.")
     hits_taken = property(lambda self: _read_only(self._hits_taken), doc="(N,) hits taken so far.")
-    obstacle_centres = property(lambda self: _read_only(self._obstacle_centres), doc="(K, 3) cylinder centres.")
-    obstacle_velocities = property(lambda self: _read_only(self._obstacle_velocities), doc="(K, 3) velocities.")
+    obstacle_centres = property(lambda self: _read_only(self._centres.T), doc="(K, 3) cylinder centres.")
+    obstacle_velocities = property(lambda self: _read_only(self._obstacle_vel.T), doc="(K, 3) velocities.")
     obstacle_distance = property(lambda self: _read_only(self._obstacle_distance),
                                  doc="(N, K) distance from each drone to each cylinder's axis segment.")
+    # (N, 3) views of the live arrays for the env layer (no copy; the world replaces, never mutates, them)
+    _positions = property(lambda self: self._pos.T)
+    _velocities = property(lambda self: self._vel.T)
     # American spelling aliases, as the issue names them
     obstacle_centers = obstacle_centres
 
