@@ -25,12 +25,14 @@ def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def cnorm(x: np.ndarray) -> np.ndarray:
     """Euclidean norm of component-first vectors ``(3, ...)`` -> ``(...)``."""
-    return np.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2])
+    squares = x * x  # one call for all three components
+    return np.sqrt(squares[0] + squares[1] + squares[2])
 
 
 def cdot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Dot product of component-first vectors ``(3, ...)`` -> ``(...)``."""
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+    """Dot product of component-first vectors ``(3, ...)`` -> ``(...)`` (either may broadcast)."""
+    products = a * b  # one call for all three components
+    return products[0] + products[1] + products[2]
 
 
 @lru_cache(maxsize=None)

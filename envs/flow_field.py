@@ -20,6 +20,7 @@ directly: there every numpy call works on contiguous blocks.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -46,6 +47,11 @@ class FlowParams:
     saturation: float
     """Threshold of the saturation function tau."""
 
+    def minus_inverse_scales(self, ndim: int) -> np.ndarray:
+        """``(-1/rho0, -1/sigma0)`` shaped ``(2, 1, ...)`` to broadcast against ``(..., N, K)`` arrays of ``ndim``
+        axes: log(1 / Gamma^(1/rho)) = -log(Gamma) / rho (SPEC §3)."""
+        return _minus_inverse_scales(self.rho0, self.sigma0, ndim)
+
     @classmethod
     def from_config(cls, config) -> "FlowParams":
         return cls(
@@ -56,6 +62,13 @@ class FlowParams:
             sigma0=config.sigma0,
             saturation=config.saturation,
         )
+
+
+@lru_cache(maxsize=None)
+def _minus_inverse_scales(rho0: float, sigma0: float, ndim: int) -> np.ndarray:
+    scales = np.array([-1.0 / rho0, -1.0 / sigma0]).reshape((2,) + (1,) * ndim)
+    scales.flags.writeable = False
+    return scales
 
 
 def attractive_flow(positions: np.ndarray, targets: np.ndarray, speed: float, return_distance: bool = False):
@@ -70,11 +83,13 @@ def attractive_flow(positions: np.ndarray, targets: np.ndarray, speed: float, re
     return (flow, dist) if return_distance else flow
 
 
-def attractive_flow_cf(positions, targets, speed: float):
-    """:func:`attractive_flow` on component-first vectors ``(3, ..., N)``; returns ``(flow, distance)``."""
+def attractive_flow_cf(positions, targets, speed: float, distance=None):
+    """:func:`attractive_flow` on component-first vectors ``(3, ..., N)``; returns ``(flow, distance)``.
+    ``distance`` (||P - P_d||, ``(..., N)``) may be passed if known."""
     delta = positions - targets
-    dist = cnorm(delta)
-    return delta * (-speed / np.maximum(dist, _TINY)), dist
+    if distance is None:
+        distance = cnorm(delta)
+    return delta * (-speed / np.maximum(distance, _TINY)), distance
 
 
 def cylinder_gamma(positions: np.ndarray, centres: np.ndarray, params: FlowParams):
@@ -94,9 +109,10 @@ def _gamma_and_normal(positions, centres, params: FlowParams):
     scaled = positions[..., :, None] - centres[..., None, :]
     scaled[:2] *= 1.0 / params.radius
     scaled[2] *= 1.0 / params.vertical_radius
-    sx, sy, sz = scaled
-    sz_odd = sz * (sz * sz) ** (params.z_exponent - 1)  # ((z - z0) / c)^(2r - 1)
-    horizontal_sq = sx * sx + sy * sy
+    squares = scaled * scaled
+    sz = scaled[2]
+    sz_odd = sz * squares[2] ** (params.z_exponent - 1)  # ((z - z0) / c)^(2r - 1)
+    horizontal_sq = squares[0] + squares[1]
     gamma = horizontal_sq + sz_odd * sz
     normal = np.empty_like(scaled)
     np.multiply(scaled[:2], 2.0 / params.radius, out=normal[:2])
@@ -110,18 +126,20 @@ def tangent_vectors(grad: np.ndarray, alpha: np.ndarray) -> np.ndarray:
     :param grad: ``(..., N, K, 3)`` gradients.
     :param alpha: ``(..., N)`` tangent direction angle of each drone (broadcast over obstacles).
     """
-    return vectors(_tangent(components(grad), np.cos(alpha)[..., None], np.sin(alpha)[..., None]))
+    normal = components(grad)
+    horizontal_sq = normal[0] * normal[0] + normal[1] * normal[1]
+    return vectors(_tangent(normal, horizontal_sq, np.cos(alpha)[..., None], np.sin(alpha)[..., None]))
 
 
-def _tangent(normal, cos_a, sin_a):
+def _tangent(normal, horizontal_sq, cos_a, sin_a):
     """Component-first kernel: t(alpha) = cos(alpha) (Γy, −Γx, 0) + sin(alpha) (ΓxΓz, ΓyΓz, −(Γx² + Γy²)) for
-    ``normal`` ``(3, ..., N, K)``; ``cos_a``/``sin_a`` are ``(..., N, 1)``."""
+    ``normal`` ``(3, ..., N, K)`` with ``horizontal_sq`` = Γx² + Γy²; ``cos_a``/``sin_a`` are ``(..., N, 1)``."""
     gx, gy, gz = normal
     sin_gz = sin_a * gz
     tangent = np.empty_like(normal)
     tangent[0] = gx * sin_gz + cos_a * gy
     tangent[1] = gy * sin_gz - cos_a * gx
-    tangent[2] = -sin_a * (gx * gx + gy * gy)
+    np.multiply(-sin_a, horizontal_sq, out=tangent[2])
     return tangent
 
 
@@ -148,34 +166,38 @@ def modulation_terms(positions, targets, flow, alpha, centres, obstacle_velociti
                               components(centres), components(obstacle_velocities), target_distance, params)
     for name in ("normal", "tangent", "relative_flow"):
         terms[name] = vectors(terms[name])
+    approaching = terms["n_dot_w"] < 0.0
+    terms["normal_coef"] = terms["normal_coef"] * approaching
+    terms["tangent_coef"] = terms["tangent_coef"] * approaching
     return terms
 
 
 def _modulation_terms(positions, flow, cos_alpha, sin_alpha, centres, obstacle_velocities, target_distance,
                       params):
     """Component-first kernel of :func:`modulation_terms`: vectors ``(3, ..., N)`` / ``(3, ..., K)``;
-    ``cos_alpha`` (cos_sign applied), ``sin_alpha`` and ``target_distance`` ``(..., N)``."""
+    ``cos_alpha`` (cos_sign applied), ``sin_alpha`` and ``target_distance`` ``(..., N)``.
+
+    The coefficients are those of an approaching flow: M_k = I where nᵀw >= 0 is the caller's to apply
+    (a mask on the coefficients, or nᵀw clipped to <= 0, as :func:`disturbed_flow` does).
+    """
     gamma, normal, horizontal_sq = _gamma_and_normal(positions, centres, params)
-    tangent = _tangent(normal, cos_alpha[..., None], sin_alpha[..., None])
+    normal_horizontal_sq = horizontal_sq * (2.0 / params.radius) ** 2  # Γx² + Γy²
+    tangent = _tangent(normal, normal_horizontal_sq, cos_alpha[..., None], sin_alpha[..., None])
     relative_flow = flow[..., :, None] - obstacle_velocities[..., None, :]
     n_dot_w = cdot(normal, relative_flow)
     t_dot_w = cdot(tangent, relative_flow)
-    n_sq = cdot(normal, normal)
-    t_norm = cnorm(tangent)
-    approaching = n_dot_w < 0.0
+    n_sq = normal_horizontal_sq + normal[2] * normal[2]
     tau = _saturation(t_dot_w * n_dot_w, params.saturation)
-    # 1 / rho_k = exp(1 / (d_k d) - 1) / rho0 (likewise sigma), capped so it stays finite near the target
-    axis_distance = np.sqrt(horizontal_sq) * params.radius
-    product = np.maximum(axis_distance * target_distance[..., None], _TINY)
+    # 1 / rho_k = exp(1 / (d_k d) - 1) / rho0 (likewise sigma), with d_k = a sqrt(horizontal_sq); capped so it
+    # stays finite near the target
+    product = np.maximum(np.sqrt(horizontal_sq) * (params.radius * target_distance)[..., None], _TINY)
     base = np.exp(np.minimum(1.0 / product - 1.0, _MAX_EXPONENT))
-    # 1 / |Gamma|^(1/weight) in log space, so it never overflows
-    exponent = -np.log(np.maximum(np.abs(gamma), _TINY)) * base
-    inv_pow_rho = np.exp(_clip_exponent(exponent * (1.0 / params.rho0)))
-    inv_pow_sigma = np.exp(_clip_exponent(exponent * (1.0 / params.sigma0)))
-    # both coefficients are finite (floors keep them so), so multiplying by the mask zeroes them where M_k = I;
-    # where t = 0 the tangential coefficient is irrelevant (it multiplies t)
-    normal_coef = inv_pow_rho / np.maximum(n_sq, _TINY) * approaching
-    tangent_coef = tau * inv_pow_sigma / np.maximum(t_norm * np.sqrt(n_sq), _TINY) * approaching
+    # 1 / Gamma^(1/rho) and 1 / Gamma^(1/sigma) in log space (Gamma >= 0), so they never overflow
+    log_gamma_base = np.log(np.maximum(gamma, _TINY)) * base
+    inv_pow_rho, inv_pow_sigma = np.exp(_clip_exponent(log_gamma_base * params.minus_inverse_scales(gamma.ndim)))
+    # finite (floors keep them so); where t = 0 the tangential coefficient is irrelevant (it multiplies t)
+    normal_coef = inv_pow_rho / np.maximum(n_sq, _TINY)
+    tangent_coef = tau * inv_pow_sigma / np.maximum(np.sqrt(cdot(tangent, tangent) * n_sq), _TINY)
     return {"gamma": gamma, "normal": normal, "tangent": tangent, "relative_flow": relative_flow,
             "n_dot_w": n_dot_w, "normal_coef": normal_coef, "tangent_coef": tangent_coef}
 
@@ -210,7 +232,8 @@ def obstacle_weights(gamma: np.ndarray) -> np.ndarray:
     # a power of two is exact, and the common factor cancels in the normalisation below.
     ratio = excess[..., None, :] / (excess[..., None, :] + excess[..., :, None])
     omega = np.multiply.reduce(ratio, axis=-1)
-    return omega / np.maximum(np.add.reduce(omega, axis=-1, keepdims=True), _TINY)
+    # no floor needed: the k with the smallest excess has every factor >= 1/2, so the sum is >= 2^-K
+    return omega / np.add.reduce(omega, axis=-1, keepdims=True)
 
 
 def combined_modulation(positions, targets, flow, alpha, centres, obstacle_velocities, params, cos_sign=1.0):
@@ -242,13 +265,14 @@ def disturbed_flow(positions, flow, cos_alpha, sin_alpha, centres, obstacle_velo
     ``(3, ..., K)``; ``cos_alpha`` (times cos_sign), ``sin_alpha`` and ``target_distance`` are ``(..., N)``.
 
     Computed without forming the 3×3 matrices: M_k w = w − c_n n (nᵀw) + c_t t (nᵀw). With w_k = u − v_k and
-    Σ_k ω̃_k = 1 the weighted sum collapses to ū = u + Σ_k ω̃_k (nᵀw_k) (c_t t − c_n n)_k.
+    Σ_k ω̃_k = 1 the weighted sum collapses to ū = u + Σ_k ω̃_k (nᵀw_k) (c_t t − c_n n)_k, and M_k = I
+    where the flow leaves the obstacle (nᵀw_k >= 0) is nᵀw_k clipped to <= 0.
     """
     if centres.shape[-1] == 0:
         return flow.copy()
     terms = _modulation_terms(positions, flow, cos_alpha, sin_alpha, centres, obstacle_velocities,
                               target_distance, params)
-    weighted = obstacle_weights(terms["gamma"]) * terms["n_dot_w"]
+    weighted = obstacle_weights(terms["gamma"]) * np.minimum(terms["n_dot_w"], 0.0)
     correction = (terms["tangent"] * (weighted * terms["tangent_coef"])
                   - terms["normal"] * (weighted * terms["normal_coef"]))
     return flow + np.add.reduce(correction, axis=-1)

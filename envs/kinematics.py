@@ -107,10 +107,11 @@ def flight_directions(positions, targets, headings, actions, centres, obstacle_v
 
 
 def flight_directions_cf(positions, targets, headings, actions, centres, obstacle_velocities,
-                         flow_params: FlowParams, kin: KinematicParams, x_sign=1.0):
+                         flow_params: FlowParams, kin: KinematicParams, x_sign=1.0, target_distance=None):
     """Component-first kernel of :func:`flight_directions`: positions, targets, actions ``(3, ..., N)``,
-    centres and velocities ``(3, ..., K)``; returns the direction as ``(3, ..., N)``."""
-    flow, target_distance = attractive_flow_cf(positions, targets, kin.speed)
+    centres and velocities ``(3, ..., K)``; returns the direction as ``(3, ..., N)``. ``target_distance``
+    (||P - P_d||, ``(..., N)``) may be passed if known."""
+    flow, target_distance = attractive_flow_cf(positions, targets, kin.speed, target_distance)
     alpha = np.pi * actions[0]
     disturbed = disturbed_flow(positions, flow, np.cos(alpha) * x_sign, np.sin(alpha), centres,
                                obstacle_velocities, target_distance, flow_params)

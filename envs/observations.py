@@ -73,13 +73,6 @@ def x_sign_mask(x_sign: np.ndarray, obs_mode: str) -> np.ndarray:
     return mask
 
 
-def _take(values, index):
-    """Component-first vectors ``(3, ..., N, M)`` gathered at index ``(..., N)`` along M -> ``(3, ..., N)``."""
-    if values.ndim == 3:  # one arena: plain fancy indexing is several times faster
-        return values[:, np.arange(values.shape[1]), index]
-    return np.take_along_axis(values, index[None, ..., None], axis=-1)[..., 0]
-
-
 @lru_cache(maxsize=None)
 def off_diagonal(n: int) -> np.ndarray:
     """Read-only (n, n) mask, True off the diagonal (pairs of different drones)."""
@@ -88,87 +81,92 @@ def off_diagonal(n: int) -> np.ndarray:
     return mask
 
 
-def _rows(values, index):
-    """Component-first vectors ``(3, ..., M)`` gathered at index ``(..., N)`` -> ``(3, ..., N)``."""
-    if values.ndim == 2:
-        return values[:, index]
-    return np.take_along_axis(values, index[None], axis=-1)
+NEIGHBOUR_KINDS = ("drone", "enemy", "teammate")
+"""The three nearest-drone searches of a local observation, in the order of :func:`neighbour_masks`."""
 
 
-def _take_scalar(values, index):
-    """values ``(..., N, M)`` gathered at index ``(..., N)`` along M -> ``(..., N)``."""
-    if values.ndim == 2:
-        return values[np.arange(values.shape[0]), index]
-    return np.take_along_axis(values, index[..., None], axis=-1)[..., 0]
-
-
-def _nearest(gaps, valid):
-    """Index of the smallest valid gap per row and whether any exists."""
-    return np.where(valid, gaps, np.inf).argmin(axis=-1), valid.any(axis=-1)
+def neighbour_masks(team_index: np.ndarray) -> np.ndarray:
+    """``(3, N, N)`` read-only masks ``[kind, j, i]``: drone i is a candidate of kind ``NEIGHBOUR_KINDS[kind]``
+    for drone j (any other drone, an enemy, a teammate)."""
+    same_team = team_index[:, None] == team_index[None, :]
+    others = off_diagonal(team_index.shape[0])
+    masks = np.stack((others, ~same_team, same_team & others))
+    masks.flags.writeable = False
+    return masks
 
 
 def local_observations(*, positions, velocities, targets, blood_fraction, alive, done, steps_left_fraction,
                        pair_delta, pair_distance, obstacle_delta, obstacle_distance, obstacle_velocities,
-                       team_index, drone_radius, obstacle_radius, sign_mask, obs_mode):
+                       neighbour_masks, drone_radius, obstacle_radius, sign_mask, obs_mode):
     """Every drone's local observation, ``(..., N, obs_dim)`` float64 (see the module docstring).
 
     Vectors are component-first (:mod:`envs._linalg`): ``positions``, ``velocities``, ``targets`` ``(3, ..., N)``,
     ``obstacle_velocities`` ``(3, ..., K)``. :param pair_delta: ``(3, ..., N, N)``, ``[:, j, i] = p_i - p_j``;
     :param obstacle_delta: ``(3, ..., N, K)`` vector from each drone to the closest point of each cylinder's
-    axis, ``obstacle_distance`` ``(..., N, K)`` its norm; :param sign_mask: from :func:`x_sign_mask`.
+    axis, ``obstacle_distance`` ``(..., N, K)`` its norm; :param neighbour_masks: from
+    :func:`neighbour_masks`; :param sign_mask: from :func:`x_sign_mask`.
     The result is a view of a component-first ``(obs_dim, ..., N)`` array.
     """
     n = positions.shape[-1]
     k = obstacle_distance.shape[-1]
+    batch = pair_distance.ndim - 2
     active = alive & ~done
-    other = active[..., None, :] & off_diagonal(n)
     out = np.zeros((obs_dim(obs_mode),) + positions.shape[1:])
 
+    # the nearest active drone of each kind, all three searches at once: index, existence, distance, delta
+    # and velocity are (kind, ..., N), vectors (3, kind, ..., N)
+    masks = neighbour_masks.reshape((3,) + (1,) * batch + (n, n)) if batch else neighbour_masks
+    valid = masks & active[..., None, :]
+    nearest = np.where(valid, pair_distance, np.inf).argmin(axis=-1)
+    exists = valid.any(axis=-1)
+    if batch:
+        distance = np.take_along_axis(pair_distance[None], nearest[..., None], axis=-1)[..., 0]
+        delta = np.take_along_axis(pair_delta[:, None], nearest[None, ..., None], axis=-1)[..., 0]
+        velocity = np.take_along_axis(velocities[:, None], nearest[None], axis=-1)
+    else:  # one arena: plain fancy indexing is several times faster
+        rows = np.arange(n)
+        distance = pair_distance[rows, nearest]
+        delta = pair_delta[:, rows, nearest]
+        velocity = velocities[:, nearest]
+
     # nearest neighbour: the drone or cylinder with the smallest surface gap d - s
-    drone_contact = 2.0 * drone_radius
-    obstacle_contact = drone_radius + obstacle_radius
-    mate_or_enemy, drone_exists = _nearest(pair_distance, other)  # same order as the gap d - 2 rho_u
-    drone_distance = _take_scalar(pair_distance, mate_or_enemy)
+    drone_gap = distance[0] - 2.0 * drone_radius
     if k:
         nearest_obstacle = np.argmin(obstacle_distance, axis=-1)
-        obstacle_dist = _take_scalar(obstacle_distance, nearest_obstacle)
-        obstacle_vec = _take(obstacle_delta, nearest_obstacle)
-        obstacle_vel = _rows(obstacle_velocities, nearest_obstacle)
-        use_drone = drone_exists & (drone_distance - drone_contact <= obstacle_dist - obstacle_contact)
+        if batch:
+            obstacle_dist = np.take_along_axis(obstacle_distance, nearest_obstacle[..., None], axis=-1)[..., 0]
+            obstacle_vec = np.take_along_axis(obstacle_delta, nearest_obstacle[None, ..., None], axis=-1)[..., 0]
+            obstacle_vel = np.take_along_axis(obstacle_velocities, nearest_obstacle[None], axis=-1)
+        else:
+            obstacle_dist = obstacle_distance[rows, nearest_obstacle]
+            obstacle_vec = obstacle_delta[:, rows, nearest_obstacle]
+            obstacle_vel = obstacle_velocities[:, nearest_obstacle]
+        obstacle_gap = obstacle_dist - (drone_radius + obstacle_radius)
+        use_drone = exists[0] & (drone_gap <= obstacle_gap)
+        nb_delta = np.where(use_drone, delta[:, 0], obstacle_vec)
+        nb_velocity = np.where(use_drone, velocity[:, 0], obstacle_vel)
+        nb_distance = np.where(use_drone, distance[0], obstacle_dist)
+        nb_gap = np.where(use_drone, drone_gap, obstacle_gap)
     else:
-        use_drone = drone_exists
-    drone_vec = _take(pair_delta, mate_or_enemy)
-    drone_vel = _rows(velocities, mate_or_enemy)
-    if k:
-        nb_delta = np.where(use_drone, drone_vec, obstacle_vec)
-        nb_velocity = np.where(use_drone, drone_vel, obstacle_vel)
-        nb_distance = np.where(use_drone, drone_distance, obstacle_dist)
-        nb_contact = np.where(use_drone, drone_contact, obstacle_contact)
-        nb_exists = None  # a cylinder is always there
-    else:
-        nb_delta, nb_velocity, nb_distance = drone_vec, drone_vel, drone_distance
-        nb_contact, nb_exists = drone_contact, drone_exists
+        nb_delta, nb_velocity, nb_distance, nb_gap = delta[:, 0], velocity[:, 0], distance[0], drone_gap
     out[0:3] = targets - positions
-    gap_vector = nb_delta * ((nb_distance - nb_contact) / np.maximum(nb_distance, 1e-12))
-    if nb_exists is None:
+    gap_vector = nb_delta * (nb_gap / np.maximum(nb_distance, 1e-12))
+    if k:  # a cylinder is always there
         out[3:6] = nb_velocity
         out[6:9] = gap_vector
     else:  # the gathered rows are finite, so a multiply by the mask gives the zeros of a missing neighbour
-        out[3:6] = nb_velocity * nb_exists
-        out[6:9] = gap_vector * nb_exists
+        out[3:6] = nb_velocity * exists[0]
+        out[6:9] = gap_vector * exists[0]
     if obs_mode == "paper":
         out *= sign_mask
         out *= active
         return vectors(out)
 
-    same_team = team_index[:, None] == team_index[None, :]
-    enemy, enemy_exists = _nearest(pair_distance, other & ~same_team)
-    mate, mate_exists = _nearest(pair_distance, other & same_team)
     out[9:12] = velocities
     # missing entities give zeros: the gathered rows are finite, so a multiply by the mask does it
-    out[12:15] = _take(pair_delta, enemy) * enemy_exists
-    out[15:18] = (_rows(velocities, enemy) - velocities) * enemy_exists
-    out[18:21] = _take(pair_delta, mate) * mate_exists
+    out[12:15] = delta[:, 1] * exists[1]
+    out[15:18] = (velocity[:, 1] - velocities) * exists[1]
+    out[18:21] = delta[:, 2] * exists[2]
     if k:
         out[21:24] = obstacle_vec
         out[24:27] = obstacle_vel

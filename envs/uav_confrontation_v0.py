@@ -108,8 +108,9 @@ class UAVConfrontationEnv(ParallelEnv):
         if not self.agents:
             raise RuntimeError("step() called on a finished episode; call reset() first")
         names = self.agents
-        facts = self.advance(self._action_array(actions))
-        index = [self.agent_index[a] for a in names]
+        facts = self._advance(self._action_array(actions))
+        # while every drone still flies the rows are already in agent order: no gather
+        index = slice(None) if len(names) == self.world.n_agents else [self.agent_index[a] for a in names]
         obs = dict(zip(names, self.last_observations[index]))
         rewards = dict(zip(names, facts.drone_reward[index].tolist()))
         if facts.terminated:
@@ -138,10 +139,16 @@ class UAVConfrontationEnv(ParallelEnv):
             raise ValueError(f"actions must have shape {self._zero_actions.shape}, got {actions.shape}")
         world = self.world
         active = world._alive & ~world._done
-        if not np.isfinite(actions[active]).all():
-            bad = [self.possible_agents[i] for i in np.flatnonzero(active & ~np.isfinite(actions).all(axis=1))]
+        finite = np.isfinite(actions).all(axis=1)
+        if not (finite | ~active).all():
+            bad = [self.possible_agents[i] for i in np.flatnonzero(active & ~finite)]
             raise ValueError(f"action for {', '.join(bad)} holds NaN or inf")
-        facts = world.step(np.where(active[:, None], actions, 0.0), self.np_random)
+        return self._advance(actions if finite.all() else np.where(finite[:, None], actions, 0.0))
+
+    def _advance(self, actions: np.ndarray):
+        """:meth:`advance` on a validated ``(N, 3)`` float array with every row finite."""
+        world = self.world
+        facts = world.step(actions, self.np_random)
         self.last_facts = facts
         self.trails.append(world._positions.copy())
         self.last_observations = np.ascontiguousarray(world.observations(), dtype=np.float32)
@@ -149,7 +156,8 @@ class UAVConfrontationEnv(ParallelEnv):
             self.agents = []
         else:
             still = world._alive & ~world._done
-            self.agents = [a for a in self.agents if still[self.agent_index[a]]]
+            if np.count_nonzero(still) != len(self.agents):  # drones only ever leave
+                self.agents = [a for a in self.agents if still[self.agent_index[a]]]
         return facts
 
     def state(self) -> np.ndarray:
@@ -170,14 +178,18 @@ class UAVConfrontationEnv(ParallelEnv):
 
     # ------------------------------------------------------------------ helpers
     def _action_array(self, actions: dict[str, Any]) -> np.ndarray:
-        out = self._zero_actions.copy()
+        """The ``(N, 3)`` float64 action array of an action dict: finite, zero rows for drones not in it."""
         try:
-            index = [self.agent_index[agent] for agent in actions]
             values = np.asarray(list(actions.values()), dtype=np.float64)
+            in_order = list(actions) == self.possible_agents
+            index = None if in_order else [self.agent_index[agent] for agent in actions]
         except (KeyError, ValueError, TypeError):
             values = None
         if values is None or values.shape != (len(actions), 3) or not np.isfinite(values).all():
             self._raise_bad_action(actions)
+        if index is None:  # every drone, in agent order
+            return values
+        out = self._zero_actions.copy()
         if index:
             out[index] = values
         return out
@@ -206,11 +218,12 @@ class UAVConfrontationEnv(ParallelEnv):
 
     def _info_dict(self, names, index, facts) -> dict[str, dict]:
         w = self.world
-        vectors = (w._positions[index], w._velocities[index])
         scalars = (w._blood, w._alive, w._reached, facts.collided, w._hits_dealt, w._hits_taken,
                    facts.r_collision, facts.r_detect, facts.r_attack, facts.r_distance,
                    facts.team_reward[w.team_index])
-        columns = [list(v) for v in vectors] + [column[index].tolist() for column in scalars]
+        # positions and velocities as rows of fresh (N, 3) arrays: the infos never alias the world's state
+        columns = [list(w._positions[index].copy()), list(w._velocities[index].copy())]
+        columns += [column[index].tolist() for column in scalars]
         keys = self._INFO_VECTORS + self._INFO_SCALARS
         return {a: dict(zip(keys, values)) for a, values in zip(names, zip(*columns))}
 

@@ -76,6 +76,7 @@ class World:
         self.kin_params = KinematicParams.from_config(config)
         self.cos_half_angle = float(np.cos(np.deg2rad(config.detect_angle_deg / 2.0)))
         self.sign_mask = observations.x_sign_mask(self.x_sign, config.obs_mode)
+        self.neighbour_masks = observations.neighbour_masks(self.team_index)
         self.state_orders = {
             "red": np.arange(self.n_agents),
             "blue": np.concatenate((np.arange(n, 2 * n), np.arange(n))),
@@ -95,6 +96,8 @@ class World:
         ).reshape(k, 3)
         self._obstacle_base = components(self.obstacle_base).copy()
         self._y_axis = np.array([0.0, 1.0, 0.0])[:, None]
+        self._y_axis_k = np.broadcast_to(self._y_axis, self._obstacle_base.shape).copy()
+        self._obstacle_omega = config.obstacle_omega
         self.team_one_hot = (self.team_index[:, None] == np.arange(2)[None, :]).astype(np.float64)
         self.reset()
 
@@ -121,14 +124,12 @@ class World:
         self._update_geometry()
 
     def _set_obstacles(self, time: float) -> None:
-        cfg = self.config
-        omega = cfg.obstacle_omega
+        omega = self._obstacle_omega
         # in phase (SPEC §2): one offset and one velocity for every cylinder, computed on Python floats
-        offset = cfg.obstacle_amplitude * math.sin(omega * time) if omega > 0.0 else 0.0
-        speed = cfg.obstacle_amplitude * omega * math.cos(omega * time) if omega > 0.0 else 0.0
+        offset = self.config.obstacle_amplitude * math.sin(omega * time) if omega > 0.0 else 0.0
+        speed = self.config.obstacle_amplitude * omega * math.cos(omega * time) if omega > 0.0 else 0.0
         self._centres = self._obstacle_base + self._y_axis * offset
-        self._obstacle_vel = np.zeros_like(self._centres)
-        self._obstacle_vel[1] = speed
+        self._obstacle_vel = self._y_axis_k * speed
 
     def _update_geometry(self) -> None:
         """Pairwise drone and drone-obstacle geometry, shared by engagement, rewards and observations."""
@@ -155,7 +156,7 @@ class World:
         flow_velocities = self._obstacle_vel if cfg.moving_obstacle_flow else np.zeros_like(self._obstacle_vel)
         direction, heading, _, flow_ratio = flight_directions_cf(
             self._pos, self._targets, self._headings, actions, self._centres,
-            flow_velocities, self.flow_params, self.kin_params, self.x_sign)
+            flow_velocities, self.flow_params, self.kin_params, self.x_sign, self._target_distance)
         speed_factor = stall_factor(flow_ratio, cfg.stall_ratio)
         new_positions, segment, boundary_hit = constrained_move_cf(
             self._pos, direction, self._path_length, active, self.kin_params, speed_factor)
@@ -200,8 +201,8 @@ class World:
         newly_done = reached | exhausted
         self._done = self._done | newly_done
         finished = ~self._alive | self._done
-        team_alive = (self._alive @ self.team_one_hot) > 0.0
-        terminated = bool(not team_alive.all() or finished.all())
+        teams_alive = self._alive.reshape(2, -1).any(axis=1)
+        terminated = bool(not teams_alive.all() or finished.all())
         truncated = bool(not terminated and self.step_count >= cfg.max_steps)
         return StepFacts(
             r_collision=r_collision, r_detect=r_detect, r_attack=r_attack, r_distance=r_distance,
@@ -218,7 +219,7 @@ class World:
             steps_left_fraction=1.0 - self.step_count / cfg.max_steps,
             pair_delta=self._pair_delta, pair_distance=self._pair_distance,
             obstacle_delta=self._obstacle_delta, obstacle_distance=self._obstacle_distance,
-            obstacle_velocities=self._obstacle_vel, team_index=self.team_index,
+            obstacle_velocities=self._obstacle_vel, neighbour_masks=self.neighbour_masks,
             drone_radius=cfg.drone_radius, obstacle_radius=cfg.obstacle_radius,
             sign_mask=self.sign_mask, obs_mode=cfg.obs_mode)
 
