@@ -81,95 +81,94 @@ def off_diagonal(n: int) -> np.ndarray:
     return mask
 
 
-NEIGHBOUR_KINDS = ("drone", "enemy", "teammate")
-"""The three nearest-drone searches of a local observation, in the order of :func:`neighbour_masks`."""
+SEARCH_KINDS = ("neighbour", "enemy", "teammate", "cylinder")
+"""The nearest-entity searches of a local observation, in the order of :func:`search_masks`. Entities are
+the N drones, then the K cylinders; a neighbour is any other drone or any cylinder."""
 
 
-def neighbour_masks(team_index: np.ndarray) -> np.ndarray:
-    """``(3, N, N)`` read-only masks ``[kind, j, i]``: drone i is a candidate of kind ``NEIGHBOUR_KINDS[kind]``
-    for drone j (any other drone, an enemy, a teammate)."""
+def search_masks(team_index: np.ndarray, n_obstacles: int) -> np.ndarray:
+    """``(4, N, N + K)`` read-only masks ``[kind, j, e]``: entity e is a candidate of kind ``SEARCH_KINDS[kind]``
+    for drone j. Whether a drone is still flying is applied per step (:func:`live_entities`)."""
+    n = team_index.shape[0]
     same_team = team_index[:, None] == team_index[None, :]
-    others = off_diagonal(team_index.shape[0])
-    masks = np.stack((others, ~same_team, same_team & others))
-    masks.flags.writeable = False
-    return masks
+    others = off_diagonal(n)
+    drones = np.zeros((4, n, n + n_obstacles), dtype=bool)
+    drones[:, :, :n] = (others, ~same_team, same_team & others, np.zeros((n, n), dtype=bool))
+    drones[0, :, n:] = True
+    drones[3, :, n:] = True
+    drones.flags.writeable = False
+    return drones
+
+
+def contact_distances(n_agents: int, n_obstacles: int, drone_radius: float, obstacle_radius: float) -> np.ndarray:
+    """``(N + K,)`` contact distance s of each entity: 2 rho_u for a drone, rho_u + rho_o for a cylinder."""
+    return np.concatenate((np.full(n_agents, 2.0 * drone_radius), np.full(n_obstacles, drone_radius + obstacle_radius)))
+
+
+def live_entities(active: np.ndarray, n_obstacles: int) -> np.ndarray:
+    """``(..., N + K)``: the active drones, then every cylinder (always there)."""
+    return np.concatenate((active, np.ones(active.shape[:-1] + (n_obstacles,), dtype=bool)), axis=-1)
 
 
 def local_observations(*, positions, velocities, targets, blood_fraction, alive, done, steps_left_fraction,
-                       pair_delta, pair_distance, obstacle_delta, obstacle_distance, obstacle_velocities,
-                       neighbour_masks, drone_radius, obstacle_radius, sign_mask, obs_mode):
+                       entity_delta, entity_distance, obstacle_velocities, search_masks, contact, sign_mask,
+                       obs_mode):
     """Every drone's local observation, ``(..., N, obs_dim)`` float64 (see the module docstring).
 
     Vectors are component-first (:mod:`envs._linalg`): ``positions``, ``velocities``, ``targets`` ``(3, ..., N)``,
-    ``obstacle_velocities`` ``(3, ..., K)``. :param pair_delta: ``(3, ..., N, N)``, ``[:, j, i] = p_i - p_j``;
-    :param obstacle_delta: ``(3, ..., N, K)`` vector from each drone to the closest point of each cylinder's
-    axis, ``obstacle_distance`` ``(..., N, K)`` its norm; :param neighbour_masks: from
-    :func:`neighbour_masks`; :param sign_mask: from :func:`x_sign_mask`.
-    The result is a view of a component-first ``(obs_dim, ..., N)`` array.
+    ``obstacle_velocities`` ``(3, ..., K)``.
+
+    :param entity_delta: ``(3, ..., N, N + K)``: from drone j to drone i's centre, then to the closest point
+        of each cylinder's axis; ``entity_distance`` ``(..., N, N + K)`` its norm.
+    :param search_masks: from :func:`search_masks`; :param contact: from :func:`contact_distances`;
+        :param sign_mask: from :func:`x_sign_mask`.
+    :return: a view of a component-first ``(obs_dim, ..., N)`` array.
     """
     n = positions.shape[-1]
-    k = obstacle_distance.shape[-1]
-    batch = pair_distance.ndim - 2
+    k = obstacle_velocities.shape[-1]
+    batch = entity_distance.ndim - 2
     active = alive & ~done
     out = np.zeros((obs_dim(obs_mode),) + positions.shape[1:])
 
-    # the nearest active drone of each kind, all three searches at once: index, existence, distance, delta
-    # and velocity are (kind, ..., N), vectors (3, kind, ..., N)
-    masks = neighbour_masks.reshape((3,) + (1,) * batch + (n, n)) if batch else neighbour_masks
-    valid = masks & active[..., None, :]
-    nearest = np.where(valid, pair_distance, np.inf).argmin(axis=-1)
+    # every search at once, by surface gap d - s (within drones or within cylinders the same order as d):
+    # nearest, exists, gap and distance are (kind, ..., N), delta and velocity (3, kind, ..., N)
+    masks = search_masks.reshape((4,) + (1,) * batch + search_masks.shape[1:]) if batch else search_masks
+    valid = masks & live_entities(active, k)[..., None, :]
+    gaps = entity_distance - contact
+    nearest = np.where(valid, gaps, np.inf).argmin(axis=-1)
     exists = valid.any(axis=-1)
+    entity_velocities = np.concatenate((velocities, obstacle_velocities), axis=-1)
     if batch:
-        distance = np.take_along_axis(pair_distance[None], nearest[..., None], axis=-1)[..., 0]
-        delta = np.take_along_axis(pair_delta[:, None], nearest[None, ..., None], axis=-1)[..., 0]
-        velocity = np.take_along_axis(velocities[:, None], nearest[None], axis=-1)
+        gap = np.take_along_axis(gaps[None], nearest[..., None], axis=-1)[..., 0]
+        distance = np.take_along_axis(entity_distance[None], nearest[..., None], axis=-1)[..., 0]
+        delta = np.take_along_axis(entity_delta[:, None], nearest[None, ..., None], axis=-1)[..., 0]
+        velocity = np.take_along_axis(entity_velocities[:, None], nearest[None], axis=-1)
     else:  # one arena: plain fancy indexing is several times faster
         rows = np.arange(n)
-        distance = pair_distance[rows, nearest]
-        delta = pair_delta[:, rows, nearest]
-        velocity = velocities[:, nearest]
+        gap = gaps[rows, nearest]
+        distance = entity_distance[rows, nearest]
+        delta = entity_delta[:, rows, nearest]
+        velocity = entity_velocities[:, nearest]
 
-    # nearest neighbour: the drone or cylinder with the smallest surface gap d - s
-    drone_gap = distance[0] - 2.0 * drone_radius
-    if k:
-        nearest_obstacle = np.argmin(obstacle_distance, axis=-1)
-        if batch:
-            obstacle_dist = np.take_along_axis(obstacle_distance, nearest_obstacle[..., None], axis=-1)[..., 0]
-            obstacle_vec = np.take_along_axis(obstacle_delta, nearest_obstacle[None, ..., None], axis=-1)[..., 0]
-            obstacle_vel = np.take_along_axis(obstacle_velocities, nearest_obstacle[None], axis=-1)
-        else:
-            obstacle_dist = obstacle_distance[rows, nearest_obstacle]
-            obstacle_vec = obstacle_delta[:, rows, nearest_obstacle]
-            obstacle_vel = obstacle_velocities[:, nearest_obstacle]
-        obstacle_gap = obstacle_dist - (drone_radius + obstacle_radius)
-        use_drone = exists[0] & (drone_gap <= obstacle_gap)
-        nb_delta = np.where(use_drone, delta[:, 0], obstacle_vec)
-        nb_velocity = np.where(use_drone, velocity[:, 0], obstacle_vel)
-        nb_distance = np.where(use_drone, distance[0], obstacle_dist)
-        nb_gap = np.where(use_drone, drone_gap, obstacle_gap)
-    else:
-        nb_delta, nb_velocity, nb_distance, nb_gap = delta[:, 0], velocity[:, 0], distance[0], drone_gap
     out[0:3] = targets - positions
-    gap_vector = nb_delta * (nb_gap / np.maximum(nb_distance, 1e-12))
-    if k:  # a cylinder is always there
-        out[3:6] = nb_velocity
-        out[6:9] = gap_vector
-    else:  # the gathered rows are finite, so a multiply by the mask gives the zeros of a missing neighbour
-        out[3:6] = nb_velocity * exists[0]
-        out[6:9] = gap_vector * exists[0]
+    # nearest neighbour: the gap vector (p_nb - p_u) (d_nb - s) / d_nb and its velocity; the gathered rows
+    # are finite, so a multiply by the mask gives the zeros of a missing one (only without cylinders)
+    gap_vector = delta[:, 0] * (gap[0] / np.maximum(distance[0], 1e-12))
+    out[3:6] = velocity[:, 0] if k else velocity[:, 0] * exists[0]
+    out[6:9] = gap_vector if k else gap_vector * exists[0]
     if obs_mode == "paper":
         out *= sign_mask
         out *= active
         return vectors(out)
 
     out[9:12] = velocities
-    # missing entities give zeros: the gathered rows are finite, so a multiply by the mask does it
+    # missing entities give zeros, as above
     out[12:15] = delta[:, 1] * exists[1]
     out[15:18] = (velocity[:, 1] - velocities) * exists[1]
     out[18:21] = delta[:, 2] * exists[2]
     if k:
-        out[21:24] = obstacle_vec
-        out[24:27] = obstacle_vel
+        out[21:24] = delta[:, 3]
+        out[24:27] = velocity[:, 3]
     out *= sign_mask
     out[28] = steps_left_fraction
     out[29] = alive

@@ -4,23 +4,22 @@ from __future__ import annotations
 
 import numpy as np
 
-from .observations import off_diagonal
 
 
-def collision_reward(obstacle_distance, pair_distance, active, drone_radius, obstacle_radius, k_collision):
+def collision_reward(entity_distance, contact, colliders, active, k_collision):
     """r_c = k_c (d − s) / s summed over every obstacle and drone closer than its contact distance s.
 
     s = ρ_u + ρ_o for an obstacle (d: distance from the drone's centre to the cylinder's axis segment)
     and s = 2ρ_u for another active drone. Only active drones collide.
 
+    :param entity_distance: ``(..., N, N + K)`` from each drone to every drone, then every cylinder.
+    :param contact: ``(N + K,)`` contact distance s of each entity.
+    :param colliders: ``(..., N, N + K)`` true where drone j can hit entity e (another active drone, any cylinder).
+    :param active: ``(..., N)``.
     :return: ``(r_collision (..., N) <= 0, collided (..., N) bool)``.
     """
-    s_obs = drone_radius + obstacle_radius
-    obs_pen = np.minimum(obstacle_distance - s_obs, 0.0) / s_obs
-    s_drone = 2.0 * drone_radius
-    other_active = active[..., None, :] & off_diagonal(pair_distance.shape[-1])
-    drone_pen = np.minimum(pair_distance - s_drone, 0.0) * other_active / s_drone
-    penalty = (obs_pen.sum(axis=-1) + drone_pen.sum(axis=-1)) * active
+    overlap = np.minimum(entity_distance - contact, 0.0) / contact * colliders
+    penalty = np.add.reduce(overlap, axis=-1) * active
     return k_collision * penalty, penalty < 0.0
 
 

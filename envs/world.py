@@ -76,7 +76,6 @@ class World:
         self.kin_params = KinematicParams.from_config(config)
         self.cos_half_angle = float(np.cos(np.deg2rad(config.detect_angle_deg / 2.0)))
         self.sign_mask = observations.x_sign_mask(self.x_sign, config.obs_mode)
-        self.neighbour_masks = observations.neighbour_masks(self.team_index)
         self.state_orders = {
             "red": np.arange(self.n_agents),
             "blue": np.concatenate((np.arange(n, 2 * n), np.arange(n))),
@@ -98,6 +97,8 @@ class World:
         self._y_axis = np.array([0.0, 1.0, 0.0])[:, None]
         self._y_axis_k = np.broadcast_to(self._y_axis, self._obstacle_base.shape).copy()
         self._obstacle_omega = config.obstacle_omega
+        self.search_masks = observations.search_masks(self.team_index, k)
+        self.contact = observations.contact_distances(self.n_agents, k, config.drone_radius, config.obstacle_radius)
         self.team_one_hot = (self.team_index[:, None] == np.arange(2)[None, :]).astype(np.float64)
         self.reset()
 
@@ -134,14 +135,16 @@ class World:
     def _update_geometry(self) -> None:
         """Pairwise drone and drone-obstacle geometry, shared by engagement, rewards and observations."""
         p = self._pos
-        self._pair_delta = p[:, None, :] - p[:, :, None]  # [:, j, i] = p_i - p_j
-        self._pair_distance = cnorm(self._pair_delta)
-        # vector to the closest point of each cylinder's axis segment z in [0, H]
-        delta = self._centres[:, None, :] - p[:, :, None]
+        n = self.n_agents
+        # entities: the drones, then the cylinders. [:, j, e] = x_e - p_j, where x_e is drone e's centre or the
+        # closest point of cylinder e's axis segment z in [0, H]
+        delta = np.concatenate((p, self._centres), axis=1)[:, None, :] - p[:, :, None]
         z = p[2][:, None]
-        delta[2] = np.minimum(np.maximum(z, 0.0), self.config.obstacle_height) - z
-        self._obstacle_delta = delta
-        self._obstacle_distance = cnorm(delta)
+        delta[2, :, n:] = np.minimum(np.maximum(z, 0.0), self.config.obstacle_height) - z
+        self._entity_delta = delta
+        self._entity_distance = cnorm(delta)
+        self._pair_delta = delta[:, :, :n]
+        self._pair_distance = self._entity_distance[:, :n]
         self._target_distance = cnorm(self._targets - p)
 
     def step(self, actions: np.ndarray, rng: np.random.Generator) -> StepFacts:
@@ -183,9 +186,9 @@ class World:
         self._hits_taken += hits_taken
 
         # SPEC §7: r = r_c + r_d + r_a + r_e per drone; team reward minus lambda * enemy r_a
+        colliders = self.search_masks[0] & observations.live_entities(active, cfg.n_obstacles)
         r_collision, collided = rewards.collision_reward(
-            self._obstacle_distance, self._pair_distance, active, cfg.drone_radius, cfg.obstacle_radius,
-            cfg.k_collision)
+            self._entity_distance, self.contact, colliders, active, cfg.k_collision)
         r_detect = cfg.r_detect * detections.sum(axis=-1)
         r_attack = cfg.r_hit * hits_dealt
         r_distance = cfg.k_distance * rewards.distance_reward(
@@ -217,10 +220,8 @@ class World:
             positions=self._pos, velocities=self._vel, targets=self._targets,
             blood_fraction=self._blood / cfg.blood, alive=self._alive, done=self._done,
             steps_left_fraction=1.0 - self.step_count / cfg.max_steps,
-            pair_delta=self._pair_delta, pair_distance=self._pair_distance,
-            obstacle_delta=self._obstacle_delta, obstacle_distance=self._obstacle_distance,
-            obstacle_velocities=self._obstacle_vel, neighbour_masks=self.neighbour_masks,
-            drone_radius=cfg.drone_radius, obstacle_radius=cfg.obstacle_radius,
+            entity_delta=self._entity_delta, entity_distance=self._entity_distance,
+            obstacle_velocities=self._obstacle_vel, search_masks=self.search_masks, contact=self.contact,
             sign_mask=self.sign_mask, obs_mode=cfg.obs_mode)
 
     def state(self, view: str = "red") -> np.ndarray:
@@ -250,7 +251,7 @@ class World:
     hits_taken = property(lambda self: _read_only(self._hits_taken), doc="(N,) hits taken so far.")
     obstacle_centres = property(lambda self: _read_only(self._centres.T), doc="(K, 3) cylinder centres.")
     obstacle_velocities = property(lambda self: _read_only(self._obstacle_vel.T), doc="(K, 3) velocities.")
-    obstacle_distance = property(lambda self: _read_only(self._obstacle_distance),
+    obstacle_distance = property(lambda self: _read_only(self._entity_distance[:, self.n_agents:]),
                                  doc="(N, K) distance from each drone to each cylinder's axis segment.")
     # (N, 3) views of the live arrays for the env layer (no copy; the world replaces, never mutates, them)
     _positions = property(lambda self: self._pos.T)
