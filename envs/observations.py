@@ -84,6 +84,7 @@ def off_diagonal(n: int) -> np.ndarray:
 SEARCH_KINDS = ("neighbour", "enemy", "teammate", "cylinder")
 """The nearest-entity searches of a local observation, in the order of :func:`search_masks`. Entities are
 the N drones, then the K cylinders; a neighbour is any other drone or any cylinder."""
+_KINDS = np.arange(len(SEARCH_KINDS))[:, None]
 
 
 def search_masks(team_index: np.ndarray, n_obstacles: int) -> np.ndarray:
@@ -107,7 +108,14 @@ def contact_distances(n_agents: int, n_obstacles: int, drone_radius: float, obst
 
 def live_entities(active: np.ndarray, n_obstacles: int) -> np.ndarray:
     """``(..., N + K)``: the active drones, then every cylinder (always there)."""
-    return np.concatenate((active, np.ones(active.shape[:-1] + (n_obstacles,), dtype=bool)), axis=-1)
+    return np.concatenate((active, _all_present(active.shape[:-1] + (n_obstacles,))), axis=-1)
+
+
+@lru_cache(maxsize=None)
+def _all_present(shape: tuple[int, ...]) -> np.ndarray:
+    present = np.ones(shape, dtype=bool)
+    present.flags.writeable = False
+    return present
 
 
 def local_observations(*, positions, velocities, targets, blood_fraction, alive, done, steps_left_fraction,
@@ -134,28 +142,31 @@ def local_observations(*, positions, velocities, targets, blood_fraction, alive,
     # nearest, exists, gap and distance are (kind, ..., N), delta and velocity (3, kind, ..., N)
     masks = search_masks.reshape((4,) + (1,) * batch + search_masks.shape[1:]) if batch else search_masks
     valid = masks & live_entities(active, k)[..., None, :]
-    gaps = entity_distance - contact
-    nearest = np.where(valid, gaps, np.inf).argmin(axis=-1)
-    exists = valid.any(axis=-1)
+    gaps = np.where(valid, entity_distance - contact, np.inf)
+    nearest = gaps.argmin(axis=-1)
     entity_velocities = np.concatenate((velocities, obstacle_velocities), axis=-1)
     if batch:
-        gap = np.take_along_axis(gaps[None], nearest[..., None], axis=-1)[..., 0]
+        gap = np.take_along_axis(gaps, nearest[..., None], axis=-1)[..., 0]
         distance = np.take_along_axis(entity_distance[None], nearest[..., None], axis=-1)[..., 0]
         delta = np.take_along_axis(entity_delta[:, None], nearest[None, ..., None], axis=-1)[..., 0]
         velocity = np.take_along_axis(entity_velocities[:, None], nearest[None], axis=-1)
     else:  # one arena: plain fancy indexing is several times faster
         rows = np.arange(n)
-        gap = gaps[rows, nearest]
+        gap = gaps[_KINDS, rows, nearest]
         distance = entity_distance[rows, nearest]
         delta = entity_delta[:, rows, nearest]
         velocity = entity_velocities[:, nearest]
+    exists = gap < np.inf  # the nearest gap is inf only where no candidate exists
 
     out[0:3] = targets - positions
     # nearest neighbour: the gap vector (p_nb - p_u) (d_nb - s) / d_nb and its velocity; the gathered rows
     # are finite, so a multiply by the mask gives the zeros of a missing one (only without cylinders)
-    gap_vector = delta[:, 0] * (gap[0] / np.maximum(distance[0], 1e-12))
-    out[3:6] = velocity[:, 0] if k else velocity[:, 0] * exists[0]
-    out[6:9] = gap_vector if k else gap_vector * exists[0]
+    if k:  # a cylinder is always there
+        out[3:6] = velocity[:, 0]
+        out[6:9] = delta[:, 0] * (gap[0] / np.maximum(distance[0], 1e-12))
+    else:
+        out[3:6] = velocity[:, 0] * exists[0]
+        out[6:9] = delta[:, 0] * (np.where(exists[0], gap[0], 0.0) / np.maximum(distance[0], 1e-12))
     if obs_mode == "paper":
         out *= sign_mask
         out *= active

@@ -98,6 +98,10 @@ class World:
         self._y_axis_k = np.broadcast_to(self._y_axis, self._obstacle_base.shape).copy()
         self._obstacle_omega = config.obstacle_omega
         self.search_masks = observations.search_masks(self.team_index, k)
+        self._no_counts = np.zeros(self.n_agents, dtype=np.int64)
+        self._no_counts.flags.writeable = False
+        self._no_drones = np.zeros(self.n_agents, dtype=bool)
+        self._no_drones.flags.writeable = False
         self.contact = observations.contact_distances(self.n_agents, k, config.drone_radius, config.obstacle_radius)
         self.team_one_hot = (self.team_index[:, None] == np.arange(2)[None, :]).astype(np.float64)
         self.reset()
@@ -176,20 +180,26 @@ class World:
         detections = engagement.detection_matrix(
             self._pair_delta, self._pair_distance, self._facing, active, self.enemy_mask,
             cfg.detect_radius, self.cos_half_angle)
-        uniforms = rng.random((self.n_agents, self.n_agents))
-        hits = engagement.resolve_hits(detections, uniforms, cfg.p_hit)
-        blood, alive, hits_taken = engagement.apply_hits(self._blood, self._alive, hits)
-        hits_dealt = hits.sum(axis=-1)
-        newly_destroyed = self._alive & ~alive
-        self._blood, self._alive = blood, alive
-        self._hits_dealt += hits_dealt
-        self._hits_taken += hits_taken
+        uniforms = rng.random((self.n_agents, self.n_agents))  # drawn every step: one stream for any play
+        if np.count_nonzero(detections):
+            hits = engagement.resolve_hits(detections, uniforms, cfg.p_hit)
+            blood, alive, hits_taken = engagement.apply_hits(self._blood, self._alive, hits)
+            hits_dealt = np.add.reduce(hits, axis=-1)
+            detected = np.add.reduce(detections, axis=-1)
+            newly_destroyed = self._alive & ~alive
+            self._blood, self._alive = blood, alive
+            self._hits_dealt = self._hits_dealt + hits_dealt
+            self._hits_taken = self._hits_taken + hits_taken
+        else:  # no enemy in any cone (most steps): no attack to resolve
+            hits, alive = detections, self._alive
+            hits_dealt = detected = self._no_counts
+            newly_destroyed = self._no_drones
 
         # SPEC §7: r = r_c + r_d + r_a + r_e per drone; team reward minus lambda * enemy r_a
         colliders = self.search_masks[0] & observations.live_entities(active, cfg.n_obstacles)
         r_collision, collided = rewards.collision_reward(
             self._entity_distance, self.contact, colliders, active, cfg.k_collision)
-        r_detect = cfg.r_detect * detections.sum(axis=-1)
+        r_detect = cfg.r_detect * detected
         r_attack = cfg.r_hit * hits_dealt
         r_distance = cfg.k_distance * rewards.distance_reward(
             self._target_distance, self.start_target_distance, cfg.complete_distance)
@@ -204,8 +214,9 @@ class World:
         newly_done = reached | exhausted
         self._done = self._done | newly_done
         finished = ~self._alive | self._done
-        teams_alive = self._alive.reshape(2, -1).any(axis=1)
-        terminated = bool(not teams_alive.all() or finished.all())
+        n = cfg.n_per_team
+        terminated = bool(not np.count_nonzero(self._alive[:n]) or not np.count_nonzero(self._alive[n:])
+                          or np.count_nonzero(finished) == self.n_agents)
         truncated = bool(not terminated and self.step_count >= cfg.max_steps)
         return StepFacts(
             r_collision=r_collision, r_detect=r_detect, r_attack=r_attack, r_distance=r_distance,

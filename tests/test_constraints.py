@@ -213,3 +213,40 @@ def test_done_drone_stays_at_its_target():
     assert np.all(w.reached) and np.all(w.done)
     assert np.all(np.linalg.norm(w.positions - w.targets, axis=-1) < env.config.complete_distance)
     assert np.allclose(env.last_facts.r_distance, 0.0)
+
+
+@pytest.mark.parametrize("p_hit", [0.4, 1.0])
+def test_engagement_accounting_holds_every_step(p_hit):
+    """SPEC §5 bookkeeping on every step, with and without enemies in a cone: hits only where there are
+    detections (all of them at p_hit = 1), detections only between active enemies within R_u, one hit point
+    per hit taken, dealt totals equal taken totals, and r_d counts the detections."""
+    env = uav_confrontation_v0.parallel_env(p_hit=p_hit)
+    cfg = env.config
+    env.reset(seed=11)
+    g = np.random.default_rng(11)
+    w = env.world
+    team = w.team_index
+    steps_with, steps_without = 0, 0
+    for _ in range(2000):
+        active = w.alive & ~w.done
+        blood = w.blood
+        env.step({a: g.uniform(-1.0, 1.0, 3) for a in env.agents})
+        facts = env.last_facts
+        detections, hits = facts.detections, facts.hits
+        steps_with += bool(detections.any())
+        steps_without += not detections.any()
+        assert not (hits & ~detections).any()
+        if p_hit == 1.0:
+            assert np.array_equal(hits, detections)
+        pairs = np.argwhere(detections)
+        assert all(team[j] != team[i] and active[j] and active[i] for j, i in pairs)
+        assert np.all(w._pair_distance[detections] <= cfg.detect_radius + TOL)
+        assert np.array_equal(w.blood, np.maximum(blood - hits.sum(axis=0), 0))
+        assert np.array_equal(w.alive, w.blood > 0)
+        assert w.hits_dealt.sum() == w.hits_taken.sum()
+        np.testing.assert_array_equal(facts.r_detect, cfg.r_detect * detections.sum(axis=1))
+        np.testing.assert_array_equal(facts.r_attack, cfg.r_hit * hits.sum(axis=1))
+        np.testing.assert_array_equal(facts.newly_destroyed, (blood > 0) & (w.blood == 0))
+        if not env.agents:
+            env.reset()
+    assert steps_with > 20 and steps_without > 200, (steps_with, steps_without)
