@@ -160,7 +160,8 @@ def constrained_move_cf(positions, direction, path_length, active, kin: Kinemati
     low, high = kin.box_columns(positions.ndim)
     proposed = positions + direction * ((kin.speed * kin.dt) * speed_factor)
     clipped = _clip(proposed, low, high)
-    boundary_hit = (clipped != proposed).any(axis=0)
+    outside = clipped != proposed
+    boundary_hit = outside[0] | outside[1] | outside[2]
     step = clipped - positions
     length = cnorm(step)
     remaining = np.maximum(kin.max_path_length - path_length, 0.0)

@@ -185,7 +185,8 @@ class UAVConfrontationEnv(ParallelEnv):
             index = None if in_order else [self.agent_index[agent] for agent in actions]
         except (KeyError, ValueError, TypeError):
             values = None
-        if values is None or values.shape != (len(actions), 3) or not np.isfinite(values).all():
+        if (values is None or values.shape != (len(actions), 3)
+                or np.count_nonzero(np.isfinite(values)) != values.size):
             self._raise_bad_action(actions)
         if index is None:  # every drone, in agent order
             return values

@@ -170,8 +170,11 @@ class World:
         self._vel = (new_positions - self._pos) / cfg.dt
         self._pos = new_positions
         self._path_length = self._path_length + segment
-        self._headings = np.where(active, heading, self._headings)
-        self._facing = np.where(active, direction, self._facing)
+        if np.count_nonzero(active) == self.n_agents:  # everyone flies (most steps): nothing to hold
+            self._headings, self._facing = heading, direction
+        else:
+            self._headings = np.where(active, heading, self._headings)
+            self._facing = np.where(active, direction, self._facing)
         self.step_count += 1
         self._set_obstacles(self.step_count * cfg.dt)
         self._update_geometry()
@@ -208,8 +211,9 @@ class World:
         self._collided = self._collided | collided
 
         # SPEC §2: mission complete, L_max, episode end
-        reached = active & alive & (self._target_distance < cfg.complete_distance)
-        exhausted = active & alive & (self._path_length >= cfg.max_path_length - _LENGTH_EPS)
+        flying = active & alive
+        reached = flying & (self._target_distance < cfg.complete_distance)
+        exhausted = flying & (self._path_length >= cfg.max_path_length - _LENGTH_EPS)
         self._reached = self._reached | reached
         newly_done = reached | exhausted
         self._done = self._done | newly_done
