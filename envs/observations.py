@@ -84,7 +84,14 @@ def off_diagonal(n: int) -> np.ndarray:
 SEARCH_KINDS = ("neighbour", "enemy", "teammate", "cylinder")
 """The nearest-entity searches of a local observation, in the order of :func:`search_masks`. Entities are
 the N drones, then the K cylinders; a neighbour is any other drone or any cylinder."""
-_KINDS = np.arange(len(SEARCH_KINDS))[:, None]
+
+
+@lru_cache(maxsize=None)
+def _row_starts(rows: int, width: int) -> np.ndarray:
+    """Read-only ``(rows,)`` flat offsets of the rows of a C-contiguous ``(rows, width)`` array."""
+    starts = np.arange(rows) * width
+    starts.flags.writeable = False
+    return starts
 
 
 def search_masks(team_index: np.ndarray, n_obstacles: int) -> np.ndarray:
@@ -150,12 +157,13 @@ def local_observations(*, positions, velocities, targets, blood_fraction, alive,
         distance = np.take_along_axis(entity_distance[None], nearest[..., None], axis=-1)[..., 0]
         delta = np.take_along_axis(entity_delta[:, None], nearest[None, ..., None], axis=-1)[..., 0]
         velocity = np.take_along_axis(entity_velocities[:, None], nearest[None], axis=-1)
-    else:  # one arena: plain fancy indexing is several times faster
-        rows = np.arange(n)
-        gap = gaps[_KINDS, rows, nearest]
-        distance = entity_distance[rows, nearest]
-        delta = entity_delta[:, rows, nearest]
-        velocity = entity_velocities[:, nearest]
+    else:  # one arena: flat indices into the contiguous arrays are several times faster
+        width = entity_distance.shape[-1]
+        flat = _row_starts(n, width) + nearest  # into the flattened (N, N + K) pair arrays
+        gap = gaps.ravel()[_row_starts(len(SEARCH_KINDS), n * width)[:, None] + flat]
+        distance = entity_distance.ravel()[flat]
+        delta = np.take(entity_delta.reshape(3, -1), flat, axis=1)
+        velocity = np.take(entity_velocities, nearest, axis=1)
     exists = gap < np.inf  # the nearest gap is inf only where no candidate exists
 
     out[0:3] = targets - positions

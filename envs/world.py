@@ -97,12 +97,14 @@ class World:
         self._y_axis = np.array([0.0, 1.0, 0.0])[:, None]
         self._y_axis_k = np.broadcast_to(self._y_axis, self._obstacle_base.shape).copy()
         self._obstacle_omega = config.obstacle_omega
+        # entities (drones, then cylinders): what each drone searches for, and each one's contact distance
         self.search_masks = observations.search_masks(self.team_index, k)
+        self.contact = observations.contact_distances(self.n_agents, k, config.drone_radius, config.obstacle_radius)
+        # the outcome of a step without attacks, shared read-only
         self._no_counts = np.zeros(self.n_agents, dtype=np.int64)
         self._no_counts.flags.writeable = False
         self._no_drones = np.zeros(self.n_agents, dtype=bool)
         self._no_drones.flags.writeable = False
-        self.contact = observations.contact_distances(self.n_agents, k, config.drone_radius, config.obstacle_radius)
         self.team_one_hot = (self.team_index[:, None] == np.arange(2)[None, :]).astype(np.float64)
         self.reset()
 
