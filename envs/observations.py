@@ -143,12 +143,13 @@ def local_observations(*, positions, velocities, targets, blood_fraction, alive,
     k = obstacle_velocities.shape[-1]
     batch = entity_distance.ndim - 2
     active = alive & ~done
+    everyone_flies = np.count_nonzero(active) == active.size  # most steps: no mask to apply
     out = np.zeros((obs_dim(obs_mode),) + positions.shape[1:])
 
     # every search at once, by surface gap d - s (within drones or within cylinders the same order as d):
     # nearest, exists, gap and distance are (kind, ..., N), delta and velocity (3, kind, ..., N)
     masks = search_masks.reshape((4,) + (1,) * batch + search_masks.shape[1:]) if batch else search_masks
-    valid = masks & live_entities(active, k)[..., None, :]
+    valid = masks if everyone_flies else masks & live_entities(active, k)[..., None, :]
     gaps = np.where(valid, entity_distance - contact, np.inf)
     nearest = gaps.argmin(axis=-1)
     entity_velocities = np.concatenate((velocities, obstacle_velocities), axis=-1)
@@ -177,7 +178,8 @@ def local_observations(*, positions, velocities, targets, blood_fraction, alive,
         out[6:9] = delta[:, 0] * (np.where(exists[0], gap[0], 0.0) / np.maximum(distance[0], 1e-12))
     if obs_mode == "paper":
         out *= sign_mask
-        out *= active
+        if not everyone_flies:
+            out *= active
         return vectors(out)
 
     out[9:12] = velocities
@@ -192,7 +194,8 @@ def local_observations(*, positions, velocities, targets, blood_fraction, alive,
     out[28] = steps_left_fraction
     out[29] = alive
     out[30] = done
-    out[:29] *= active  # inactive: zeros plus blood fraction and the two flags
+    if not everyone_flies:
+        out[:29] *= active  # inactive: zeros plus blood fraction and the two flags
     out[27] = blood_fraction
     return vectors(out)
 

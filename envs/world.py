@@ -172,7 +172,8 @@ class World:
         self._vel = (new_positions - self._pos) / cfg.dt
         self._pos = new_positions
         self._path_length = self._path_length + segment
-        if np.count_nonzero(active) == self.n_agents:  # everyone flies (most steps): nothing to hold
+        everyone_flies = np.count_nonzero(active) == self.n_agents  # most steps: no mask to apply
+        if everyone_flies:
             self._headings, self._facing = heading, direction
         else:
             self._headings = np.where(active, heading, self._headings)
@@ -201,7 +202,9 @@ class World:
             newly_destroyed = self._no_drones
 
         # SPEC §7: r = r_c + r_d + r_a + r_e per drone; team reward minus lambda * enemy r_a
-        colliders = self.search_masks[0] & observations.live_entities(active, cfg.n_obstacles)
+        colliders = self.search_masks[0]
+        if not everyone_flies:
+            colliders = colliders & observations.live_entities(active, cfg.n_obstacles)
         r_collision, collided = rewards.collision_reward(
             self._entity_distance, self.contact, colliders, active, cfg.k_collision)
         r_detect = cfg.r_detect * detected
