@@ -100,12 +100,12 @@ def search_masks(team_index: np.ndarray, n_obstacles: int) -> np.ndarray:
     n = team_index.shape[0]
     same_team = team_index[:, None] == team_index[None, :]
     others = off_diagonal(n)
-    drones = np.zeros((4, n, n + n_obstacles), dtype=bool)
-    drones[:, :, :n] = (others, ~same_team, same_team & others, np.zeros((n, n), dtype=bool))
-    drones[0, :, n:] = True
-    drones[3, :, n:] = True
-    drones.flags.writeable = False
-    return drones
+    masks = np.zeros((len(SEARCH_KINDS), n, n + n_obstacles), dtype=bool)
+    masks[:3, :, :n] = (others, ~same_team, same_team & others)  # drones: neighbour, enemy, teammate
+    masks[0, :, n:] = True  # cylinders: neighbour and cylinder
+    masks[3, :, n:] = True
+    masks.flags.writeable = False
+    return masks
 
 
 def contact_distances(n_agents: int, n_obstacles: int, drone_radius: float, obstacle_radius: float) -> np.ndarray:
@@ -148,7 +148,8 @@ def local_observations(*, positions, velocities, targets, blood_fraction, alive,
 
     # every search at once, by surface gap d - s (within drones or within cylinders the same order as d):
     # nearest, exists, gap and distance are (kind, ..., N), delta and velocity (3, kind, ..., N)
-    masks = search_masks.reshape((4,) + (1,) * batch + search_masks.shape[1:]) if batch else search_masks
+    kinds = search_masks.shape[0]
+    masks = search_masks.reshape((kinds,) + (1,) * batch + search_masks.shape[1:]) if batch else search_masks
     valid = masks if everyone_flies else masks & live_entities(active, k)[..., None, :]
     gaps = np.where(valid, entity_distance - contact, np.inf)
     nearest = gaps.argmin(axis=-1)
@@ -161,7 +162,7 @@ def local_observations(*, positions, velocities, targets, blood_fraction, alive,
     else:  # one arena: flat indices into the contiguous arrays are several times faster
         width = entity_distance.shape[-1]
         flat = _row_starts(n, width) + nearest  # into the flattened (N, N + K) pair arrays
-        gap = gaps.ravel()[_row_starts(len(SEARCH_KINDS), n * width)[:, None] + flat]
+        gap = gaps.ravel()[_row_starts(kinds, n * width)[:, None] + flat]
         distance = entity_distance.ravel()[flat]
         delta = np.take(entity_delta.reshape(3, -1), flat, axis=1)
         velocity = np.take(entity_velocities, nearest, axis=1)
