@@ -20,11 +20,13 @@ def detection_matrix(pair_delta, pair_distance, facing, active, enemy_mask, dete
     :param active: ``(..., N)`` alive and not done.
     :param enemy_mask: ``(N, N)`` true where j and i are on different teams.
     """
-    in_range = pair_distance <= detect_radius
+    candidates = (pair_distance <= detect_radius) & enemy_mask
+    if not np.count_nonzero(candidates):  # no enemy within R_u (most steps): nothing to look at
+        return candidates
     along = cdot(facing[..., :, None], pair_delta)  # facing_j · (p_i - p_j)
     in_cone = along >= cos_half_angle * pair_distance
     both_active = active[..., :, None] & active[..., None, :]
-    return in_range & in_cone & both_active & enemy_mask
+    return candidates & in_cone & both_active
 
 
 def resolve_hits(detections, uniforms, p_hit):
