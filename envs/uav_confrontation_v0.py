@@ -213,20 +213,22 @@ class UAVConfrontationEnv(ParallelEnv):
         self.last_observations = obs
         return dict(zip(self.agents, obs[[self.agent_index[a] for a in self.agents]]))
 
-    _INFO_VECTORS = ("position", "velocity")
-    _INFO_SCALARS = ("blood", "alive", "reached", "collided", "hits_dealt", "hits_taken", "r_collision",
-                     "r_detect", "r_attack", "r_distance", "team_reward")
-
     def _info_dict(self, names, index, facts) -> dict[str, dict]:
+        """Each live agent's info (module docstring); ``index`` gives their rows, a slice while all fly."""
         w = self.world
-        scalars = (w._blood, w._alive, w._reached, facts.collided, w._hits_dealt, w._hits_taken,
-                   facts.r_collision, facts.r_detect, facts.r_attack, facts.r_distance,
-                   facts.team_reward[w.team_index])
-        # positions and velocities as rows of fresh (N, 3) arrays: the infos never alias the world's state
-        columns = [list(w._positions[index].copy()), list(w._velocities[index].copy())]
-        columns += [column[index].tolist() for column in scalars]
-        keys = self._INFO_VECTORS + self._INFO_SCALARS
-        return {a: dict(zip(keys, values)) for a, values in zip(names, zip(*columns))}
+        # rows of fresh (N, 3) arrays: the infos never alias the world's state
+        position, velocity = w._pos.T.copy(), w._vel.T.copy()
+        blood, alive, reached = w._blood.tolist(), w._alive.tolist(), w._reached.tolist()
+        collided, dealt, taken = facts.collided.tolist(), w._hits_dealt.tolist(), w._hits_taken.tolist()
+        r_collision, r_detect = facts.r_collision.tolist(), facts.r_detect.tolist()
+        r_attack, r_distance = facts.r_attack.tolist(), facts.r_distance.tolist()
+        team_reward = facts.team_reward[w.team_index].tolist()
+        rows = range(len(names)) if isinstance(index, slice) else index
+        return {agent: {"position": position[i], "velocity": velocity[i], "blood": blood[i], "alive": alive[i],
+                        "reached": reached[i], "collided": collided[i], "hits_dealt": dealt[i],
+                        "hits_taken": taken[i], "r_collision": r_collision[i], "r_detect": r_detect[i],
+                        "r_attack": r_attack[i], "r_distance": r_distance[i], "team_reward": team_reward[i]}
+                for agent, i in zip(names, rows)}
 
 
 def parallel_env(**kwargs: Any) -> UAVConfrontationEnv:

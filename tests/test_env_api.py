@@ -162,10 +162,12 @@ def test_infos_carry_documented_keys_and_match_world():
     env.reset(seed=0)
     g = np.random.default_rng(2)
     w = env.unwrapped.world
-    for t in range(200):
+    partial = 0  # steps with some drones gone (the infos then come from a gather)
+    for t in range(1000):
         if not env.agents:
             break
         names = list(env.agents)
+        partial += len(names) < len(env.possible_agents)
         obs, rewards, terms, truncs, infos = env.step(_random_actions(env, g))
         assert set(infos) == set(names) == set(rewards) == set(terms) == set(truncs)
         facts = env.last_facts
@@ -183,7 +185,7 @@ def test_infos_carry_documented_keys_and_match_world():
                 assert np.isclose(info[key], getattr(facts, key)[i])
             parts = info["r_collision"] + info["r_detect"] + info["r_attack"] + info["r_distance"]
             assert np.isclose(rewards[agent], parts)
-    assert t > 100
+    assert t > 100 and partial > 10, (t, partial)
 
 
 def test_infos_are_snapshots_not_live_views():
