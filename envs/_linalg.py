@@ -18,11 +18,6 @@ def norm(x: np.ndarray) -> np.ndarray:
     return np.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
 
 
-def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Dot product over the last axis (of length 3)."""
-    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
-
-
 def cnorm(x: np.ndarray) -> np.ndarray:
     """Euclidean norm of component-first vectors ``(3, ...)`` -> ``(...)``."""
     squares = x * x  # one call for all three components

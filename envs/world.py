@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._linalg import cnorm, components, vectors
+from ._linalg import cnorm, components
 
 from . import engagement, observations, rewards
 from .config import UAVConfig
