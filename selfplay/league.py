@@ -42,6 +42,7 @@ import json
 import math
 import platform
 import shutil
+import subprocess
 import sys
 import time
 from dataclasses import dataclass, field
@@ -186,6 +187,24 @@ def package_versions() -> dict[str, str]:
     return {"python": platform.python_version(), "numpy": np.__version__, "torch": th.__version__,
             "gymnasium": gymnasium.__version__, "pettingzoo": pettingzoo.__version__,
             "stable_baselines3": stable_baselines3.__version__, "supersuit": supersuit.__version__}
+
+
+def code_version() -> dict[str, Any] | None:
+    """``{"commit", "dirty"}`` of the git checkout this code runs from (dirty: tracked files changed since
+    the commit); ``None`` when it is not a git work tree or git is missing."""
+    root = Path(__file__).resolve().parent.parent
+
+    def git(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run(["git", "-C", str(root), *args], capture_output=True, text=True, timeout=30)
+
+    try:
+        commit = git("rev-parse", "HEAD")
+        status = git("status", "--porcelain", "--untracked-files=no")
+    except (OSError, subprocess.SubprocessError):
+        return None
+    if commit.returncode or status.returncode:
+        return None
+    return {"commit": commit.stdout.strip(), "dirty": bool(status.stdout.strip())}
 
 
 # ---------------------------------------------------------------------------------------------- training
@@ -454,6 +473,7 @@ def run_league(config: LeagueConfig, out: str | Path, resume: bool = False,
     record = config.to_dict()
     record["package_versions"] = package_versions()
     record["torch_threads"] = th.get_num_threads()  # results are bit-exact for the same thread count
+    record["code_version"] = code_version()
     record["command"] = " ".join(sys.argv)
     atomic_write(out / "config.json", lambda tmp: Path(tmp).write_text(json.dumps(record, indent=2)))
     league = League(config, out)

@@ -74,11 +74,23 @@ def test_simultaneous_trains_both_every_round(tmp_path):
             assert not all(th.equal(before[k], after[k]) for k in before)
 
 
+def _check_code_version(recorded):
+    """config.json names the checkout's commit (as git reports it here), or None outside a git checkout."""
+    head = subprocess.run(["git", "-C", str(Path(__file__).resolve().parent), "rev-parse", "HEAD"],
+                          capture_output=True, text=True)
+    if head.returncode:
+        assert recorded is None
+    else:
+        assert recorded["commit"] == head.stdout.strip() and len(recorded["commit"]) == 40
+        assert isinstance(recorded["dirty"], bool)
+
+
 def test_run_directory_contents_and_summary_match_rounds_csv(tmp_path):
     rows = run_league(tiny(rounds=4), tmp_path)
     config = json.loads((tmp_path / "config.json").read_text())
     assert config["mode"] == "semi-static" and config["eval_noise_used"] == pytest.approx(0.1)
     assert "torch" in config["package_versions"] and config["env_resolved"]["max_steps"] == 40
+    _check_code_version(config["code_version"])
     assert len(rows_of(tmp_path)) == 4
     for team in ("red", "blue"):
         assert sorted(p.name for p in (tmp_path / "snapshots" / team).iterdir()) == \
