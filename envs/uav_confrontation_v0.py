@@ -116,8 +116,7 @@ class UAVConfrontationEnv(ParallelEnv):
         if facts.terminated:
             terminations = dict.fromkeys(names, True)
         else:
-            finished = ~self.world._alive | self.world._done
-            terminations = dict(zip(names, finished[index].tolist()))
+            terminations = dict(zip(names, facts.finished[index].tolist()))
         truncations = dict.fromkeys(names, facts.truncated)
         infos = self._info_dict(names, index, facts)
         if self.render_mode == "human":
@@ -154,10 +153,8 @@ class UAVConfrontationEnv(ParallelEnv):
         self.last_observations = np.ascontiguousarray(world.observations(), dtype=np.float32)
         if facts.terminated or facts.truncated:
             self.agents = []
-        else:
-            still = world._alive & ~world._done
-            if np.count_nonzero(still) != len(self.agents):  # drones only ever leave
-                self.agents = [a for a in self.agents if still[self.agent_index[a]]]
+        elif len(self.agents) + np.count_nonzero(facts.finished) != world.n_agents:  # drones only ever leave
+            self.agents = [a for a in self.agents if not facts.finished[self.agent_index[a]]]
         return facts
 
     def state(self) -> np.ndarray:

@@ -50,6 +50,8 @@ class StepFacts:
     """Flow-field stall factor of each drone's step (1 = full speed C)."""
     newly_destroyed: np.ndarray
     newly_done: np.ndarray
+    finished: np.ndarray
+    """Destroyed or done, after this step (the drones that have left the episode)."""
     terminated: bool
     truncated: bool
 
@@ -89,13 +91,11 @@ class World:
         self._targets = components(self.targets).copy()
         self.start_target_distance = cnorm(self._targets - components(self.starts))
         k = config.n_obstacles
-        self.obstacle_base = np.stack(
-            (np.asarray(config.obstacle_x), np.asarray(config.obstacle_y), np.full(k, config.obstacle_height / 2.0)),
-            axis=-1,
-        ).reshape(k, 3)
-        self._obstacle_base = components(self.obstacle_base).copy()
-        self._y_axis = np.array([0.0, 1.0, 0.0])[:, None]
-        self._y_axis_k = np.broadcast_to(self._y_axis, self._obstacle_base.shape).copy()
+        self._obstacle_base = np.stack((np.asarray(config.obstacle_x, dtype=np.float64),
+                                        np.asarray(config.obstacle_y, dtype=np.float64),
+                                        np.full(k, config.obstacle_height / 2.0)))  # (3, K)
+        self._y_unit = np.zeros_like(self._obstacle_base)  # every cylinder moves along y
+        self._y_unit[1] = 1.0
         self._obstacle_omega = config.obstacle_omega
         # entities (drones, then cylinders): what each drone searches for, and each one's contact distance
         self.search_masks = observations.search_masks(self.team_index, k)
@@ -135,8 +135,8 @@ class World:
         # in phase (SPEC §2): one offset and one velocity for every cylinder, computed on Python floats
         offset = self.config.obstacle_amplitude * math.sin(omega * time) if omega > 0.0 else 0.0
         speed = self.config.obstacle_amplitude * omega * math.cos(omega * time) if omega > 0.0 else 0.0
-        self._centres = self._obstacle_base + self._y_axis * offset
-        self._obstacle_vel = self._y_axis_k * speed
+        self._centres = self._obstacle_base + self._y_unit * offset
+        self._obstacle_vel = self._y_unit * speed
 
     def _update_geometry(self) -> None:
         """Pairwise drone and drone-obstacle geometry, shared by engagement, rewards and observations."""
@@ -231,7 +231,7 @@ class World:
             r_collision=r_collision, r_detect=r_detect, r_attack=r_attack, r_distance=r_distance,
             drone_reward=drone_reward, team_reward=team_reward, detections=detections, hits=hits,
             collided=collided, boundary_hit=boundary_hit, speed_factor=speed_factor, newly_destroyed=newly_destroyed,
-            newly_done=newly_done, terminated=terminated, truncated=truncated)
+            newly_done=newly_done, finished=finished, terminated=terminated, truncated=truncated)
 
     def observations(self) -> np.ndarray:
         """``(N, obs_dim)`` local observations, each in its drone's own frame (SPEC §6)."""

@@ -261,6 +261,7 @@ class League:
         self.models = {team: self._make_model(team) for team in TEAMS}
         self.rows: list[dict[str, Any]] = []
         self.last_winner: str | None = None
+        self._league_writer = None  # TensorBoard writer of the league scalars, opened at the first round
 
     def _make_model(self, team: str):
         # optimize_memory_usage halves the replay buffer (next observations are not stored twice); SB3
@@ -406,7 +407,7 @@ class League:
         return int(state["round"])
 
     def log_tensorboard(self, row: dict[str, Any]) -> None:
-        logger = getattr(self, "_league_writer", None)
+        logger = self._league_writer
         if logger is None:
             from torch.utils.tensorboard import SummaryWriter
 
@@ -420,9 +421,8 @@ class League:
         logger.flush()
 
     def close(self) -> None:
-        writer = getattr(self, "_league_writer", None)
-        if writer is not None:
-            writer.close()
+        if self._league_writer is not None:
+            self._league_writer.close()
 
 
 def write_rounds_csv(path: Path, rows: list[dict[str, Any]]) -> None:

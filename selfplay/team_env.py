@@ -37,7 +37,6 @@ from envs.world import TEAMS
 from selfplay.opponents import make_opponent
 
 
-
 def team_layout(config: UAVConfig) -> tuple[int, int, int]:
     """(n_agents, local_obs_dim, state_dim) of a team's observation."""
     return config.n_per_team, obs_dim(config.obs_mode), state_dim(config.n_agents, config.n_obstacles)
