@@ -14,7 +14,8 @@ Every x component of a vector entry is multiplied by the drone's ``x_sign`` (+1 
 12-14  nearest live enemy: relative position
 15-17  nearest live enemy: relative velocity
 18-20  nearest live teammate: relative position
-21-23  nearest obstacle: vector to the closest point of its axis
+21-23  nearest obstacle: vector toward the nearest point of the solid cylinder, of length d = g + rho_o
+       (beside the cylinder: the vector to its axis; see :func:`entity_geometry`)
 24-26  nearest obstacle: velocity
 27     own blood fraction
 28     steps-left fraction
@@ -36,7 +37,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from ._linalg import vectors
+from ._linalg import cnorm, vectors
 
 PAPER_OBS_DIM = 9
 EXTENDED_OBS_DIM = 31
@@ -113,6 +114,48 @@ def contact_distances(n_agents: int, n_obstacles: int, drone_radius: float, obst
     return np.concatenate((np.full(n_agents, 2.0 * drone_radius), np.full(n_obstacles, drone_radius + obstacle_radius)))
 
 
+_TINY = 1e-12
+
+
+def entity_geometry(positions: np.ndarray, centres: np.ndarray, obstacle_radius: float,
+                    obstacle_height: float) -> tuple[np.ndarray, np.ndarray]:
+    """Vectors and distances from every drone to every entity (the drones, then the cylinders).
+
+    A drone entity is its centre. For cylinder k let g be the distance from the drone's centre to the
+    nearest point q of the *solid* cylinder (radius rho_o, z in [0, H]): the radial gap beside it, the height
+    above the lid over it, the hypotenuse of both at the rim, 0 inside. SPEC §7 measures contact with
+    d = g + rho_o against rho_u + rho_o, so the cylinder's distance is d and its vector points from the drone
+    toward q with length d (to the point rho_o beyond q). Beside the cylinder (q at the drone's height) that
+    is the vector to the axis; over the lid it points straight down. With this d the paper's gap
+    (p_nb - p_u)(d_nb - s) / d_nb of SPEC §6 (s = rho_o + rho_u) is the drone's clearance g - rho_u.
+    Inside the solid cylinder (g = 0) the vector is zero and d = rho_o.
+
+    :param positions: ``(3, ..., N)`` component-first drone centres.
+    :param centres: ``(3, ..., K)`` component-first cylinder centres (the world's centres, z0 = H / 2; only
+        x and y are read: every cylinder stands on z = 0).
+    :param obstacle_radius: rho_o, m.
+    :param obstacle_height: H, m.
+    :return: ``(delta (3, ..., N, N + K), distance (..., N, N + K))``, ``delta[:, j, e]`` from drone j.
+    """
+    n = positions.shape[-1]
+    delta = np.concatenate((positions, centres), axis=-1)[..., None, :] - positions[..., :, None]
+    squares = delta * delta  # one call for all three components
+    horizontal_sq = squares[0] + squares[1]
+    distance = np.sqrt(horizontal_sq + squares[2])  # the drones' part; the cylinders' is replaced below
+    if centres.shape[-1]:
+        axis_distance = np.sqrt(horizontal_sq[..., n:])
+        radial_gap = np.maximum(axis_distance - obstacle_radius, 0.0)
+        z = positions[2][..., :, None]
+        vertical_gap = np.minimum(np.maximum(z, 0.0), obstacle_height) - z  # to the nearest z in [0, H]
+        gap = np.hypot(radial_gap, vertical_gap)  # g
+        cylinder_distance = gap + obstacle_radius  # d = g + rho_o (SPEC §7)
+        distance[..., n:] = cylinder_distance
+        stretch = cylinder_distance / np.maximum(gap, _TINY)  # |q - p| = g -> d; q = p inside, so 0 there
+        delta[:2, ..., n:] *= radial_gap / np.maximum(axis_distance, _TINY) * stretch
+        delta[2, ..., n:] = vertical_gap * stretch
+    return delta, distance
+
+
 def live_entities(active: np.ndarray, n_obstacles: int) -> np.ndarray:
     """``(..., N + K)``: the active drones, then every cylinder (always there)."""
     return np.concatenate((active, _all_present(active.shape[:-1] + (n_obstacles,))), axis=-1)
@@ -133,8 +176,8 @@ def local_observations(*, positions, velocities, targets, blood_fraction, alive,
     Vectors are component-first (:mod:`envs._linalg`): ``positions``, ``velocities``, ``targets`` ``(3, ..., N)``,
     ``obstacle_velocities`` ``(3, ..., K)``.
 
-    :param entity_delta: ``(3, ..., N, N + K)``: from drone j to drone i's centre, then to the closest point
-        of each cylinder's axis; ``entity_distance`` ``(..., N, N + K)`` its norm.
+    :param entity_delta: ``(3, ..., N, N + K)``: from drone j to drone i's centre, then toward each cylinder
+        (:func:`entity_geometry`); ``entity_distance`` ``(..., N, N + K)`` the matching distances d.
     :param search_masks: from :func:`search_masks`; :param contact: from :func:`contact_distances`;
         :param sign_mask: from :func:`x_sign_mask`.
     :return: a view of a component-first ``(obs_dim, ..., N)`` array.

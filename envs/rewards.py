@@ -9,10 +9,11 @@ import numpy as np
 def collision_reward(entity_distance, contact, colliders, active, k_collision):
     """r_c = k_c (d − s) / s summed over every obstacle and drone closer than its contact distance s.
 
-    s = ρ_u + ρ_o for an obstacle (d: distance from the drone's centre to the cylinder's axis segment)
-    and s = 2ρ_u for another active drone. Only active drones collide.
+    s = 2ρ_u for another active drone (d: distance between the centres) and s = ρ_u + ρ_o for a cylinder,
+    where d = g + ρ_o with g the distance from the drone's centre to the solid cylinder (SPEC §7; see
+    :func:`envs.observations.entity_geometry`). Only active drones collide.
 
-    :param entity_distance: ``(..., N, N + K)`` from each drone to every drone, then every cylinder.
+    :param entity_distance: ``(..., N, N + K)`` d from each drone to every drone, then every cylinder.
     :param contact: ``(N + K,)`` contact distance s of each entity.
     :param colliders: ``(..., N, N + K)`` true where drone j can hit entity e (another active drone, any cylinder).
     :param active: ``(..., N)``.

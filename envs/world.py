@@ -142,13 +142,11 @@ class World:
         """Pairwise drone and drone-obstacle geometry, shared by engagement, rewards and observations."""
         p = self._pos
         n = self.n_agents
-        # entities: the drones, then the cylinders. [:, j, e] = x_e - p_j, where x_e is drone e's centre or the
-        # closest point of cylinder e's axis segment z in [0, H]
-        delta = np.concatenate((p, self._centres), axis=1)[:, None, :] - p[:, :, None]
-        z = p[2][:, None]
-        delta[2, :, n:] = np.minimum(np.maximum(z, 0.0), self.config.obstacle_height) - z
+        # entities: the drones, then the cylinders; a cylinder's distance is SPEC §7's d = g + rho_o, with g
+        # measured to the solid cylinder (observations.entity_geometry)
+        delta, self._entity_distance = observations.entity_geometry(
+            p, self._centres, self.config.obstacle_radius, self.config.obstacle_height)
         self._entity_delta = delta
-        self._entity_distance = cnorm(delta)
         self._pair_delta = delta[:, :, :n]
         self._pair_distance = self._entity_distance[:, :n]
         self._target_distance = cnorm(self._targets - p)
@@ -272,7 +270,8 @@ class World:
     obstacle_centres = property(lambda self: _read_only(self._centres.T), doc="(K, 3) cylinder centres.")
     obstacle_velocities = property(lambda self: _read_only(self._obstacle_vel.T), doc="(K, 3) velocities.")
     obstacle_distance = property(lambda self: _read_only(self._entity_distance[:, self.n_agents:]),
-                                 doc="(N, K) distance from each drone to each cylinder's axis segment.")
+                                 doc="(N, K) d = g + rho_o of SPEC §7 from each drone to each cylinder, g the "
+                                     "distance from the drone's centre to the solid cylinder.")
     # (N, 3) views of the live arrays for the env layer (no copy; the world replaces, never mutates, them)
     _positions = property(lambda self: self._pos.T)
     _velocities = property(lambda self: self._vel.T)

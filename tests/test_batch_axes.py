@@ -93,8 +93,12 @@ def test_engagement_rewards_and_observations_batch_over_arenas(name):
     cfg = CONFIGS[name]
     worlds = _worlds(cfg)
     w0 = worlds[0]
-    delta, distance = _vectors(worlds, "_entity_delta"), _scalars(worlds, "_entity_distance")
     facing, vel, pos, obstacle_vel = (_vectors(worlds, a) for a in ("_facing", "_vel", "_pos", "_obstacle_vel"))
+    # the entity geometry (drones, then the solid cylinders) of the stacked arenas
+    delta, distance = observations.entity_geometry(pos, _vectors(worlds, "_centres"), cfg.obstacle_radius,
+                                                   cfg.obstacle_height)
+    np.testing.assert_array_equal(delta, _vectors(worlds, "_entity_delta"))
+    np.testing.assert_array_equal(distance, _scalars(worlds, "_entity_distance"))
     alive, done, blood = (_scalars(worlds, a) for a in ("_alive", "_done", "_blood"))
     active = alive & ~done
     n = w0.n_agents
