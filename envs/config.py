@@ -116,7 +116,8 @@ class UAVConfig:
 
     # --- observations (SPEC §6) ---
     obs_mode: str = "extended"
-    """``"extended"`` (default, 31 numbers) or ``"paper"`` (the paper's 9 numbers)."""
+    """``"extended"`` (default, 31 numbers) or ``"paper"`` (the paper's 9 numbers plus the alive and done
+    flags: 11)."""
 
     def __post_init__(self) -> None:
         for f in fields(self):

@@ -23,8 +23,12 @@ Every x component of a vector entry is multiplied by the drone's ``x_sign`` (+1 
 30     done flag
 ====== ===================================================================================
 
-``paper`` mode is entries 0-8. Missing entities (no enemy left, no obstacles) give zeros. A destroyed or
-done drone's observation is zeros except entries 27, 29, 30 (paper mode: all zeros).
+``paper`` layout (11 numbers): entries 0-8 as above (the paper's 9 numbers, SPEC §6), then 9 the alive
+flag and 10 the done flag. The flags are ours: SPEC §6 gives a dead or done drone's observation as "zeros
+plus its flags", and the paper's 9 numbers alone cannot tell a finished drone from one at rest.
+
+Missing entities (no enemy left, no obstacles) give zeros. A destroyed or done drone's observation is zeros
+except its flags (and, in ``extended`` mode, its blood fraction, entry 27).
 
 Global state (critic only), from one team's point of view (own team first, mirrored for blue): per drone
 position (3), velocity (3), blood fraction, alive, done — 9 numbers each — then per obstacle its centre (3)
@@ -39,12 +43,18 @@ import numpy as np
 
 from ._linalg import cnorm, vectors
 
-PAPER_OBS_DIM = 9
+PAPER_CORE_DIM = 9
+"""The paper's own numbers (SPEC §6), entries 0-8 of either layout."""
+PAPER_ALIVE, PAPER_DONE = PAPER_CORE_DIM, PAPER_CORE_DIM + 1
+"""Columns of the flags in the ``paper`` layout."""
+PAPER_OBS_DIM = PAPER_CORE_DIM + 2
+EXTENDED_BLOOD, EXTENDED_STEPS_LEFT, EXTENDED_ALIVE, EXTENDED_DONE = 27, 28, 29, 30
+"""Columns of the scalars in the ``extended`` layout."""
 EXTENDED_OBS_DIM = 31
 DRONE_STATE_DIM = 9
 OBSTACLE_STATE_DIM = 6
-# columns of the extended observation that hold an x component (mirrored for blue)
-_X_COLUMNS = (0, 3, 6, 9, 12, 15, 18, 21, 24)
+# columns that hold an x component (mirrored for blue)
+_X_COLUMNS = {"paper": (0, 3, 6), "extended": (0, 3, 6, 9, 12, 15, 18, 21, 24)}
 
 
 def obs_dim(obs_mode: str) -> int:
@@ -66,11 +76,9 @@ def observation_bound(config) -> float:
 def x_sign_mask(x_sign: np.ndarray, obs_mode: str) -> np.ndarray:
     """``(obs_dim, N)`` multipliers (component-first, like the kernel's output) that mirror each drone's x
     components into its own frame."""
-    dim = obs_dim(obs_mode)
-    mask = np.ones((dim, x_sign.shape[0]))
-    for col in _X_COLUMNS:
-        if col < dim:
-            mask[col] = x_sign
+    mask = np.ones((obs_dim(obs_mode), x_sign.shape[0]))
+    for col in _X_COLUMNS[obs_mode]:
+        mask[col] = x_sign
     return mask
 
 
@@ -223,7 +231,9 @@ def local_observations(*, positions, velocities, targets, blood_fraction, alive,
     if obs_mode == "paper":
         out *= sign_mask
         if not everyone_flies:
-            out *= active
+            out[:PAPER_CORE_DIM] *= active  # inactive: zeros plus the two flags
+        out[PAPER_ALIVE] = alive
+        out[PAPER_DONE] = done
         return vectors(out)
 
     out[9:12] = velocities
@@ -235,12 +245,12 @@ def local_observations(*, positions, velocities, targets, blood_fraction, alive,
         out[21:24] = delta[:, 3]
         out[24:27] = velocity[:, 3]
     out *= sign_mask
-    out[28] = steps_left_fraction
-    out[29] = alive
-    out[30] = done
+    out[EXTENDED_STEPS_LEFT] = steps_left_fraction
+    out[EXTENDED_ALIVE] = alive
+    out[EXTENDED_DONE] = done
     if not everyone_flies:
-        out[:29] *= active  # inactive: zeros plus blood fraction and the two flags
-    out[27] = blood_fraction
+        out[:EXTENDED_ALIVE] *= active  # inactive: zeros plus blood fraction and the two flags
+    out[EXTENDED_BLOOD] = blood_fraction
     return vectors(out)
 
 

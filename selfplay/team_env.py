@@ -3,7 +3,7 @@
 ``TeamEnv(team, opponent, **env_config)`` wraps :func:`envs.uav_confrontation_v0.parallel_env`; the other
 team is driven inside it by a frozen ``opponent`` (see :mod:`selfplay.opponents`).
 
-Observation layout (float32, stable; n = ``n_per_team``, L = local observation length, 31 or 9)::
+Observation layout (float32, stable; n = ``n_per_team``, L = local observation length, 31 or 11)::
 
     [ local obs of drone 0 (L) | local obs of drone 1 (L) | ... | drone n-1 (L) | global state (S) ]
 

@@ -168,3 +168,20 @@ def test_cone_half_angle_detects_29_degrees_not_31(plane):
         assert not detections[1, 0]
         seen[angle] = bool(detections[0, 1])
     assert seen == {29.0: True, 31.0: False}
+
+
+def test_done_drones_are_intangible_and_invisible():
+    """README choice: a done drone leaves collisions and the nearest-entity searches (and the engagement).
+    Red flies one step with blue 0.15 m ahead of it: blue active, both pay r_c and see each other; blue done,
+    red pays nothing and its nearest neighbour is a cylinder."""
+    outcomes = {}
+    for blue_done in (False, True):
+        world = _world_at([2.0, 3.0, 0.5], [2.15, 3.0, 0.5], CFG.replace(obs_mode="paper"))
+        world._done[1] = blue_done
+        facts = world.step(np.zeros((2, 3)), np.random.default_rng(0))
+        neighbour_gap = np.linalg.norm(world.observations()[0, 6:9])
+        outcomes[blue_done] = (facts.r_collision[0], neighbour_gap)
+    assert outcomes[False][0] < 0.0 and outcomes[False][1] < 0.2  # a drone within 0.2 m: overlapping
+    assert outcomes[True][0] == 0.0
+    cylinder_gap = np.linalg.norm(world.positions[0, :2] - [4.0, 3.0]) - (RHO_O + RHO_U)
+    assert outcomes[True][1] == pytest.approx(cylinder_gap, abs=1e-9)

@@ -10,6 +10,7 @@ import pytest
 from pettingzoo.test import parallel_api_test
 
 from envs import uav_confrontation_v0
+from envs import observations
 from envs.observations import EXTENDED_OBS_DIM, PAPER_OBS_DIM
 
 OBS_MODES = ("extended", "paper")
@@ -258,3 +259,47 @@ def test_distance_reward_and_team_reward_bookkeeping():
             saw_dead_paying = True
         saw_attack |= bool(f.r_attack.any())
     assert saw_attack and saw_dead_paying
+
+
+# ---------------------------------------------------------------------------------------------- inactive drones
+def _flags(obs_mode):
+    """(alive column, done column, columns that stay non-zero for an inactive drone) of a layout."""
+    if obs_mode == "paper":
+        return observations.PAPER_ALIVE, observations.PAPER_DONE, ()
+    return observations.EXTENDED_ALIVE, observations.EXTENDED_DONE, (observations.EXTENDED_BLOOD,)
+
+
+@pytest.mark.parametrize("obs_mode", OBS_MODES)
+def test_done_and_destroyed_drones_observe_zeros_plus_their_flags(obs_mode):
+    """SPEC §6: a dead or done drone's local observation is zeros plus its flags, in either layout (blue's flags
+    are flags too, not mirrored x components)."""
+    alive_col, done_col, kept = _flags(obs_mode)
+    # done: a short L_max stops every drone after a few steps (zero actions, no hits)
+    env = uav_confrontation_v0.parallel_env(obs_mode=obs_mode, max_path_length=0.3, p_hit=0.0)
+    env.reset(seed=0)
+    while env.agents:
+        env.step({a: np.zeros(3) for a in env.agents})
+    w = env.unwrapped.world
+    assert np.all(w.done) and np.all(w.alive)
+    obs = env.unwrapped.last_observations
+    assert obs.shape == (w.n_agents, observations.obs_dim(obs_mode))
+    assert np.all(obs[:, alive_col] == 1.0) and np.all(obs[:, done_col] == 1.0)
+    rest = np.delete(obs, [alive_col, done_col, *kept], axis=1)
+    assert np.all(rest == 0.0)
+    # destroyed: two pairs start face to face 1 m apart and every detection hits
+    env = uav_confrontation_v0.parallel_env(obs_mode=obs_mode, n_per_team=2, start_y=(2.25, 3.75), red_start_x=3.5,
+                                            p_hit=1.0)
+    env.reset(seed=0)
+    live_rows = None
+    while env.agents:
+        env.step({a: np.zeros(3) for a in env.agents})
+        if live_rows is None:
+            live_rows = env.unwrapped.last_observations.copy()
+    w = env.unwrapped.world
+    assert not np.any(w.alive) and not np.any(w.done)
+    obs = env.unwrapped.last_observations
+    assert np.all(obs[:, alive_col] == 0.0) and np.all(obs[:, done_col] == 0.0)
+    assert np.all(obs == 0.0)
+    # while flying, the flags read alive and not done, and the rest is not zero
+    assert np.all(live_rows[:, alive_col] == 1.0) and np.all(live_rows[:, done_col] == 0.0)
+    assert np.all(np.abs(np.delete(live_rows, [alive_col, done_col], axis=1)).sum(axis=1) > 0)
