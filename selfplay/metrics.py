@@ -1,4 +1,4 @@
-"""Per-run metrics of a league run (SPEC §9) and the small statistics the report needs.
+"""Per-run metrics of a league run (SPEC §9) and the small statistics the report needs (from scipy.stats).
 
 A run directory holds ``rounds.csv``, one row per round::
 
@@ -38,8 +38,12 @@ from __future__ import annotations
 import csv
 import math
 import os
+import warnings
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any, TypedDict
+
+import numpy as np
+from scipy import stats
 
 __all__ = [
     "ROUNDS_COLUMNS",
@@ -49,7 +53,6 @@ __all__ = [
     "window_rounds",
     "compute_metrics",
     "summarize",
-    "student_t_ppf",
     "t_interval",
     "welch_interval",
     "bootstrap_interval",
@@ -295,146 +298,67 @@ def summarize(rows: Iterable[Mapping[str, Any]]) -> dict[str, Any]:
 
 # --------------------------------------------------------------------------------------------- statistics
 
-def _betacf(a: float, b: float, x: float) -> float:
-    """Continued fraction of the regularized incomplete beta function (modified Lentz)."""
-    tiny = 1e-300
-    qab, qap, qam = a + b, a + 1.0, a - 1.0
-    c, d = 1.0, 1.0 - qab * x / qap
-    d = 1.0 / (d if abs(d) > tiny else tiny)
-    h = d
-    for m in range(1, 500):
-        m2 = 2 * m
-        aa = m * (b - m) * x / ((qam + m2) * (a + m2))
-        d = 1.0 + aa * d
-        d = 1.0 / (d if abs(d) > tiny else tiny)
-        c = 1.0 + aa / c
-        c = c if abs(c) > tiny else tiny
-        h *= d * c
-        aa = -(a + m) * (qab + m) * x / ((a + m2) * (qap + m2))
-        d = 1.0 + aa * d
-        d = 1.0 / (d if abs(d) > tiny else tiny)
-        c = 1.0 + aa / c
-        c = c if abs(c) > tiny else tiny
-        delta = d * c
-        h *= delta
-        if abs(delta - 1.0) < 1e-15:
-            break
-    return h
-
-
-def _betainc(a: float, b: float, x: float) -> float:
-    """Regularized incomplete beta function I_x(a, b)."""
-    if x <= 0.0:
-        return 0.0
-    if x >= 1.0:
-        return 1.0
-    log_front = (math.lgamma(a + b) - math.lgamma(a) - math.lgamma(b) + a * math.log(x)
-                 + b * math.log1p(-x))
-    front = math.exp(log_front)
-    if x < (a + 1.0) / (a + b + 2.0):
-        return front * _betacf(a, b, x) / a
-    return 1.0 - front * _betacf(b, a, 1.0 - x) / b
-
-
-def _student_t_cdf(t: float, df: float) -> float:
-    tail = 0.5 * _betainc(df / 2.0, 0.5, df / (df + t * t))
-    return 1.0 - tail if t >= 0 else tail
-
-
-def student_t_ppf(q: float, df: float) -> float:
-    """Quantile of Student's t distribution (pure python; no SciPy).
-
-    :param q: probability in (0, 1).
-    :param df: degrees of freedom (> 0, need not be an integer, as Welch's interval needs).
-    :returns: ``t`` with ``P(T <= t) = q``; e.g. ``student_t_ppf(0.975, 4) ≈ 2.7764``.
-    """
-    if not 0.0 < q < 1.0:
-        raise ValueError(f"q must lie in (0, 1), got {q!r}")
-    if not df > 0:
-        raise ValueError(f"df must be > 0, got {df!r}")
-    if q < 0.5:
-        return -student_t_ppf(1.0 - q, df)
-    if q == 0.5:
-        return 0.0
-    lo, hi = 0.0, 1.0
-    while _student_t_cdf(hi, df) < q:
-        hi *= 2.0
-        if hi > 1e12:
-            return math.inf
-    for _ in range(200):
-        mid = 0.5 * (lo + hi)
-        if _student_t_cdf(mid, df) < q:
-            lo = mid
-        else:
-            hi = mid
-        if hi - lo <= 1e-12 * max(1.0, hi):
-            break
-    return 0.5 * (lo + hi)
-
-
-def _sample_var(values: Sequence[float]) -> float:
-    mean = math.fsum(values) / len(values)
-    return math.fsum((v - mean) ** 2 for v in values) / (len(values) - 1)
+def _sample(values: Sequence[float]) -> np.ndarray:
+    return np.asarray([float(v) for v in values], dtype=float)
 
 
 def t_interval(values: Sequence[float], confidence: float = 0.95) -> tuple[float, float, float] | None:
-    """Student t confidence interval for the mean of ``values`` (e.g. per-seed values or paired differences).
+    """Student t confidence interval for the mean of ``values`` (e.g. per-seed values or paired differences):
+    mean ± t_{(1+c)/2, n-1} s / sqrt(n), the quantile from :data:`scipy.stats.t`.
 
     :returns: ``(mean, low, high)``, or ``None`` with fewer than two values.
     """
-    values = [float(v) for v in values]
-    if len(values) < 2:
+    sample = _sample(values)
+    if sample.size < 2:
         return None
-    mean = math.fsum(values) / len(values)
-    half = student_t_ppf(0.5 + confidence / 2.0, len(values) - 1) * math.sqrt(_sample_var(values) / len(values))
-    return float(mean), float(mean - half), float(mean + half)
+    mean = float(math.fsum(sample) / sample.size)
+    half = float(stats.t.ppf(0.5 + confidence / 2.0, sample.size - 1) * stats.sem(sample))
+    return mean, mean - half, mean + half
 
 
 def welch_interval(a: Sequence[float], b: Sequence[float],
                    confidence: float = 0.95) -> tuple[float, float, float] | None:
-    """Welch t confidence interval for ``mean(a) - mean(b)`` (independent samples, unequal variances).
+    """Welch t confidence interval for ``mean(a) - mean(b)`` (independent samples, unequal variances), from
+    :func:`scipy.stats.ttest_ind` with ``equal_var=False``.
 
-    :returns: ``(difference, low, high)``, or ``None`` unless both samples have at least two values.
+    :returns: ``(difference, low, high)``, or ``None`` unless both samples have at least two values. With no
+        spread in either sample the interval is the difference itself.
     """
-    a, b = [float(v) for v in a], [float(v) for v in b]
-    if len(a) < 2 or len(b) < 2:
+    a_arr, b_arr = _sample(a), _sample(b)
+    if a_arr.size < 2 or b_arr.size < 2:
         return None
-    diff = math.fsum(a) / len(a) - math.fsum(b) / len(b)
-    va, vb = _sample_var(a) / len(a), _sample_var(b) / len(b)
-    se2 = va + vb
-    if se2 == 0.0:
-        return float(diff), float(diff), float(diff)
-    df = se2 ** 2 / (va ** 2 / (len(a) - 1) + vb ** 2 / (len(b) - 1))
-    half = student_t_ppf(0.5 + confidence / 2.0, df) * math.sqrt(se2)
-    return float(diff), float(diff - half), float(diff + half)
+    diff = float(math.fsum(a_arr) / a_arr.size - math.fsum(b_arr) / b_arr.size)
+    if np.ptp(a_arr) == 0.0 and np.ptp(b_arr) == 0.0:  # t is undefined (0 / 0); the difference is exact
+        return diff, diff, diff
+    interval = stats.ttest_ind(a_arr, b_arr, equal_var=False).confidence_interval(confidence_level=confidence)
+    return diff, float(interval.low), float(interval.high)
 
 
 def bootstrap_interval(a: Sequence[float], b: Sequence[float], statistic, confidence: float = 0.95,
                        n_resamples: int = 10000, seed: int = 20240368) -> tuple[float, float, float] | None:
-    """Percentile bootstrap interval of ``statistic(a, b)``, resampling ``a`` and ``b`` independently.
+    """Percentile bootstrap interval of ``statistic(a, b)``, resampling ``a`` and ``b`` independently, from
+    :func:`scipy.stats.bootstrap` (``method="percentile"``, ``paired=False``).
 
     Used for ratios of unpaired per-seed values, e.g. ``(mean(a) - mean(b)) / |mean(b)|``. The RNG seed is
     fixed, so the interval is reproducible.
 
-    :param statistic: ``f(a_array, b_array) -> float``; resamples where it is not finite are dropped.
-    :returns: ``(statistic on the data, low, high)``, or ``None`` unless both samples have ≥ 2 values or
-        the statistic is not finite on the data.
+    :param statistic: ``f(a_array, b_array) -> float``.
+    :returns: ``(statistic on the data, low, high)``, or ``None`` unless both samples have ≥ 2 values, or
+        when the statistic is not finite on the data or on some resample (the interval is then not finite).
     """
-    import numpy as np
-
-    a_arr, b_arr = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    a_arr, b_arr = _sample(a), _sample(b)
     if a_arr.size < 2 or b_arr.size < 2:
         return None
     estimate = float(statistic(a_arr, b_arr))
     if not math.isfinite(estimate):
         return None
-    rng = np.random.default_rng(seed)
-    ia = rng.integers(0, a_arr.size, size=(n_resamples, a_arr.size))
-    ib = rng.integers(0, b_arr.size, size=(n_resamples, b_arr.size))
-    stats = np.array([statistic(a_arr[i], b_arr[j]) for i, j in zip(ia, ib)], dtype=float)
-    stats = stats[np.isfinite(stats)]
-    if stats.size == 0:
+    with warnings.catch_warnings():
+        # identical values make a degenerate bootstrap distribution: the percentile interval is still exact
+        warnings.simplefilter("ignore", stats.DegenerateDataWarning)
+        result = stats.bootstrap((a_arr, b_arr), statistic, n_resamples=n_resamples, vectorized=False,
+                                 paired=False, confidence_level=confidence, method="percentile",
+                                 rng=np.random.default_rng(seed))
+    low, high = float(result.confidence_interval.low), float(result.confidence_interval.high)
+    if not (math.isfinite(low) and math.isfinite(high)):
         return None
-    alpha = (1.0 - confidence) / 2.0
-    low, high = np.quantile(stats, [alpha, 1.0 - alpha])
-    return estimate, float(low), float(high)
+    return estimate, low, high
