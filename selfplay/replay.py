@@ -17,9 +17,10 @@ The episode is played as the league evaluates (SPEC §8): :class:`selfplay.team_
 blue's frozen policy inside, both acting with Gaussian noise of std ``--noise`` (default 0 =
 deterministic); the hits stay random, drawn from the env's generator seeded by ``--seed``. Frames are drawn
 with :class:`envs.render.Renderer` (``rgb_array``) after the reset, every ``--every`` steps and at the last
-step (default ``--every``: one frame per step up to 300 steps of ``max_steps``, fewer beyond). GIFs are
-written with Pillow; MP4 needs an ``ffmpeg`` binary (on ``PATH`` or from the ``imageio-ffmpeg`` package).
-The file is written to a temporary name and renamed, so a failed replay leaves nothing behind.
+step (default ``--every``: one frame per step up to 300 steps of ``max_steps``, fewer beyond). Both formats
+are written with imageio: GIF through its Pillow plugin, MP4 (H.264) through its FFMPEG plugin, which runs
+the ffmpeg binary of the ``imageio-ffmpeg`` package. The file is written to a temporary name and renamed,
+so a failed replay leaves nothing behind.
 
 Bad input (a missing snapshot, an unknown extension, snapshots that do not fit the scenario, MP4 without
 ffmpeg) is a one-line error with exit status 2.
@@ -33,8 +34,6 @@ import argparse
 import json
 import math
 import os
-import shutil
-import subprocess
 import sys
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -224,88 +223,100 @@ def play_match(red_snapshot: Any, blue_snapshot: Any, env_config: UAVConfig | Ma
 
 # ---------------------------------------------------------------------------------------------- writers
 def find_ffmpeg() -> str | None:
-    """An ffmpeg executable: ``ffmpeg`` on PATH, else the one of ``imageio-ffmpeg`` if installed."""
-    found = shutil.which("ffmpeg")
-    if found:
-        return found
+    """The ffmpeg executable imageio writes MP4 with (``imageio-ffmpeg``'s own binary, or the one it finds on
+    ``PATH`` or in ``IMAGEIO_FFMPEG_EXE``); ``None`` if there is none."""
     try:
-        import imageio_ffmpeg  # type: ignore[import-not-found]
+        import imageio_ffmpeg
 
         return imageio_ffmpeg.get_ffmpeg_exe()
-    except Exception:
+    except (ImportError, RuntimeError):
         return None
 
 
+GIF_FINAL_HOLD_MS = 1500
+"""How long a GIF shows its final picture."""
+GIF_MIN_FRAME_MS = 20
+"""The shortest frame delay browsers honour (GIF delays are whole 10 ms steps)."""
+
+
 class _GifWriter:
-    """Collects palette frames (a third of RGB's memory) and writes an endlessly looping GIF with Pillow."""
+    """Writes an endlessly looping GIF with imageio's Pillow plugin.
+
+    imageio quantizes each frame to a 256-colour palette as it arrives (``bits=8``), so the frames wait for
+    the file's single write in a third of RGB's memory. The final frame is held back by one ``add`` so that
+    ``close`` can give it a longer delay.
+    """
 
     def __init__(self, path: str, fps: float):
-        self.path = path
-        self.fps = fps
-        self.frames: list = []
+        import imageio.v3 as iio
+
+        self.frame_ms = max(GIF_MIN_FRAME_MS, int(round(1000.0 / fps)))
+        self.file = iio.imopen(path, "w", plugin="pillow", extension=".gif")  # the temporary name ends in .tmp
+        self.pending: np.ndarray | None = None
+        self.count = 0
 
     def add(self, frame: np.ndarray) -> None:
-        from PIL import Image
+        if self.pending is not None:
+            self._write(self.pending, self.frame_ms)
+        self.pending = frame
 
-        self.frames.append(Image.fromarray(frame).quantize(colors=256, method=Image.Quantize.FASTOCTREE))
+    def _write(self, frame: np.ndarray, duration) -> None:
+        self.file.write(frame, duration=duration, loop=0, disposal=1, optimize=False, bits=8)
+        self.count += 1
 
     def close(self) -> None:
-        if not self.frames:
+        if self.pending is None:
+            self.file.close()
             raise ReplayError("no frames to write")
-        ms = max(20, int(round(1000.0 / self.fps)))
-        durations = [ms] * len(self.frames)
-        durations[-1] = max(ms, 1500)  # hold the final picture
-        first, rest = self.frames[0], self.frames[1:]
-        first.save(self.path, format="GIF", save_all=True, append_images=rest, duration=durations, loop=0,
-                   disposal=1, optimize=False)
+        # Pillow takes the delays of every frame from the last write's options
+        self._write(self.pending, [self.frame_ms] * self.count + [max(self.frame_ms, GIF_FINAL_HOLD_MS)])
+        self.file.close()
+
+    def abort(self) -> None:
+        self.file.close()
 
 
 class _Mp4Writer:
-    """Streams raw RGB frames into ffmpeg (H.264 where the build has it, yuv420p)."""
+    """Streams frames into ffmpeg through imageio's FFMPEG plugin (H.264, yuv420p, even frame size)."""
 
-    def __init__(self, path: str, fps: float, ffmpeg: str):
-        self.path = path
+    def __init__(self, path: str, fps: float):
+        import imageio.v3 as iio
+
         self.fps = fps
-        self.ffmpeg = ffmpeg
-        self.process: subprocess.Popen | None = None
         self.last: np.ndarray | None = None
+        # imageio.v2.get_writer with the extension named (the temporary name ends in .tmp); odd sizes are
+        # padded, not scaled (macro_block_size=1 turns imageio's resizing off)
+        self.writer = iio.imopen(path, "w", plugin="FFMPEG", extension=".mp4", legacy_mode=True).legacy_get_writer(
+            fps=fps, codec="libx264", pixelformat="yuv420p", macro_block_size=1, ffmpeg_log_level="error",
+            output_params=["-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", "-f", "mp4"])
 
     def add(self, frame: np.ndarray) -> None:
-        if self.process is None:
-            h, w = frame.shape[:2]
-            cmd = [self.ffmpeg, "-loglevel", "error", "-y", "-f", "rawvideo", "-pix_fmt", "rgb24",
-                   "-s", f"{w}x{h}", "-r", f"{self.fps:g}", "-i", "-", "-an",
-                   "-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", "-pix_fmt", "yuv420p", "-f", "mp4", self.path]
-            self.process = subprocess.Popen(cmd, stdin=subprocess.PIPE, stderr=subprocess.PIPE)
-        self.process.stdin.write(np.ascontiguousarray(frame, dtype=np.uint8).tobytes())
+        self.writer.append_data(np.ascontiguousarray(frame, dtype=np.uint8))
         self.last = frame
 
     def close(self) -> None:
-        if self.process is None:
+        if self.last is None:
+            self.writer.close()
             raise ReplayError("no frames to write")
         for _ in range(max(1, int(round(self.fps)))):  # hold the final picture about a second
-            self.process.stdin.write(np.ascontiguousarray(self.last, dtype=np.uint8).tobytes())
-        self.process.stdin.close()
-        err = self.process.stderr.read().decode(errors="replace").strip()
-        if self.process.wait() != 0:
-            detail = err.splitlines()[-1] if err else f"exit status {self.process.returncode}"
-            raise RuntimeError(f"ffmpeg failed: {detail}")
+            self.writer.append_data(np.ascontiguousarray(self.last, dtype=np.uint8))
+        self.writer.close()
+
+    def abort(self) -> None:
+        self.writer.close()
 
 
-def _check_out(out: str | os.PathLike[str]) -> tuple[Path, str, str | None]:
+def _check_out(out: str | os.PathLike[str]) -> tuple[Path, str]:
     path = Path(out)
     suffix = path.suffix.lower()
     if suffix not in FORMATS:
         raise ReplayError(f"--out must end in .gif or .mp4, got {str(path)!r}")
     if path.exists() and path.is_dir():
         raise ReplayError(f"--out {str(path)!r} is a directory")
-    ffmpeg = None
-    if suffix == ".mp4":
-        ffmpeg = find_ffmpeg()
-        if ffmpeg is None:
-            raise ReplayError("writing .mp4 needs ffmpeg (on PATH, or pip install imageio-ffmpeg); "
-                              "write a .gif instead")
-    return path, suffix, ffmpeg
+    if suffix == ".mp4" and find_ffmpeg() is None:
+        raise ReplayError("writing .mp4 needs imageio-ffmpeg (pip install imageio-ffmpeg) or an ffmpeg it finds; "
+                          "write a .gif instead")
+    return path, suffix
 
 
 def write_replay(red_snapshot: Any, blue_snapshot: Any, out: str | os.PathLike[str],
@@ -319,7 +330,7 @@ def write_replay(red_snapshot: Any, blue_snapshot: Any, out: str | os.PathLike[s
     """
     from selfplay.snapshots import atomic_write
 
-    path, suffix, ffmpeg = _check_out(out)
+    path, suffix = _check_out(out)
     if not (isinstance(fps, (int, float)) and math.isfinite(fps) and fps > 0):
         raise ReplayError(f"fps must be a number > 0, got {fps!r}")
     config = _as_config(env_config)
@@ -338,14 +349,12 @@ def write_replay(red_snapshot: Any, blue_snapshot: Any, out: str | os.PathLike[s
     result: dict[str, Any] = {}
 
     def write(tmp: str) -> None:
-        writer = _GifWriter(tmp, fps) if suffix == ".gif" else _Mp4Writer(tmp, fps, ffmpeg)
+        writer = _GifWriter(tmp, fps) if suffix == ".gif" else _Mp4Writer(tmp, fps)
         try:
             result.update(play_match(red, blue, config, seed=seed, noise=noise, record=False,
                                      render_every=every, on_frame=writer.add))
         except BaseException:
-            if isinstance(writer, _Mp4Writer) and writer.process is not None:
-                writer.process.kill()
-                writer.process.wait()
+            writer.abort()  # atomic_write removes the temporary file
             raise
         writer.close()
 

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from pathlib import Path
 
+import imageio.v3 as iio
 import numpy as np
 import pytest
 from PIL import Image
@@ -81,11 +83,15 @@ def test_cli_writes_an_animated_gif(run, tmp_path, capsys):
     # without --run-dir the scenario and the default seed come from the snapshot's own run
     assert f"seed {episode_seed(RUN_SEED)}" in printed
     with Image.open(out) as gif:
-        assert gif.format == "GIF"
+        assert gif.format == "GIF" and gif.info["loop"] == 0
         assert 1 < gif.n_frames <= 1 + math.ceil(40 / 10)  # steps 0, 10, ..., 40 (fewer if it ended early)
         first = np.asarray(gif.convert("RGB"))
-        gif.seek(gif.n_frames - 1)
+        durations = []
+        for index in range(gif.n_frames):
+            gif.seek(index)
+            durations.append(gif.info["duration"])
         last = np.asarray(gif.convert("RGB"))
+    assert durations == [250] * (len(durations) - 1) + [replay.GIF_FINAL_HOLD_MS]  # 4 fps, the end held
     assert first.shape == last.shape and first.shape[2] == 3
     assert not np.array_equal(first, last)
     assert list(out.parent.iterdir()) == [out]  # no temporary file left
@@ -132,10 +138,18 @@ def test_play_match_rejects_bad_snapshots(run, tmp_path):
         play_match(snap(run, "red", 1), snap(run, "blue", 1), {**env_of(run), "obs_mode": "paper"})
 
 
-def test_cli_writes_mp4_with_ffmpeg(run, tmp_path):
-    # the test extra brings ffmpeg (imageio-ffmpeg), so this runs everywhere the suite runs
+def test_cli_writes_an_h264_mp4(run, tmp_path, capsys):
+    # imageio-ffmpeg (a dependency) brings ffmpeg, so this runs everywhere the suite runs
     assert replay.find_ffmpeg() is not None
     out = tmp_path / "m.mp4"
     assert replay.main([str(snap(run, "red", 2)), str(snap(run, "blue", 2)), "--out", str(out),
-                        "--every", "10"]) == 0
-    assert out.stat().st_size > 0
+                        "--every", "10", "--fps", "5"]) == 0
+    drawn = int(re.search(r": (\d+) frames", capsys.readouterr().out).group(1))
+    frames = iio.imread(out, plugin="FFMPEG", index=None)
+    # every drawn frame, then the last one held for about a second (5 frames at 5 fps)
+    assert drawn > 1 and frames.shape[0] == drawn + 5 and frames.shape[-1] == 3
+    assert frames.shape[1] % 2 == 0 and frames.shape[2] % 2 == 0  # yuv420p needs an even size
+    assert not np.array_equal(frames[0], frames[-1])
+    meta = iio.immeta(out, plugin="FFMPEG")
+    assert meta["codec"] == "h264" and meta["fps"] == 5
+    assert list(tmp_path.iterdir()) == [out]
