@@ -323,3 +323,65 @@ def test_zero_action_flight_with_pure_functions():
     assert not entered.any(), f"{entered.sum()} of {n} entered"
     print(f"pure-function flights: reached {done.mean():.3f} of {n}")
     assert done.mean() >= 0.9
+
+
+# ---------------------------------------------------------------------------------------------- M_k by hand
+def _hand_modulation(p, target, alpha, centre, velocity, cfg):
+    """M_k of SPEC §3 for one drone and one cylinder, written out from the formulas with plain floats (no
+    code of :mod:`envs.flow_field`). Returns (M, rho_k, sigma_k, tau, n·w)."""
+    a = b = cfg.obstacle_radius + cfg.drone_radius + cfg.safety_margin  # R_eff
+    c = cfg.obstacle_height / 2 + cfg.drone_radius + cfg.safety_margin  # README: grown upward too
+    r = cfg.cylinder_z_exponent
+    x, y, z = p - centre
+    gamma = (x / a) ** 2 + (y / b) ** 2 + (z / c) ** (2 * r)
+    gx, gy, gz = 2 * x / a ** 2, 2 * y / b ** 2, 2 * r * z ** (2 * r - 1) / c ** (2 * r)
+    n = np.array([gx, gy, gz])
+    t = np.array([[gy, gx * gz, gx], [-gx, gy * gz, gy], [0.0, -(gx ** 2 + gy ** 2), gz]]) @ np.array(
+        [np.cos(alpha), np.sin(alpha), 0.0])
+    d = np.linalg.norm(p - target)
+    u = -cfg.speed * (p - target) / d
+    w = u - velocity  # README: the relative flow is modulated against a moving cylinder
+    d_k = np.hypot(x, y)  # distance to the cylinder's axis (SPEC §3, chosen)
+    rho = cfg.rho0 * np.exp(1 - 1 / (d_k * d))
+    sigma = cfg.sigma0 * np.exp(1 - 1 / (d_k * d))
+    v = (w @ t) * (n @ w)
+    threshold = cfg.saturation
+    tau = 1.0 if v > threshold else (-1.0 if v < -threshold else v / threshold)
+    if n @ w >= 0:
+        return np.eye(3), rho, sigma, tau, n @ w
+    m = (np.eye(3) - np.outer(n, n) / (abs(gamma) ** (1 / rho) * (n @ n))
+         + tau * np.outer(t, n) / (abs(gamma) ** (1 / sigma) * np.linalg.norm(t) * np.linalg.norm(n)))
+    return m, rho, sigma, tau, n @ w
+
+
+@pytest.mark.parametrize("moving", [False, True])
+def test_modulation_matches_the_spec_formulas_written_by_hand(moving):
+    """rho_k, sigma_k and tau (all three branches) and M_k, built by hand from SPEC §3 in the test, against
+    :func:`modulation_matrices`. Targets near the cylinder make rho_k and sigma_k far from rho0 and sigma0."""
+    cfg = CFG
+    g = np.random.default_rng(11)
+    centre = np.array([4.0, 3.0, 0.5])
+    velocity = np.array([0.0, 0.1, 0.0]) if moving else np.zeros(3)
+    # around the cylinder, at heights through the rim, flying past it on both sides, some nearly head-on
+    angle = g.uniform(0.6 * np.pi, 1.4 * np.pi, 300)  # on the side away from the targets
+    radius = g.uniform(0.53, 1.4, 300)
+    p = np.column_stack((centre[0] + radius * np.cos(angle), centre[1] + radius * np.sin(angle),
+                         g.uniform(0.2, 1.3, 300)))
+    spread = np.where(g.random(300) < 0.3, g.normal(0.0, 0.01, 300), g.normal(0.0, 0.8, 300))
+    target = np.column_stack((np.full(300, 4.0) + g.uniform(0.1, 3.0, 300), p[:, 1] + spread, p[:, 2]))
+    alpha = g.uniform(-np.pi, np.pi, 300)
+    u = ff.attractive_flow(p, target, cfg.speed)
+    got = ff.modulation_matrices(p, target, u, alpha, centre[None], velocity[None], PARAMS)[0][:, 0]
+    branches = {"above": 0, "band": 0, "below": 0, "away": 0}
+    rho_range = []
+    for i in range(300):
+        m, rho, sigma, tau, n_w = _hand_modulation(p[i], target[i], alpha[i], centre, velocity, cfg)
+        np.testing.assert_allclose(got[i], m, rtol=1e-9, atol=1e-12)
+        if n_w >= 0:
+            branches["away"] += 1
+            continue
+        branches["above" if tau == 1.0 else "below" if tau == -1.0 else "band"] += 1
+        rho_range.append(rho / cfg.rho0)
+        assert sigma / cfg.sigma0 == pytest.approx(rho / cfg.rho0)
+    assert min(branches.values()) >= 3, branches
+    assert min(rho_range) < 0.5 and max(rho_range) > 1.5, "rho_k must vary, on both sides of rho0"

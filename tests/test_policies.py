@@ -111,7 +111,7 @@ def torch_equal(x: th.Tensor, y: th.Tensor) -> bool:
 
 @pytest.mark.parametrize("algo_cls", [TD3, DDPG])
 @pytest.mark.parametrize("share_actor_weights", [True, False])
-def test_learn_runs_and_updates(algo_cls: type[TD3], share_actor_weights: bool) -> None:
+def test_learn_runs_and_changes_weights(algo_cls: type[TD3], share_actor_weights: bool) -> None:
     model = _tiny_model(algo_cls, share_actor_weights=share_actor_weights)
     assert isinstance(model.policy, CentralCriticTD3Policy)
     assert isinstance(model.actor, DecentralizedActor)
@@ -359,7 +359,7 @@ def test_preset_matd3_builds_td3() -> None:
 
 
 @pytest.mark.parametrize("name", sorted(PRESETS))
-def test_make_model_tiny_overrides_learn(name: str) -> None:
+def test_make_model_tiny_overrides_apply_and_train(name: str) -> None:
     model = make_model(
         name,
         TeamEnv(),
