@@ -264,14 +264,16 @@ class League:
         self._league_writer = None  # TensorBoard writer of the league scalars, opened at the first round
 
     def _make_model(self, team: str):
-        # optimize_memory_usage halves the replay buffer (next observations are not stored twice); SB3
-        # allows it only without timeout handling, and league episodes end by termination almost always.
+        # A truncated episode (max_steps, or drones stalled until it) is not terminal: SB3's timeout handling
+        # stores it apart, so its last transition's target bootstraps from the next observation. SB3 allows
+        # that only with next observations stored apart (optimize_memory_usage=False); the 1e6-row buffer is
+        # allocated lazily (np.zeros), so only the rows written take memory.
         return make_model(self.preset, self.train_envs[team], n_agents=self.layout[0],
                           local_obs_dim=self.layout[1],
                           seed=derive_seed(self.config.seed, _PURPOSE["model"], TEAMS.index(team)),
                           device=self.config.device, tensorboard_log=str(self.out / "tensorboard"),
-                          overrides={"optimize_memory_usage": True, "verbose": 0,
-                                     "replay_buffer_kwargs": {"handle_timeout_termination": False}})
+                          overrides={"optimize_memory_usage": False, "verbose": 0,
+                                     "replay_buffer_kwargs": {"handle_timeout_termination": True}})
 
     # ------------------------------------------------------------------ one round
     def trainers(self, round_index: int) -> tuple[str, ...]:

@@ -4,8 +4,9 @@
   the algorithm's constructor data and the policy's ``state_dict``, without optimizer state or replay
   buffer, so a snapshot stays small. :func:`load_policy` rebuilds the policy alone, :func:`load_model`
   a full SB3 model (fresh optimizers, empty replay buffer).
-* Full checkpoints (model with optimizers, replay buffer) use SB3's own ``model.save`` /
-  ``save_replay_buffer``; :mod:`selfplay.league` writes them atomically.
+* Full checkpoints (model with optimizers, replay buffer) use SB3's own ``model.save`` and this module's
+  compact :func:`save_replay_buffer` / :func:`load_replay_buffer`; :mod:`selfplay.league` writes them
+  atomically.
 
 Every file is written to a temporary name in the same folder and renamed into place, so a reader never
 sees a half-written file.
@@ -143,25 +144,37 @@ def policy_parameters(policy) -> dict[str, th.Tensor]:
     return {k: v.detach().clone().cpu() for k, v in policy.state_dict().items()}
 
 
-_BUFFER_ARRAYS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
+_BUFFER_ARRAYS = ("observations", "actions", "rewards", "dones", "timeouts")
+_NEXT_ROWS, _NEXT_VALUES = "next_observation_rows", "next_observations_at_rows"
+
+
+def _following_observations(observations: np.ndarray) -> np.ndarray:
+    """Each row's following row (circularly): what a row's next observation is inside an episode."""
+    return np.roll(observations, -1, axis=0)
 
 
 def save_replay_buffer(buffer, path: str | Path) -> None:
     """Write the filled part of an SB3 ``ReplayBuffer`` (compressed ``.npz``, atomic).
 
     SB3's own ``save_replay_buffer`` pickles the whole preallocated buffer (1e6 rows at the paper preset,
-    gigabytes); this keeps only the rows written so far, so a resume checkpoint stays small.
+    gigabytes); this keeps only the rows written so far, so a resume checkpoint stays small. Every array the
+    buffer holds comes back exactly: observations, actions, rewards, dones, the timeouts that mark truncated
+    episodes and, for a buffer without ``optimize_memory_usage``, the next observations. Inside an episode a
+    row's next observation is the following row's observation, so only the rows where it is not (an
+    episode's last step, the newest row) are written.
     """
     filled = buffer.buffer_size if buffer.full else buffer.pos
     arrays: dict[str, Any] = {"pos": np.array(buffer.pos), "full": np.array(buffer.full)}
     for name in _BUFFER_ARRAYS:
-        array = getattr(buffer, name, None)
-        if array is None:
-            continue
         rows = filled
         if name == "observations" and buffer.optimize_memory_usage and not buffer.full:
             rows = min(filled + 1, buffer.buffer_size)  # next_obs of the last row lives one row further
-        arrays[name] = array[:rows]
+        arrays[name] = getattr(buffer, name)[:rows]
+    if not buffer.optimize_memory_usage:
+        next_observations = buffer.next_observations[:filled]
+        differs = next_observations != _following_observations(buffer.observations[:filled])
+        rows = np.flatnonzero(differs.reshape(filled, -1).any(axis=1))
+        arrays[_NEXT_ROWS], arrays[_NEXT_VALUES] = rows, next_observations[rows]
 
     def write(tmp: str) -> None:
         with open(tmp, "wb") as handle:
@@ -170,15 +183,28 @@ def save_replay_buffer(buffer, path: str | Path) -> None:
     atomic_write(path, write)
 
 
+def _restore(target: np.ndarray, rows: np.ndarray, name: str) -> None:
+    if rows.shape[1:] != target.shape[1:] or rows.shape[0] > target.shape[0]:
+        raise ValueError(f"replay buffer {name} of shape {rows.shape} does not fit {target.shape}")
+    target[: rows.shape[0]] = rows
+
+
 def load_replay_buffer(buffer, path: str | Path) -> None:
-    """Restore rows written by :func:`save_replay_buffer` into a buffer of the same shape."""
+    """Restore rows written by :func:`save_replay_buffer` into a buffer of the same shape and kind.
+
+    :raises ValueError: if an array does not fit, or the file and the buffer disagree on whether next
+        observations are stored apart (``optimize_memory_usage``).
+    """
     with np.load(path) as data:
         for name in _BUFFER_ARRAYS:
-            if name in data.files:
-                target = getattr(buffer, name)
-                rows = data[name]
-                if rows.shape[1:] != target.shape[1:] or rows.shape[0] > target.shape[0]:
-                    raise ValueError(f"replay buffer {name} of shape {rows.shape} does not fit {target.shape}")
-                target[: rows.shape[0]] = rows
+            _restore(getattr(buffer, name), data[name], name)
+        has_next = _NEXT_ROWS in data.files
+        if has_next == buffer.optimize_memory_usage:
+            raise ValueError(f"replay buffer file {str(path)!r} {'holds' if has_next else 'lacks'} next "
+                             f"observations, the buffer has optimize_memory_usage={buffer.optimize_memory_usage}")
+        if has_next:
+            observations = data["observations"]
+            _restore(buffer.next_observations, _following_observations(observations), "next_observations")
+            buffer.next_observations[data[_NEXT_ROWS]] = data[_NEXT_VALUES]
         buffer.pos = int(data["pos"])
         buffer.full = bool(data["full"])

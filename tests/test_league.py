@@ -14,11 +14,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.buffers import ReplayBuffer
 
+from envs.observations import EXTENDED_STEPS_LEFT
 from selfplay import league as league_module
 from selfplay.league import DivergenceError, League, LeagueConfig, LeagueError, main, run_league
 from selfplay.metrics import read_rounds, summarize
-from selfplay.snapshots import load_policy
+from selfplay.snapshots import load_policy, load_replay_buffer, save_replay_buffer
 
 REPO = Path(__file__).resolve().parents[1]
 TINY_ENV = {"max_steps": 40}
@@ -211,3 +214,62 @@ def test_help_documents_every_flag(capsys):
     for flag in ("--mode", "--algo", "--seed", "--obstacle-speed", "--episodes-per-round", "--eval-episodes",
                  "--eval-noise", "--out", "--resume", "--env", "--device", "--quiet", "--rounds", "--preset"):
         assert flag in text
+
+
+def test_truncated_training_episodes_are_stored_as_timeouts_and_bootstrap(tmp_path):
+    """At max_steps = 40 the training episode truncates (no drone finishes in 40 steps). Its last transition is
+    stored with its own next observation and as a timeout, so the TD target bootstraps: the done SB3 samples for
+    it is 0. A checkpoint of the buffer round-trips next observations and timeouts exactly."""
+    league = League(tiny(rounds=1), tmp_path)
+    league.train_team("red", 1)
+    buffer = league.models["red"].replay_buffer
+    last = buffer.pos - 1
+    assert buffer.pos == TINY_ENV["max_steps"]
+    assert buffer.handle_timeout_termination and not buffer.optimize_memory_usage
+    assert buffer.dones[last, 0] == 1.0 and buffer.timeouts[last, 0] == 1.0
+    assert not buffer.dones[:last].any() and not buffer.timeouts[:last].any()
+    sample = buffer._get_samples(np.array([last, 0]))
+    assert sample.dones.flatten().tolist() == [0.0, 0.0]
+    # the next observation is the episode's own last one (steps left 0), not the next episode's reset (1)
+    assert buffer.observations[0, 0, EXTENDED_STEPS_LEFT] == 1.0
+    assert buffer.next_observations[last, 0, EXTENDED_STEPS_LEFT] == 0.0
+    np.testing.assert_array_equal(buffer.next_observations[:last], buffer.observations[1:last + 1])
+
+    path = tmp_path / "buffer.npz"
+    save_replay_buffer(buffer, path)
+    fresh = League(tiny(rounds=1), tmp_path / "fresh").models["red"].replay_buffer
+    load_replay_buffer(fresh, path)
+    assert (fresh.pos, fresh.full) == (buffer.pos, buffer.full)
+    for name in ("observations", "next_observations", "actions", "rewards", "dones", "timeouts"):
+        np.testing.assert_array_equal(getattr(fresh, name), getattr(buffer, name), err_msg=name)
+
+
+@pytest.mark.parametrize("transitions", [5, 11])  # partly filled, and wrapped round (7 rows)
+def test_replay_buffer_checkpoint_round_trips_exactly(tmp_path, transitions):
+    """Episodes of 3 steps, the last one cut (a timeout): every array, next observations included, comes back."""
+    obs_space, act_space = spaces.Box(-9, 9, (2,), np.float32), spaces.Box(-1, 1, (1,), np.float32)
+
+    def make():
+        return ReplayBuffer(7, obs_space, act_space, device="cpu", handle_timeout_termination=True)
+
+    buffer = make()
+    obs = np.zeros((1, 2), np.float32)
+    for step in range(transitions):
+        end = step % 3 == 2
+        next_obs = obs + 1.0
+        buffer.add(obs, next_obs, np.full((1, 1), step, np.float32), np.array([float(step)]), np.array([end]),
+                   [{"TimeLimit.truncated": end and step == 5}])
+        obs = np.full((1, 2), 100.0 * step, np.float32) if end else next_obs  # the next episode's reset
+    assert buffer.full == (transitions > 7) and buffer.timeouts.any() == (transitions > 5)
+    save_replay_buffer(buffer, tmp_path / "b.npz")
+    with np.load(tmp_path / "b.npz") as data:  # only the rows whose next observation is not the following row's
+        assert 0 < len(data["next_observation_rows"]) < min(transitions, 7)
+    restored = make()
+    load_replay_buffer(restored, tmp_path / "b.npz")
+    assert (restored.pos, restored.full) == (buffer.pos, buffer.full)
+    for name in ("observations", "next_observations", "actions", "rewards", "dones", "timeouts"):
+        np.testing.assert_array_equal(getattr(restored, name), getattr(buffer, name), err_msg=name)
+    compact = ReplayBuffer(7, obs_space, act_space, device="cpu", optimize_memory_usage=True,
+                           handle_timeout_termination=False)
+    with pytest.raises(ValueError, match="next observations"):
+        load_replay_buffer(compact, tmp_path / "b.npz")
