@@ -280,12 +280,13 @@ class League:
             return TEAMS
         return (TEAMS[1 - TEAMS.index(self.last_winner)],)
 
-    def train_team(self, team: str, round_index: int) -> tuple[int, int]:
-        """Train one team for ``episodes_per_round`` episodes against the other's frozen policy."""
+    def train_team(self, team: str, round_index: int, opponent: FrozenPolicy) -> tuple[int, int]:
+        """Train one team for ``episodes_per_round`` episodes against ``opponent``, the other team's policy
+        frozen at the start of the round (so in a round where both train, the second trainer never meets
+        the first one's freshly trained weights)."""
         model = self.models[team]
-        other = TEAMS[1 - TEAMS.index(team)]
         env = self.train_envs[team]
-        env.set_opponent(FrozenPolicy.from_model(self.models[other]))
+        env.set_opponent(opponent)
         stream = derive_seed(self.config.seed, _PURPOSE["train"], round_index, TEAMS.index(team))
         set_random_seed(stream)
         model.action_space.seed(stream)  # SB3 samples warm-up actions from it (learning_starts)
@@ -341,9 +342,12 @@ class League:
     def play_round(self, round_index: int) -> dict[str, Any]:
         trainers = self.trainers(round_index)
         start = time.perf_counter()
+        # every trainer's opponent is the other team as it stood at the round's start (SPEC §8)
+        frozen_at_start = {team: FrozenPolicy.from_model(self.models[TEAMS[1 - TEAMS.index(team)]])
+                           for team in trainers}
         env_steps = gradient_steps = 0
         for team in trainers:
-            steps, updates = self.train_team(team, round_index)
+            steps, updates = self.train_team(team, round_index, frozen_at_start[team])
             env_steps += steps
             gradient_steps += updates
         train_seconds = time.perf_counter() - start

@@ -18,7 +18,9 @@ import torch as th
 from selfplay import league as league_module
 from selfplay.league import DivergenceError, League, LeagueConfig, LeagueError, main, run_league
 from selfplay.metrics import read_rounds, summarize
+from selfplay.opponents import FrozenPolicy
 from selfplay.snapshots import load_policy
+from selfplay.team_env import TeamEnv
 
 REPO = Path(__file__).resolve().parents[1]
 TINY_ENV = {"max_steps": 40}
@@ -72,6 +74,29 @@ def test_simultaneous_trains_both_every_round(tmp_path):
             before = actor_state(tmp_path / "snapshots" / team / f"round_{r - 1:03d}.zip")
             after = actor_state(tmp_path / "snapshots" / team / f"round_{r:03d}.zip")
             assert not all(th.equal(before[k], after[k]) for k in before)
+
+
+def test_every_trainer_meets_the_other_team_as_it_stood_at_the_round_start(tmp_path, monkeypatch):
+    """In a round where both teams train, the second trainer's opponent is the first one's policy of the round's
+    start (its snapshot of the round before), not the weights it has just trained."""
+    met: list[tuple[str, dict]] = []
+    real_set_opponent = TeamEnv.set_opponent
+
+    def spy(self, opponent):
+        if isinstance(opponent, FrozenPolicy):  # the training envs; evaluation wraps its players in NoisyTeam
+            met.append((self.team, opponent.state_dict()))
+        real_set_opponent(self, opponent)
+
+    monkeypatch.setattr(TeamEnv, "set_opponent", spy)
+    run_league(tiny(mode="simultaneous", rounds=2), tmp_path)
+    round_2 = dict(met[-2:])
+    assert sorted(round_2) == ["blue", "red"]
+    for trainer, other in (("red", "blue"), ("blue", "red")):
+        at_start = actor_state(tmp_path / "snapshots" / other / "round_001.zip")
+        trained = actor_state(tmp_path / "snapshots" / other / "round_002.zip")
+        opponent = round_2[trainer]
+        assert all(th.equal(opponent[k], at_start[k]) for k in at_start), f"{trainer} met a changed {other}"
+        assert not all(th.equal(opponent[k], trained[k]) for k in trained)
 
 
 def _check_code_version(recorded):
@@ -144,7 +169,7 @@ def test_resume_after_sigkill_equals_an_uninterrupted_run(tmp_path):
 def test_divergence_stops_with_a_clear_message_and_keeps_the_last_round(tmp_path, monkeypatch):
     real_train = League.train_team
 
-    def poisoned(self, team, round_index):
+    def poisoned(self, team, round_index, opponent):
         model = self.models[team]
         if round_index == 3:  # the first gradient update of round 3 blows the actor up
             real_update = model.train
@@ -156,7 +181,7 @@ def test_divergence_stops_with_a_clear_message_and_keeps_the_last_round(tmp_path
 
             model.train = update
         try:
-            return real_train(self, team, round_index)
+            return real_train(self, team, round_index, opponent)
         finally:
             model.__dict__.pop("train", None)
 
