@@ -184,6 +184,27 @@ def _make_per_drone_mlp(
     return nn.Sequential(*layers)
 
 
+def _check_output_init_scale(value: Any) -> None:
+    if value is not None and not (isinstance(value, numbers.Real) and not isinstance(value, bool)
+                                  and math.isfinite(value) and value >= 0.0):
+        raise ValueError(f"output_init_scale must be None or a finite number >= 0, got {value!r}")
+
+
+def _check_preactivation_penalty(value: Any) -> None:
+    if not (isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value) and value >= 0.0):
+        raise ValueError(f"preactivation_penalty must be a finite number >= 0, got {value!r}")
+
+
+def _init_output_layer(layer: nn.Module, scale: float) -> None:
+    """Draw the actor's last layer uniformly in ``+-scale`` (0: all zeros, so every action starts at 0)."""
+    with th.no_grad():
+        for parameter in (layer.weight, layer.bias):
+            if scale == 0.0:
+                parameter.zero_()
+            else:
+                parameter.uniform_(-scale, scale)
+
+
 class DecentralizedActor(BasePolicy):
     """Decentralized deterministic actor: drone ``i``'s action depends only on its own local slice.
 
@@ -199,6 +220,12 @@ class DecentralizedActor(BasePolicy):
     :param share_actor_weights: one MLP for all drones (``True``) or one per drone (``False``).
     :param activation_fn: activation between hidden layers.
     :param normalize_images: kept for SB3 API compatibility (unused: observations are vectors).
+    :param output_init_scale: ``None`` keeps PyTorch's initialisation of the last layer; a number draws its
+        weights and biases uniformly in ``+-output_init_scale``, and 0 zeroes them, so that every drone's
+        action starts at exactly 0: the pure flow field (SPEC §4), a residual policy on top of IFDS.
+    :param preactivation_penalty: weight ``c`` of the penalty ``c * mean(pre_tanh^2)`` on the actor's
+        pre-tanh outputs in the actor loss (the original MADDPG code uses 1e-3); it keeps the actions out
+        of tanh's flat, saturated ends. 0 disables it.
     """
 
     def __init__(
@@ -213,6 +240,8 @@ class DecentralizedActor(BasePolicy):
         share_actor_weights: bool = True,
         activation_fn: type[nn.Module] = nn.ReLU,
         normalize_images: bool = True,
+        output_init_scale: float | None = None,
+        preactivation_penalty: float = 0.0,
     ) -> None:
         super().__init__(
             observation_space,
@@ -221,6 +250,8 @@ class DecentralizedActor(BasePolicy):
             normalize_images=normalize_images,
             squash_output=True,
         )
+        _check_output_init_scale(output_init_scale)
+        _check_preactivation_penalty(preactivation_penalty)
         self.layout = validate_team_layout(observation_space, action_space, n_agents, local_obs_dim)
         if features_dim != self.layout.obs_dim:
             raise ValueError(
@@ -244,6 +275,10 @@ class DecentralizedActor(BasePolicy):
             self.mu = _make_per_drone_mlp(
                 self.n_agents, self.local_obs_dim, agent_action_dim, self.net_arch, activation_fn
             )
+        self.output_init_scale = output_init_scale
+        self.preactivation_penalty = float(preactivation_penalty)
+        if output_init_scale is not None:
+            _init_output_layer(self.mu[-2], output_init_scale)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
@@ -256,6 +291,8 @@ class DecentralizedActor(BasePolicy):
                 share_actor_weights=self.share_actor_weights,
                 activation_fn=self.activation_fn,
                 features_extractor=self.features_extractor,
+                output_init_scale=self.output_init_scale,
+                preactivation_penalty=self.preactivation_penalty,
             )
         )
         return data
@@ -268,7 +305,18 @@ class DecentralizedActor(BasePolicy):
 
     def forward(self, obs: th.Tensor) -> th.Tensor:
         """Joint action ``(batch, n_agents * A)``, drone 0 first; each block sees only its own slice."""
-        per_drone = self.mu(self.local_observations(obs))  # (batch, n, A)
+        local = self.local_observations(obs)
+        if self.preactivation_penalty > 0.0 and th.is_grad_enabled():
+            pre_tanh = self.mu[:-1](local)
+            if pre_tanh.requires_grad:
+                # The original MADDPG code's actor regulariser, c * mean(pre_tanh^2), added as its gradient
+                # 2c * pre_tanh / numel at the pre-tanh output: only a backward pass through the actor (the
+                # actor loss) meets it, and the loss value SB3 logs stays the critic's -Q.
+                scale = 2.0 * self.preactivation_penalty / pre_tanh.numel()
+                pre_tanh.register_hook(lambda grad, pre=pre_tanh.detach(): grad + scale * pre)
+            per_drone = th.tanh(pre_tanh)
+        else:
+            per_drone = self.mu(local)  # (batch, n, A)
         return per_drone.reshape(per_drone.shape[0], self.layout.action_dim)
 
     def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
@@ -395,6 +443,9 @@ class CentralCriticTD3Policy(TD3Policy):
     :param optimizer_kwargs: optimizer keyword arguments, excluding the learning rate.
     :param n_critics: number of Q-networks (SB3's DDPG sets 1).
     :param share_features_extractor: share the (parameter-free) features extractor between actor and critic.
+    :param output_init_scale: initial range of the actor's last layer (``None``: PyTorch's default; 0: zeros,
+        so every action starts at 0, the pure flow field). See :class:`DecentralizedActor`.
+    :param preactivation_penalty: weight of the actor's pre-tanh penalty ``c * mean(pre_tanh^2)`` (0: off).
     :raises ValueError: naming the offending keyword argument when the layout does not fit the spaces.
     """
 
@@ -421,6 +472,8 @@ class CentralCriticTD3Policy(TD3Policy):
         optimizer_kwargs: dict[str, Any] | None = None,
         n_critics: int = 2,
         share_features_extractor: bool = False,
+        output_init_scale: float | None = None,
+        preactivation_penalty: float = 0.0,
     ) -> None:
         if n_agents is None:
             raise ValueError("n_agents is required: pass policy_kwargs=dict(n_agents=..., local_obs_dim=...)")
@@ -454,6 +507,10 @@ class CentralCriticTD3Policy(TD3Policy):
         self.local_obs_dim = layout.local_obs_dim
         self.share_actor_weights = bool(share_actor_weights)
         self.critic_uses_local_obs = bool(critic_uses_local_obs)
+        _check_output_init_scale(output_init_scale)
+        _check_preactivation_penalty(preactivation_penalty)
+        self.output_init_scale = output_init_scale
+        self.preactivation_penalty = float(preactivation_penalty)
 
         super().__init__(
             observation_space,
@@ -478,6 +535,8 @@ class CentralCriticTD3Policy(TD3Policy):
                 local_obs_dim=self.local_obs_dim,
                 share_actor_weights=self.share_actor_weights,
                 critic_uses_local_obs=self.critic_uses_local_obs,
+                output_init_scale=self.output_init_scale,
+                preactivation_penalty=self.preactivation_penalty,
             )
         )
         return data
@@ -488,6 +547,8 @@ class CentralCriticTD3Policy(TD3Policy):
             n_agents=self.n_agents,
             local_obs_dim=self.local_obs_dim,
             share_actor_weights=self.share_actor_weights,
+            output_init_scale=self.output_init_scale,
+            preactivation_penalty=self.preactivation_penalty,
             **actor_kwargs,
         ).to(self.device)
 

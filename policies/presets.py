@@ -33,7 +33,8 @@ __all__ = ["PRESETS", "AlgoPreset", "make_model"]
 _ALGORITHMS: dict[str, type[TD3]] = {"DDPG": DDPG, "TD3": TD3}
 
 # Keys of ``policy_kwargs`` that make_model sets itself; they cannot come through ``**policy_overrides``.
-_RESERVED_POLICY_KWARGS = ("net_arch", "n_critics", "n_agents", "local_obs_dim")
+_RESERVED_POLICY_KWARGS = ("net_arch", "n_critics", "n_agents", "local_obs_dim", "output_init_scale",
+                           "preactivation_penalty")
 
 
 def _check_pos_int(name: str, value: Any) -> None:
@@ -91,6 +92,16 @@ class AlgoPreset:
     """Std of the target-policy smoothing noise (0 disables smoothing)."""
     target_noise_clip: float = 0.0
     """Absolute clip of the target-policy smoothing noise."""
+    n_steps: int = 1
+    """n of the n-step returns in the critic's target (SB3's ``n_steps``; 1 = one-step TD)."""
+    output_init_scale: float | None = 0.0
+    """Initial range of the actor's last layer: None = PyTorch's default, 0 = zeros (actions start at 0, the flow field)."""
+    preactivation_penalty: float = 1e-3
+    """Weight c of the actor's pre-tanh penalty c * mean(pre_tanh^2) (the original MADDPG code: 1e-3)."""
+    zero_sum: bool = False
+    """Train on the margin (own team reward minus the enemy's, ``TeamEnv(zero_sum=True)``); the league applies it."""
+    potential_shaping: bool = False
+    """Train on the potential-shaped team reward (``TeamEnv(shaping_gamma=gamma)``); the league applies it."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -101,14 +112,23 @@ class AlgoPreset:
         _check_hidden("critic_hidden", self.critic_hidden)
         if not (isinstance(self.learning_rate, numbers.Real) and self.learning_rate > 0):
             raise ValueError(f"learning_rate must be > 0, got {self.learning_rate!r}")
-        for field_name in ("batch_size", "train_freq", "gradient_steps", "buffer_size", "n_critics", "policy_delay"):
+        for field_name in ("batch_size", "train_freq", "gradient_steps", "buffer_size", "n_critics", "policy_delay",
+                           "n_steps"):
             _check_pos_int(field_name, getattr(self, field_name))
         _check_nonneg_int("learning_starts", self.learning_starts)
         if not (isinstance(self.gamma, numbers.Real) and 0.0 <= self.gamma <= 1.0):
             raise ValueError(f"gamma must be in [0, 1], got {self.gamma!r}")
         if not (isinstance(self.tau, numbers.Real) and 0.0 < self.tau <= 1.0):
             raise ValueError(f"tau must be in (0, 1], got {self.tau!r}")
-        for field_name in ("action_noise_sigma", "target_policy_noise", "target_noise_clip"):
+        for field_name in ("potential_shaping", "zero_sum"):
+            if not isinstance(getattr(self, field_name), bool):
+                raise ValueError(f"{field_name} must be a bool, got {getattr(self, field_name)!r}")
+        if self.potential_shaping and self.gamma >= 1.0:
+            raise ValueError(f"potential_shaping needs gamma < 1, got gamma={self.gamma!r}")
+        if self.output_init_scale is not None and not (
+                isinstance(self.output_init_scale, numbers.Real) and self.output_init_scale >= 0.0):
+            raise ValueError(f"output_init_scale must be None or >= 0, got {self.output_init_scale!r}")
+        for field_name in ("action_noise_sigma", "target_policy_noise", "target_noise_clip", "preactivation_penalty"):
             value = getattr(self, field_name)
             if not (isinstance(value, numbers.Real) and value >= 0.0):
                 raise ValueError(f"{field_name} must be >= 0, got {value!r}")
@@ -232,6 +252,10 @@ def make_model(
         # Adam's multi-tensor path: the same update, fewer small ops (about 7 % faster per gradient step here)
         optimizer_kwargs={"foreach": True},
     )
+    if spec.output_init_scale is not None:
+        policy_kwargs["output_init_scale"] = spec.output_init_scale
+    if spec.preactivation_penalty:
+        policy_kwargs["preactivation_penalty"] = spec.preactivation_penalty
     policy_kwargs.update(policy_overrides)
 
     algo_kwargs: dict[str, Any] = dict(
@@ -243,6 +267,7 @@ def make_model(
         gamma=spec.gamma,
         train_freq=(spec.train_freq, "step"),
         gradient_steps=spec.gradient_steps,
+        n_steps=spec.n_steps,
         action_noise=action_noise,
         policy_kwargs=policy_kwargs,
         tensorboard_log=tensorboard_log,

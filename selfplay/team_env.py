@@ -15,7 +15,11 @@ for blue, so the same layout means the same thing for both teams (S = 9 * 2n + 6
 
 Action: the drones' actions concatenated in the same order, ``Box(-1, 1, (3n,))``. Reward: the team
 reward of SPEC §7 (own drone rewards, destroyed drones' r_e included, minus the enemy's attack
-rewards). ``terminated`` / ``truncated`` come from the episode end. ``info`` holds the team's per-drone
+rewards). With ``shaping_gamma=γ`` the reward is shaped for training by the potential
+``Phi(s) = Σ_own r_e(s) / (1 - γ)`` (``r + γ Phi(s') - Phi(s)``, ``Phi = 0`` at termination): the constant
+level of the distance term becomes the progress made toward the targets, and the optimal policy of the
+γ-discounted task stays the same. ``info["paper_reward"]`` always holds SPEC §7's reward, and
+``episode_reward`` sums it. ``terminated`` / ``truncated`` come from the episode end. ``info`` holds the team's per-drone
 facts (arrays in drone order); at the episode's end also ``kills`` (enemy drones destroyed),
 ``arrivals`` (own drones that reached their targets), ``losses``, ``enemy_arrivals`` and ``episode_reward``.
 
@@ -33,6 +37,7 @@ import numpy as np
 from envs import uav_confrontation_v0
 from envs.config import UAVConfig
 from envs.observations import obs_dim, observation_bound, state_dim
+from envs.rewards import distance_reward
 from envs.world import TEAMS
 from selfplay.opponents import make_opponent
 
@@ -54,7 +59,16 @@ class TeamEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
 
     def __init__(self, team: str, opponent: Any = "idle", config: UAVConfig | None = None,
-                 render_mode: str | None = None, **env_config: Any):
+                 render_mode: str | None = None, shaping_gamma: float | None = None, zero_sum: bool = False,
+                 **env_config: Any):
+        if shaping_gamma is not None and not (isinstance(shaping_gamma, (int, float))
+                                              and not isinstance(shaping_gamma, bool) and 0.0 <= shaping_gamma < 1.0):
+            raise ValueError(f"shaping_gamma must be None or a number in [0, 1), got {shaping_gamma!r}")
+        self.shaping_gamma = None if shaping_gamma is None else float(shaping_gamma)
+        if not isinstance(zero_sum, bool):
+            raise ValueError(f"zero_sum must be a bool, got {zero_sum!r}")
+        self.zero_sum = zero_sum
+        self._potential = 0.0
         self.team_id = _check_team(team)
         self.team = team
         self.enemy = TEAMS[1 - self.team_id]
@@ -118,8 +132,22 @@ class TeamEnv(gym.Env):
         else:
             self.parallel_env.reset()
         self._episode_reward = 0.0
+        if self.shaping_gamma is not None:
+            world = self.parallel_env.world
+            level = self.config.k_distance * distance_reward(
+                world._target_distance, world.start_target_distance, self.config.complete_distance)
+            self._potential = self._potential_of(self._distance_level(level))
         obs, self._opponent_obs = self._team_observations()
         return obs, self._team_facts()
+
+    def _distance_level(self, r_distance: np.ndarray) -> float:
+        """The r_e part of the training reward: the own team's sum (minus the enemy's when zero-sum)."""
+        level = float(r_distance[self.own_index].sum())
+        return level - float(r_distance[self.enemy_index].sum()) if self.zero_sum else level
+
+    def _potential_of(self, distance_level: float) -> float:
+        """Phi(s) = (the team's r_e summed over its drones, in state s) / (1 - gamma)."""
+        return distance_level / (1.0 - self.shaping_gamma)
 
     def step(self, action: np.ndarray):
         action = np.asarray(action, dtype=np.float64)
@@ -139,6 +167,15 @@ class TeamEnv(gym.Env):
         terminated, truncated = facts.terminated, facts.truncated
         obs, self._opponent_obs = self._team_observations()
         info = self._team_facts()
+        info["paper_reward"] = reward
+        if self.zero_sum:  # train on the margin the evaluation judges: own team reward minus the enemy's
+            reward = reward - float(facts.team_reward[1 - self.team_id])
+        if self.shaping_gamma is not None:
+            # potential-based shaping r + gamma Phi(s') - Phi(s) (Ng et al. 1999), Phi = 0 at termination, so the
+            # optimal policy of the discounted task is unchanged; see the README, "Learning"
+            next_potential = 0.0 if terminated else self._potential_of(self._distance_level(facts.r_distance))
+            reward = reward + self.shaping_gamma * next_potential - self._potential
+            self._potential = next_potential
         if terminated or truncated:
             world = penv.world
             info["kills"] = int((~world.alive[self.enemy_index]).sum())

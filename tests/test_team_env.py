@@ -88,7 +88,7 @@ def test_bad_action_and_unknown_opponent_raise():
 
 def test_decentralized_actor_and_centralized_critic_on_the_real_env():
     env = TeamEnv("red", "idle", **SHORT)
-    model = tiny_model(env)
+    model = tiny_model(env, output_init_scale=None)  # a zeroed last layer would hide which inputs reach an action
     n, local, state = team_layout(env.config)
     rng = np.random.default_rng(0)
     obs = th.as_tensor(rng.normal(size=(1, n * local + state)), dtype=th.float32)

@@ -1,0 +1,182 @@
+"""Does training make a team stronger than the flow field? A learning curve against the ``idle`` team.
+
+Usage::
+
+    python benchmarks/bench_learning.py [--algo maddpg] [--steps 50000] [--eval-every 10000]
+        [--eval-episodes 100] [--seed 0] [--preset key=value ...] [--env key=value ...] [--out DIR]
+
+Trains the red team of :class:`selfplay.team_env.TeamEnv` against the zero-action team ``idle`` (the pure
+flow field) for ``--steps`` env steps with a preset of :mod:`policies.presets`, the training env shaped as
+the preset says. Before training (step 0) and every ``--eval-every`` steps it plays ``--eval-episodes``
+evaluation episodes against ``idle`` on fixed seeds (10_000 + k, the same at every point and for every run),
+both teams with evaluation noise ``--eval-noise`` (σ 0.1, as the league evaluates), and prints:
+
+* the margin over idle: the mean red − blue team cumulative reward (SPEC §7, unshaped) with a 95 %
+  Student-t interval;
+* the win rate against idle with a 95 % Wilson interval (idle against idle, on the same seeds, is printed
+  first: a coin flip up to the noise);
+* kills and losses per episode;
+* the share of saturated action entries (``|a| > 0.95``, deterministic actions).
+
+It writes ``curve.csv``, ``curve.json`` (with the run's arguments and preset) and ``curve.png`` into
+``--out`` (default ``runs/bench_learning/<algo>_seed<seed>``). Nothing is asserted: the figures are measured.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+from envs.config import UAVConfig, parse_env_overrides
+from policies.presets import PRESETS, AlgoPreset, make_model
+from selfplay.evaluation import ActionRecorder, evaluate_matchup, summarize_matches
+from selfplay.opponents import FrozenPolicy, IdleTeam
+from selfplay.team_env import TeamEnv, team_layout
+
+EVAL_SEED_BASE = 10_000
+FIELDS = ("steps", "seconds", "margin", "margin_low", "margin_high", "win_rate", "win_rate_low", "win_rate_high",
+          "ties", "kills", "losses", "red_reward", "saturated_share")
+
+
+def _overrides(pairs: list[str]) -> dict:
+    out = {}
+    for pair in pairs:
+        if "=" not in pair:
+            raise ValueError(f"--preset expects key=value, got {pair!r}")
+        key, raw = (s.strip() for s in pair.split("=", 1))
+        try:
+            out[key] = json.loads(raw)
+        except ValueError:
+            out[key] = raw
+    return out
+
+
+def build_preset(algo: str, pairs: list[str]) -> AlgoPreset:
+    """The named preset with ``key=value`` overrides (ValueError names an unknown field or a bad value)."""
+    if algo not in PRESETS:
+        raise ValueError(f"unknown --algo {algo!r}: use one of {', '.join(PRESETS)}")
+    changes = _overrides(pairs)
+    fields = {f.name for f in dataclasses.fields(AlgoPreset)}
+    unknown = sorted(set(changes) - fields)
+    if unknown:
+        raise ValueError(f"unknown preset field(s) {', '.join(unknown)}; valid: {', '.join(sorted(fields))}")
+    changes = {k: tuple(v) if isinstance(v, list) else v for k, v in changes.items()}
+    return dataclasses.replace(PRESETS[algo], **changes)
+
+
+def evaluate(player, config: UAVConfig, episodes: int, noise: float, steps: int, seconds: float) -> dict:
+    recorder = ActionRecorder(player)
+    rows = evaluate_matchup(recorder, IdleTeam(3 * config.n_per_team), config,
+                            [EVAL_SEED_BASE + k for k in range(episodes)], noise)
+    return {"steps": steps, "seconds": seconds, **summarize_matches(rows, recorder)}
+
+
+def print_point(point: dict, label: str) -> None:
+    print(f"{label:>12}  margin {point['margin']:+8.1f} [{point['margin_low']:+7.1f}, {point['margin_high']:+7.1f}]"
+          f"  win {100 * point['win_rate']:5.1f} % [{100 * point['win_rate_low']:4.1f}, "
+          f"{100 * point['win_rate_high']:4.1f}]  kills {point['kills']:.2f}  losses {point['losses']:.2f}"
+          f"  saturated {100 * point['saturated_share']:5.1f} %", flush=True)
+
+
+def plot(points: list[dict], baseline: dict, path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    steps = [p["steps"] for p in points]
+    fig, (ax_margin, ax_win) = plt.subplots(1, 2, figsize=(10, 3.8))
+    ax_margin.fill_between(steps, [p["margin_low"] for p in points], [p["margin_high"] for p in points], alpha=0.3)
+    ax_margin.plot(steps, [p["margin"] for p in points], marker="o", label="trained vs idle")
+    ax_margin.axhline(baseline["margin"], color="grey", linestyle="--", label="idle vs idle")
+    ax_margin.set_xlabel("env steps")
+    ax_margin.set_ylabel("red − blue margin")
+    ax_margin.legend()
+    ax_win.fill_between(steps, [100 * p["win_rate_low"] for p in points], [100 * p["win_rate_high"] for p in points],
+                        alpha=0.3)
+    ax_win.plot(steps, [100 * p["win_rate"] for p in points], marker="o")
+    ax_win.axhline(100 * baseline["win_rate"], color="grey", linestyle="--")
+    ax_win.axhline(65, color="red", linestyle=":", label="65 % target")
+    ax_win.set_xlabel("env steps")
+    ax_win.set_ylabel("win rate against idle, %")
+    ax_win.legend()
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python benchmarks/bench_learning.py", description=__doc__.split("\n")[0])
+    parser.add_argument("--algo", default="maddpg", help="preset of policies.presets")
+    parser.add_argument("--steps", type=int, default=50_000, help="training env steps")
+    parser.add_argument("--eval-every", type=int, default=10_000, help="env steps between evaluations")
+    parser.add_argument("--eval-episodes", type=int, default=100, help="evaluation episodes per point")
+    parser.add_argument("--eval-noise", type=float, default=0.1, help="evaluation action noise of both teams")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the model and the training env")
+    parser.add_argument("--preset", action="append", default=[], metavar="KEY=VALUE", help="preset field override")
+    parser.add_argument("--env", action="append", default=[], metavar="KEY=VALUE", help="UAVConfig override")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads")
+    parser.add_argument("--out", default=None, help="output folder")
+    args = parser.parse_args(argv)
+    try:
+        for name in ("steps", "eval_every", "eval_episodes", "threads"):
+            if getattr(args, name) < 1:
+                raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
+        if not args.eval_noise >= 0:
+            raise ValueError(f"--eval-noise must be >= 0, got {args.eval_noise}")
+        preset = build_preset(args.algo, args.preset)
+        config = UAVConfig.from_dict(parse_env_overrides(args.env))
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    torch.set_num_threads(args.threads)
+    out = Path(args.out) if args.out else Path("runs") / "bench_learning" / f"{args.algo}_seed{args.seed}"
+    out.mkdir(parents=True, exist_ok=True)
+
+    shaping = preset.gamma if preset.potential_shaping else None
+    env = TeamEnv("red", "idle", config=config, shaping_gamma=shaping, zero_sum=preset.zero_sum)
+    n, local, _ = team_layout(config)
+    model = make_model(preset, env, n_agents=n, local_obs_dim=local, seed=args.seed,
+                       overrides={"replay_buffer_kwargs": {"handle_timeout_termination": True}})
+    print(f"preset {preset}\nenv overrides {parse_env_overrides(args.env)}; {platform.processor() or platform.machine()}, "
+          f"torch threads {args.threads}", flush=True)
+
+    baseline = evaluate(IdleTeam(3 * n), config, args.eval_episodes, args.eval_noise, 0, 0.0)
+    print_point(baseline, "idle")
+    points = [evaluate(FrozenPolicy.from_model(model), config, args.eval_episodes, args.eval_noise, 0, 0.0)]
+    print_point(points[0], "step 0")
+    trained, seconds = 0, 0.0
+    while trained < args.steps:
+        chunk = min(args.eval_every, args.steps - trained)
+        start = time.perf_counter()
+        model.learn(chunk, reset_num_timesteps=False, progress_bar=False)
+        seconds += time.perf_counter() - start
+        trained += chunk
+        points.append(evaluate(FrozenPolicy.from_model(model), config, args.eval_episodes, args.eval_noise,
+                               trained, seconds))
+        print_point(points[-1], f"step {trained}")
+    print(f"training: {trained} env steps in {seconds:.0f} s ({trained / seconds:.0f} steps/s)")
+
+    with open(out / "curve.csv", "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=FIELDS)
+        writer.writeheader()
+        for point in points:
+            writer.writerow({k: point[k] for k in FIELDS})
+    record = {"args": vars(args), "preset": dataclasses.asdict(preset), "baseline": baseline, "curve": points}
+    (out / "curve.json").write_text(json.dumps(record, indent=2))
+    plot(points, baseline, out / "curve.png", f"{args.algo} {' '.join(args.preset)} {' '.join(args.env)}")
+    print(f"wrote {out}/curve.csv, curve.json, curve.png")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

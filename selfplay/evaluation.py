@@ -1,0 +1,102 @@
+"""Evaluation matches between two teams over fixed seeds, with confidence intervals.
+
+:func:`evaluate_matchup` plays one episode per seed with :func:`selfplay.replay.play_match` (both teams
+with evaluation noise ``noise``, as the league's evaluation plays them, SPEC §8) and :func:`summarize_matches`
+turns the episodes into the figures a learning curve needs: the red − blue margin with a 95 % Student-t
+interval, red's win rate with a 95 % Wilson interval (a tie is no win), kills and losses per episode, and
+the share of saturated actions (``|a| > 0.95`` before the noise) when red is an :class:`ActionRecorder`.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import numpy as np
+from scipy import stats
+
+from envs.config import UAVConfig
+
+SATURATION = 0.95
+"""An action entry with ``|a|`` above this counts as saturated."""
+
+
+class ActionRecorder:
+    """Wraps a player and counts the share of its deterministic action entries with ``|a| > SATURATION``."""
+
+    def __init__(self, inner: Any):
+        self.inner = inner
+        self.entries = 0
+        self.saturated = 0
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        action, state = self.inner.predict(observation, state, episode_start, deterministic=True)
+        magnitude = np.abs(np.asarray(action))
+        self.entries += magnitude.size
+        self.saturated += int(np.count_nonzero(magnitude > SATURATION))
+        return action, state
+
+    @property
+    def saturated_share(self) -> float:
+        """Share of the recorded action entries that were saturated (NaN before any)."""
+        return self.saturated / self.entries if self.entries else float("nan")
+
+
+def evaluate_matchup(red: Any, blue: Any, config: UAVConfig, seeds: Sequence[int], noise: float) -> list[dict]:
+    """One episode per seed: red against blue, both with Gaussian action noise ``noise``.
+
+    :return: per episode ``margin`` (red − blue team cumulative reward), ``red_reward``, ``blue_reward``,
+        ``winner``, ``red_kills``, ``blue_kills``, ``steps`` and ``seed``.
+    """
+    from selfplay.replay import play_match
+
+    rows = []
+    for seed in seeds:
+        result = play_match(red, blue, config, seed=int(seed), noise=noise, record=False)
+        rewards = result["rewards"]
+        rows.append({"seed": int(seed), "red_reward": rewards["red"], "blue_reward": rewards["blue"],
+                     "margin": rewards["red"] - rewards["blue"], "winner": result["winner"],
+                     "red_kills": result["red_kills"], "blue_kills": result["blue_kills"], "steps": result["steps"]})
+    return rows
+
+
+def mean_interval(values: Sequence[float], confidence: float = 0.95) -> tuple[float, float, float]:
+    """(mean, low, high): a Student-t interval of the mean (``low = high = mean`` for one value)."""
+    array = np.asarray(values, dtype=np.float64)
+    mean = float(array.mean())
+    if array.size < 2:
+        return mean, mean, mean
+    half = float(stats.t.ppf(0.5 + confidence / 2.0, array.size - 1) * array.std(ddof=1) / np.sqrt(array.size))
+    return mean, mean - half, mean + half
+
+
+def win_rate_interval(wins: int, games: int, confidence: float = 0.95) -> tuple[float, float, float]:
+    """(rate, low, high): the Wilson score interval of a win rate (``scipy.stats.binomtest``)."""
+    if games < 1:
+        raise ValueError(f"games must be >= 1, got {games!r}")
+    interval = stats.binomtest(int(wins), int(games)).proportion_ci(confidence_level=confidence, method="wilson")
+    return wins / games, float(interval.low), float(interval.high)
+
+
+def summarize_matches(rows: Sequence[dict], recorder: ActionRecorder | None = None) -> dict[str, Any]:
+    """The figures of a set of evaluation episodes (see the module docstring)."""
+    if not rows:
+        raise ValueError("no evaluation episodes to summarize")
+    margin = mean_interval([r["margin"] for r in rows])
+    wins = sum(r["winner"] == "red" for r in rows)
+    rate = win_rate_interval(wins, len(rows))
+    out = {
+        "episodes": len(rows),
+        "margin": margin[0], "margin_low": margin[1], "margin_high": margin[2],
+        "win_rate": rate[0], "win_rate_low": rate[1], "win_rate_high": rate[2],
+        "ties": sum(r["winner"] == "tie" for r in rows),
+        "kills": float(np.mean([r["red_kills"] for r in rows])),
+        "losses": float(np.mean([r["blue_kills"] for r in rows])),
+        "red_reward": float(np.mean([r["red_reward"] for r in rows])),
+    }
+    if recorder is not None:
+        out["saturated_share"] = recorder.saturated_share
+    return out
+
+
+__all__ = ["SATURATION", "ActionRecorder", "evaluate_matchup", "mean_interval", "summarize_matches",
+           "win_rate_interval"]
