@@ -1,8 +1,13 @@
 """Named algorithm presets (MADDPG / MATD3) and a factory that builds the SB3 model.
 
 Both presets use the spec's hyper-parameters: actor with one hidden layer of 256, critic with one
-hidden layer of 512, learning rate 1e-3, batch 32, one gradient step every 5 env steps,
-gamma 0.95, tau 0.01, Gaussian exploration noise sigma 0.1 and a 1e6 replay buffer.
+hidden layer of 512, learning rate 1e-3, batch 32, one gradient step every 5 env steps (Table 2),
+gamma 0.95, tau 0.01, Gaussian exploration noise sigma 0.1 and a 1e6 replay buffer (SPEC §8 [chosen]).
+Chosen with ``benchmarks/bench_learning.py`` (README, "Learning"): the actor's last layer starts at zero,
+so a new team flies the pure flow field (action 0); the actor loss carries the pre-tanh penalty
+``1.0 * mean(pre_tanh^2)``, which keeps the actions out of tanh's saturated ends; 2,000 warm-up steps of
+random actions fill the buffer before the first update. Potential-based shaping and zero-sum training are
+options (``potential_shaping``, ``zero_sum``), off by default.
 
 * ``maddpg``: SB3 :class:`~stable_baselines3.DDPG` (one critic, no delay, no target smoothing).
 * ``matd3``: SB3 :class:`~stable_baselines3.TD3` (twin critics, policy delay 2, target smoothing 0.2 / 0.5).
@@ -82,8 +87,8 @@ class AlgoPreset:
     """Standard deviation of the Gaussian exploration noise added to every action entry."""
     buffer_size: int = 1_000_000
     """Replay buffer capacity (transitions)."""
-    learning_starts: int = 100
-    """Env steps collected before the first gradient step."""
+    learning_starts: int = 2000
+    """Env steps of uniform random actions collected before the first gradient step."""
     n_critics: int = 1
     """Number of centralized Q-networks (1 for DDPG-style, 2 for twin critics)."""
     policy_delay: int = 1
@@ -96,8 +101,8 @@ class AlgoPreset:
     """n of the n-step returns in the critic's target (SB3's ``n_steps``; 1 = one-step TD)."""
     output_init_scale: float | None = 0.0
     """Initial range of the actor's last layer: None = PyTorch's default, 0 = zeros (actions start at 0, the flow field)."""
-    preactivation_penalty: float = 1e-3
-    """Weight c of the actor's pre-tanh penalty c * mean(pre_tanh^2) (the original MADDPG code: 1e-3)."""
+    preactivation_penalty: float = 1.0
+    """Weight c of the actor's pre-tanh penalty c * mean(pre_tanh^2) (the original MADDPG code: 1e-3; see README)."""
     zero_sum: bool = False
     """Train on the margin (own team reward minus the enemy's, ``TeamEnv(zero_sum=True)``); the league applies it."""
     potential_shaping: bool = False

@@ -256,7 +256,10 @@ class League:
         self.preset = config.preset()
         n, local, _ = team_layout(self.env_config)
         self.layout = (n, local)
-        self.train_envs = {team: TeamEnv(team, "idle", config=self.env_config) for team in TEAMS}
+        # training envs shape the reward as the preset says; the evaluation env always pays SPEC §7's reward
+        shaping = self.preset.gamma if self.preset.potential_shaping else None
+        self.train_envs = {team: TeamEnv(team, "idle", config=self.env_config, shaping_gamma=shaping,
+                                         zero_sum=self.preset.zero_sum) for team in TEAMS}
         self.eval_env = TeamEnv("red", "idle", config=self.env_config)  # reseeded per evaluation episode
         self.models = {team: self._make_model(team) for team in TEAMS}
         self.rows: list[dict[str, Any]] = []

@@ -29,3 +29,32 @@ def test_bench_env_rejects_bad_arguments(argv):
     with pytest.raises(SystemExit) as exit_info:
         _load().main(argv)
     assert exit_info.value.code == 2
+
+
+BENCH_LEARNING = BENCH_ENV.parent / "bench_learning.py"
+
+
+def _load_learning():
+    spec = importlib.util.spec_from_file_location("bench_learning", BENCH_LEARNING)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_bench_learning_writes_the_curve(tmp_path, capsys):
+    argv = ["--steps", "120", "--eval-every", "60", "--eval-episodes", "2", "--env", "max_steps=30",
+            "--preset", "learning_starts=20", "--preset", "actor_hidden=[8]", "--preset", "critic_hidden=[8]",
+            "--preset", "buffer_size=500", "--out", str(tmp_path)]
+    assert _load_learning().main(argv) == 0
+    out = capsys.readouterr().out
+    assert out.count("margin") == 4  # idle, then steps 0, 60 and 120
+    rows = (tmp_path / "curve.csv").read_text().splitlines()
+    assert rows[0].startswith("steps,") and [r.split(",")[0] for r in rows[1:]] == ["0", "60", "120"]
+    assert (tmp_path / "curve.png").stat().st_size > 0
+
+
+@pytest.mark.parametrize("argv, message", [(["--steps", "0"], "--steps"), (["--preset", "depth=3"], "depth"),
+                                           (["--algo", "ppo"], "ppo")])
+def test_bench_learning_rejects_bad_arguments(tmp_path, capsys, argv, message):
+    assert _load_learning().main([*argv, "--out", str(tmp_path)]) == 2
+    assert message in capsys.readouterr().err
