@@ -36,8 +36,9 @@ from pathlib import Path
 import torch
 
 from envs.config import UAVConfig, parse_env_overrides
-from policies.presets import PRESETS, AlgoPreset, make_model
+from policies.presets import AlgoPreset, make_model
 from selfplay.evaluation import ActionRecorder, evaluate_matchup, summarize_matches
+from selfplay.league import LeagueConfig, LeagueError, _parse_overrides
 from selfplay.opponents import FrozenPolicy, IdleTeam
 from selfplay.team_env import TeamEnv, team_layout
 
@@ -46,30 +47,12 @@ FIELDS = ("steps", "seconds", "margin", "margin_low", "margin_high", "win_rate",
           "ties", "kills", "losses", "red_reward", "saturated_share")
 
 
-def _overrides(pairs: list[str]) -> dict:
-    out = {}
-    for pair in pairs:
-        if "=" not in pair:
-            raise ValueError(f"--preset expects key=value, got {pair!r}")
-        key, raw = (s.strip() for s in pair.split("=", 1))
-        try:
-            out[key] = json.loads(raw)
-        except ValueError:
-            out[key] = raw
-    return out
-
-
 def build_preset(algo: str, pairs: list[str]) -> AlgoPreset:
-    """The named preset with ``key=value`` overrides (ValueError names an unknown field or a bad value)."""
-    if algo not in PRESETS:
-        raise ValueError(f"unknown --algo {algo!r}: use one of {', '.join(PRESETS)}")
-    changes = _overrides(pairs)
-    fields = {f.name for f in dataclasses.fields(AlgoPreset)}
-    unknown = sorted(set(changes) - fields)
-    if unknown:
-        raise ValueError(f"unknown preset field(s) {', '.join(unknown)}; valid: {', '.join(sorted(fields))}")
-    changes = {k: tuple(v) if isinstance(v, list) else v for k, v in changes.items()}
-    return dataclasses.replace(PRESETS[algo], **changes)
+    """The named preset with ``key=value`` overrides, validated as the league validates ``--preset``."""
+    try:
+        return LeagueConfig(algo=algo, preset_overrides=_parse_overrides(pairs, "--preset")).preset()
+    except LeagueError as exc:
+        raise ValueError(str(exc)) from exc
 
 
 def evaluate(player, config: UAVConfig, episodes: int, noise: float, steps: int, seconds: float) -> dict:
