@@ -19,7 +19,9 @@ both teams with evaluation noise ``--eval-noise`` (σ 0.1, as the league evaluat
 * the share of saturated action entries (``|a| > 0.95``, deterministic actions).
 
 With ``--also-target`` every point also evaluates the target actor (the Polyak average, τ, of the actor that
-the critic's targets use) on the same seeds, printed as ``target`` and stored as ``target_curve``.
+the critic's targets use) on the same seeds, printed as ``target`` and stored as ``target_curve``; with
+``--also-average`` the policy's ``actor_average`` (a longer Polyak average kept for play, which needs
+``--preset actor_average_tau=T``), printed as ``average`` and stored as ``average_curve``.
 
 It writes ``curve.csv``, ``curve.json`` (with the run's arguments and preset) and ``curve.png`` into
 ``--out`` (default ``runs/bench_learning/<algo>_seed<seed>``). Nothing is asserted: the figures are measured.
@@ -67,11 +69,6 @@ def evaluate(player, config: UAVConfig, episodes: int, noise: float, steps: int,
     pair = (recorder, idle) if team == "red" else (idle, recorder)
     rows = evaluate_matchup(*pair, config, [EVAL_SEED_BASE + k for k in range(episodes)], noise)
     return {"steps": steps, "seconds": seconds, **summarize_matches(rows, recorder, team=team)}
-
-
-def target_actor_player(model) -> FrozenPolicy:
-    """A frozen player of the model's target actor (the Polyak average the critic's targets use)."""
-    return FrozenPolicy.from_model(model, actor="target")
 
 
 def print_point(point: dict, label: str) -> None:
@@ -124,6 +121,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default=None, help="output folder")
     parser.add_argument("--also-target", action="store_true",
                         help="also evaluate the target actor (the Polyak average of the actor) at every point")
+    parser.add_argument("--also-average", action="store_true",
+                        help="also evaluate the actor average kept for play (needs --preset actor_average_tau=T)")
     args = parser.parse_args(argv)
     try:
         for name in ("steps", "eval_every", "eval_episodes", "threads"):
@@ -134,6 +133,8 @@ def main(argv: list[str] | None = None) -> int:
         if not args.eval_noise >= 0:
             raise ValueError(f"--eval-noise must be >= 0, got {args.eval_noise}")
         preset = build_preset(args.algo, args.preset)
+        if args.also_average and preset.actor_average_tau is None:
+            raise ValueError("--also-average needs an actor average: add --preset actor_average_tau=T")
         config = UAVConfig.from_dict(parse_env_overrides(args.env))
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -156,7 +157,8 @@ def main(argv: list[str] | None = None) -> int:
                        args.team)]
     print_point(points[0], "step 0")
     trained, seconds = 0, 0.0
-    target_points: list[dict] = []
+    extra_actors = [actor for actor, asked in (("target", args.also_target), ("average", args.also_average)) if asked]
+    extra_points: dict[str, list[dict]] = {actor: [] for actor in extra_actors}
     while trained < args.steps:
         chunk = min(args.eval_every, args.steps - trained)
         start = time.perf_counter()
@@ -166,10 +168,10 @@ def main(argv: list[str] | None = None) -> int:
         points.append(evaluate(FrozenPolicy.from_model(model), config, args.eval_episodes, args.eval_noise,
                                trained, seconds, args.team))
         print_point(points[-1], f"step {trained}")
-        if args.also_target:
-            target_points.append(evaluate(target_actor_player(model), config, args.eval_episodes, args.eval_noise,
-                                          trained, seconds, args.team))
-            print_point(target_points[-1], "target")
+        for actor in extra_actors:
+            extra_points[actor].append(evaluate(FrozenPolicy.from_model(model, actor=actor), config,
+                                                args.eval_episodes, args.eval_noise, trained, seconds, args.team))
+            print_point(extra_points[actor][-1], actor)
     print(f"training: {trained} env steps in {seconds:.0f} s ({trained / seconds:.0f} steps/s)")
 
     with open(out / "curve.csv", "w", newline="") as handle:
@@ -178,8 +180,8 @@ def main(argv: list[str] | None = None) -> int:
         for point in points:
             writer.writerow({k: point[k] for k in FIELDS})
     record = {"args": vars(args), "preset": dataclasses.asdict(preset), "baseline": baseline, "curve": points}
-    if args.also_target:
-        record["target_curve"] = target_points
+    for actor in extra_actors:
+        record[f"{actor}_curve"] = extra_points[actor]
     (out / "curve.json").write_text(json.dumps(record, indent=2))
     plot(points, baseline, out / "curve.png", f"{args.algo} {' '.join(args.preset)} {' '.join(args.env)}")
     print(f"wrote {out}/curve.csv, curve.json, curve.png")

@@ -2,12 +2,13 @@
 
 Usage::
 
-    python benchmarks/summarize_learning.py RUN_DIR [RUN_DIR ...] [--label NAME] [--curve actor|target]
+    python benchmarks/summarize_learning.py RUN_DIR [RUN_DIR ...] [--label NAME] [--curve actor|target|average]
 
 Reads each run's ``curve.json`` and prints, per evaluation step, every seed's win rate against idle and
 margin over idle, then their mean over the runs with a 95 % Student-t interval across seeds (each run is
 one sample: its own 100-episode figures). The runs must share their evaluation steps. ``--curve target``
-reads the target actor's points of runs made with ``bench_learning.py --also-target``. Nothing is asserted.
+reads the target actor's points of runs made with ``bench_learning.py --also-target``, ``--curve average``
+the actor average's (``--also-average``). Nothing is asserted.
 """
 
 from __future__ import annotations
@@ -21,8 +22,9 @@ from selfplay.analysis.evaluation import mean_interval
 
 
 def load_curves(runs: list[str], curve: str = "actor") -> list[dict]:
-    """The runs' records, with ``curve`` (the target actor's points for ``"target"``) as their ``"curve"``."""
-    key = "curve" if curve == "actor" else "target_curve"
+    """The runs' records, with ``curve`` (the target actor's points for ``"target"``, the actor average's for
+    ``"average"``) as their ``"curve"``."""
+    key = "curve" if curve == "actor" else f"{curve}_curve"
     curves = []
     for run in runs:
         path = Path(run) / "curve.json"
@@ -31,8 +33,8 @@ def load_curves(runs: list[str], curve: str = "actor") -> list[dict]:
         except (OSError, ValueError) as exc:
             raise ValueError(f"{str(path)!r} is not a bench_learning curve: {exc}") from exc
         if key not in record:
-            raise ValueError(f"{str(path)!r} has no {curve} curve (run bench_learning.py with --also-target)")
-        if curve == "target":  # the target actor has no step-0 point: the actor's (the same zero start) leads
+            raise ValueError(f"{str(path)!r} has no {curve} curve (run bench_learning.py with --also-{curve})")
+        if curve != "actor":  # the other actors have no step-0 point: the actor's (the same zero start) leads
             record = {**record, "curve": record["curve"][:1] + record[key]}
         curves.append(record)
     steps = [[p["steps"] for p in c["curve"]] for c in curves]
@@ -46,8 +48,9 @@ def main(argv: list[str] | None = None) -> int:
                                      description=__doc__.split("\n")[0])
     parser.add_argument("runs", nargs="+", help="bench_learning output folders (one per seed)")
     parser.add_argument("--label", default="", help="name of the configuration in the printout")
-    parser.add_argument("--curve", choices=("actor", "target"), default="actor",
-                        help="the actor's points, or the target actor's (runs made with --also-target)")
+    parser.add_argument("--curve", choices=("actor", "target", "average"), default="actor",
+                        help="the actor's points, the target actor's (runs made with --also-target) or the actor "
+                             "average's (--also-average)")
     args = parser.parse_args(argv)
     try:
         curves = load_curves(args.runs, args.curve)

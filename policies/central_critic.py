@@ -279,6 +279,12 @@ def _check_preactivation_penalty(value: Any) -> None:
         raise ValueError(f"preactivation_penalty must be a finite number >= 0, got {value!r}")
 
 
+def _check_actor_average_tau(value: Any) -> None:
+    if value is not None and not (isinstance(value, numbers.Real) and not isinstance(value, bool)
+                                  and math.isfinite(value) and 0.0 < value <= 1.0):
+        raise ValueError(f"actor_average_tau must be None or a number in (0, 1], got {value!r}")
+
+
 def _init_output_layer(layer: nn.Module, scale: float) -> None:
     """Draw the actor's last layer uniformly in ``+-scale`` (0: all zeros, so every action starts at 0)."""
     with th.no_grad():
@@ -551,6 +557,10 @@ class CentralCriticTD3Policy(TD3Policy):
     :param output_init_scale: initial range of the actor's last layer (``None``: PyTorch's default; 0: zeros,
         so every action starts at 0, the pure flow field). See :class:`DecentralizedActor`.
     :param preactivation_penalty: weight of the actor's pre-tanh penalty ``c * mean(pre_tanh^2)`` (0: off).
+    :param actor_average_tau: ``None`` (default) or the Polyak coefficient of ``actor_average``, a running
+        average of the actor kept beside the target actor, for play only (no loss reads it): after every
+        actor update ``avg <- (1 - tau) avg + tau actor`` (:meth:`update_actor_average`). It starts as a
+        copy of the actor and draws no random numbers, so the other networks are built as without it.
     :raises ValueError: naming the offending keyword argument when the layout does not fit the spaces.
     """
 
@@ -579,6 +589,7 @@ class CentralCriticTD3Policy(TD3Policy):
         share_features_extractor: bool = False,
         output_init_scale: float | None = None,
         preactivation_penalty: float = 0.0,
+        actor_average_tau: float | None = None,
     ) -> None:
         carried = layout_of_space(observation_space)
         if carried is not None:
@@ -622,6 +633,8 @@ class CentralCriticTD3Policy(TD3Policy):
         _check_preactivation_penalty(preactivation_penalty)
         self.output_init_scale = output_init_scale
         self.preactivation_penalty = float(preactivation_penalty)
+        _check_actor_average_tau(actor_average_tau)
+        self.actor_average_tau = None if actor_average_tau is None else float(actor_average_tau)
 
         super().__init__(
             observation_space,
@@ -648,9 +661,40 @@ class CentralCriticTD3Policy(TD3Policy):
                 critic_uses_local_obs=self.critic_uses_local_obs,
                 output_init_scale=self.output_init_scale,
                 preactivation_penalty=self.preactivation_penalty,
+                actor_average_tau=self.actor_average_tau,
             )
         )
         return data
+
+    def _build(self, lr_schedule: Schedule) -> None:
+        super()._build(lr_schedule)
+        if self.actor_average_tau is not None:
+            with th.random.fork_rng(devices=[]):  # the fresh actor's init draws are thrown away
+                average = self.make_actor(features_extractor=None)
+            average.load_state_dict(self.actor.state_dict())
+            average.set_training_mode(False)
+            for parameter in average.parameters():
+                parameter.requires_grad_(False)
+            self.actor_average = average
+
+    def update_actor_average(self, actor_updates: int = 1) -> None:
+        """Move ``actor_average`` toward the actor as ``actor_updates`` Polyak steps of ``actor_average_tau``
+        would if the actor had held its present weights through them: ``avg <- (1 - tau)^k avg + (1 - (1 -
+        tau)^k) actor`` (exact for one update; the training loop calls it after every actor update).
+
+        :raises ValueError: when the policy keeps no average, or ``actor_updates`` is not an int >= 0.
+        """
+        if self.actor_average_tau is None:
+            raise ValueError("this policy keeps no actor average: build it with actor_average_tau")
+        if not isinstance(actor_updates, numbers.Integral) or isinstance(actor_updates, bool) or actor_updates < 0:
+            raise ValueError(f"actor_updates must be an int >= 0, got {actor_updates!r}")
+        if actor_updates == 0:
+            return
+        weight = 1.0 - (1.0 - self.actor_average_tau) ** int(actor_updates)
+        with th.no_grad():
+            averaged = list(self.actor_average.parameters())
+            th._foreach_mul_(averaged, 1.0 - weight)
+            th._foreach_add_(averaged, list(self.actor.parameters()), alpha=weight)
 
     def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> DecentralizedActor:  # type: ignore[override]
         actor_kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)

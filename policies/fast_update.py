@@ -412,9 +412,18 @@ class FastUpdateMixin:
         self._last_obs = new_obs
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
-        """SB3's ``TD3.train`` (``gradient_steps`` steps on minibatches of ``batch_size``), faster."""
-        if not self._fast_update_applies():
-            return super().train(gradient_steps, batch_size)  # type: ignore[misc]
+        """SB3's ``TD3.train`` (``gradient_steps`` steps on minibatches of ``batch_size``), faster; then the
+        policy's ``actor_average`` (where it keeps one) follows the actor updates made."""
+        updates_before = self._n_updates
+        if self._fast_update_applies():
+            self._fast_train(gradient_steps, batch_size)
+        else:
+            super().train(gradient_steps, batch_size)  # type: ignore[misc]
+        if getattr(self.policy, "actor_average_tau", None) is not None:
+            delay = self.policy_delay
+            self.policy.update_actor_average(self._n_updates // delay - updates_before // delay)
+
+    def _fast_train(self, gradient_steps: int, batch_size: int) -> None:
         self.policy.set_training_mode(True)
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
         run = self._updater()

@@ -44,7 +44,7 @@ _NOISE_KINDS = ("normal", "ornstein_uhlenbeck")
 
 # Keys of ``policy_kwargs`` that make_model sets itself; they cannot come through ``**policy_overrides``.
 _RESERVED_POLICY_KWARGS = ("net_arch", "n_critics", "n_agents", "local_obs_dim", "output_init_scale",
-                           "preactivation_penalty")
+                           "preactivation_penalty", "actor_average_tau")
 
 
 def _check_pos_int(name: str, value: Any) -> None:
@@ -114,6 +114,9 @@ class AlgoPreset:
     """Initial range of the actor's last layer: None = PyTorch's default, 0 = zeros (actions start at 0, the flow field)."""
     preactivation_penalty: float = 0.1
     """Weight c of the actor's pre-tanh penalty c * mean(pre_tanh^2) (the original MADDPG code: 1e-3; see README)."""
+    actor_average_tau: float | None = None
+    """None, or the Polyak coefficient of a running average of the actor kept for play (``policy.actor_average``;
+    the league's ``--snapshot-actor average``); no loss reads it, so training is the same with or without it."""
     zero_sum: bool = False
     """Train on the margin (own team reward minus the enemy's, ``TeamEnv(zero_sum=True)``); the league applies it."""
     potential_shaping: bool = True
@@ -144,6 +147,10 @@ class AlgoPreset:
                 raise ValueError(f"{field_name} must be a bool, got {getattr(self, field_name)!r}")
         if self.potential_shaping and self.gamma >= 1.0:
             raise ValueError(f"potential_shaping needs gamma < 1, got gamma={self.gamma!r}")
+        if self.actor_average_tau is not None and not (
+                isinstance(self.actor_average_tau, numbers.Real) and not isinstance(self.actor_average_tau, bool)
+                and 0.0 < self.actor_average_tau <= 1.0):
+            raise ValueError(f"actor_average_tau must be None or in (0, 1], got {self.actor_average_tau!r}")
         if self.output_init_scale is not None and not (
                 isinstance(self.output_init_scale, numbers.Real) and self.output_init_scale >= 0.0):
             raise ValueError(f"output_init_scale must be None or >= 0, got {self.output_init_scale!r}")
@@ -293,6 +300,8 @@ def make_model(
         policy_kwargs["output_init_scale"] = spec.output_init_scale
     if spec.preactivation_penalty:
         policy_kwargs["preactivation_penalty"] = spec.preactivation_penalty
+    if spec.actor_average_tau is not None:
+        policy_kwargs["actor_average_tau"] = spec.actor_average_tau
     policy_kwargs.update(policy_overrides)
 
     algo_kwargs: dict[str, Any] = dict(

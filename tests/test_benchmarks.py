@@ -53,6 +53,21 @@ def test_bench_learning_writes_the_curve(tmp_path, capsys):
     assert (tmp_path / "curve.png").stat().st_size > 0
 
 
+def test_bench_learning_evaluates_the_average(tmp_path, capsys):
+    import json
+
+    script = _load_learning()
+    argv = ["--steps", "60", "--eval-every", "60", "--eval-episodes", "2", "--env", "max_steps=30",
+            "--preset", "learning_starts=20", "--preset", "actor_hidden=[8]", "--preset", "critic_hidden=[8]",
+            "--preset", "buffer_size=500", "--out", str(tmp_path)]
+    assert script.main([*argv, "--also-average"]) == 2
+    assert "actor_average_tau" in capsys.readouterr().err
+    assert script.main([*argv, "--also-average", "--preset", "actor_average_tau=0.01"]) == 0
+    assert capsys.readouterr().out.count("average  margin") == 1
+    record = json.loads((tmp_path / "curve.json").read_text())
+    assert len(record["average_curve"]) == 1 and record["preset"]["actor_average_tau"] == 0.01
+
+
 def test_bench_learning_trains_the_blue_team_from_its_side(tmp_path, capsys):
     import json
 

@@ -101,7 +101,7 @@ RESUMABLE_CHANGES = ("rounds", "quiet", "device", "out")
 ADDED_KEYS = {"n_envs": 1, "scenario": UAV_SCENARIO, "opponents": "latest", "window": 10, "latest_ratio": 0.5,
               "snapshot_actor": "online"}
 # AlgoPreset fields added after runs were written, with the value such runs had
-ADDED_PRESET_FIELDS = {"adam_fused": False}
+ADDED_PRESET_FIELDS = {"adam_fused": False, "actor_average_tau": None}
 _PURPOSE = {"model": 0, "train": 1, "eval": 2, "noise": 3, "opponents": 4}
 OPPONENT_MODES = ("latest", "pool")
 
@@ -220,6 +220,9 @@ class LeagueConfig:
             preset = self.preset()
         except (ValueError, TypeError) as exc:
             raise LeagueError(f"--preset: {exc}") from exc
+        if self.snapshot_actor == "average" and preset.actor_average_tau is None:
+            raise LeagueError("--snapshot-actor average needs an actor average: add --preset actor_average_tau=T "
+                              "(e.g. 0.001)")
         if not self.is_uav and self.n_envs != 1:
             raise LeagueError(f"--n-envs > 1 needs the batched env, which only {UAV_SCENARIO!r} has; "
                               f"use --n-envs 1 with {self.scenario!r}")
@@ -727,7 +730,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="pool: probability that a training episode meets the latest opponent")
     parser.add_argument("--snapshot-actor", default="online",
                         help="the actor a team plays as opponent, in the evaluation and in its snapshots: online "
-                             "(the actor that trains) or target (its Polyak average)")
+                             "(the actor that trains), target (its Polyak average) or average (the longer average "
+                             "kept with --preset actor_average_tau=T)")
     parser.add_argument("--device", default="cpu", help="torch device")
     parser.add_argument("--threads", type=int, default=1,
                         help="torch CPU threads of this process (recorded in config.json as torch_threads; not part of "

@@ -158,22 +158,36 @@ class EvadeTeam(SteeringTeam):
         return -enemy, distance < self.evade_radius
 
 
-FROZEN_ACTORS = ("online", "target")
+FROZEN_ACTORS = ("online", "target", "average")
 """Which of a model's actors :class:`FrozenPolicy` copies."""
+
+
+def actor_of(policy: th.nn.Module, actor: str) -> th.nn.Module:
+    """The actor module of ``policy`` that :data:`FROZEN_ACTORS` names.
+
+    :raises ValueError: for another name, or ``"average"`` where the policy keeps no ``actor_average``.
+    """
+    if actor not in FROZEN_ACTORS:
+        raise ValueError(f"actor must be one of {FROZEN_ACTORS}, got {actor!r}")
+    if actor == "average":
+        if getattr(policy, "actor_average_tau", None) is None:
+            raise ValueError("actor='average' needs a policy that keeps an actor average "
+                             "(a preset with actor_average_tau set)")
+        return policy.actor_average
+    return policy.actor if actor == "online" else policy.actor_target
 
 
 class FrozenPolicy:
     """A private copy of an SB3 TD3/DDPG policy's actor, in eval mode, with gradients off: later training
     of the source model does not change it, and it cannot be trained. Its actions equal the source
     policy's deterministic ``predict`` bit for bit. With ``actor="target"`` it copies the target actor
-    (the Polyak average) instead."""
+    (the Polyak average the critic's targets use) instead, with ``actor="average"`` the policy's
+    ``actor_average`` (a longer Polyak average kept for play, ``actor_average_tau``)."""
 
     def __init__(self, policy: th.nn.Module, snapshot: Any = None, actor: str = "online"):
-        if actor not in FROZEN_ACTORS:
-            raise ValueError(f"actor must be one of {FROZEN_ACTORS}, got {actor!r}")
         self.snapshot = snapshot
         """The :class:`~selfplay.teamview.snapshots.SnapshotInfo` it was loaded from, or None."""
-        source = policy.actor if actor == "online" else policy.actor_target
+        source = actor_of(policy, actor)
         frozen = policy.make_actor(None)  # a fresh actor: no optimizer state rides along in the copy
         frozen.load_state_dict(source.state_dict())
         frozen.set_training_mode(False)
@@ -189,8 +203,10 @@ class FrozenPolicy:
     def from_model(cls, model, actor: str = "online") -> "FrozenPolicy":
         """Freeze a (live) SB3 model's policy.
 
-        :param actor: ``"online"`` (the actor that trains, what ``model.predict`` uses) or ``"target"`` (its
-            Polyak average, ``policy.actor_target``, the actor the critic's targets use).
+        :param actor: ``"online"`` (the actor that trains, what ``model.predict`` uses), ``"target"`` (its
+            Polyak average, ``policy.actor_target``, the actor the critic's targets use) or ``"average"``
+            (``policy.actor_average``, kept where the policy was built with ``actor_average_tau``).
+        :raises ValueError: for another ``actor``, or ``"average"`` of a policy that keeps none.
         """
         return cls(model.policy, actor=actor)
 

@@ -17,8 +17,9 @@ Header             ``__metadata__["uav_selfplay"]``: a JSON object (format ``uav
                    ``action_space`` as numbers (``shape``, ``dtype``, ``low``, ``high``), ``env``
                    (``{"id": "uav_confrontation_v0", "revision": 2}``), ``scenario``, ``env_config`` (the
                    :class:`envs.config.UAVConfig` it was trained in, or null), ``parts``, ``team`` and
-                   ``round`` (league snapshots), ``actor_source`` (``online``, or ``target`` where the stored
-                   actor is the model's Polyak-averaged target actor; absent in older files = online),
+                   ``round`` (league snapshots), ``actor_source`` (``online``; ``target`` where the stored
+                   actor is the model's Polyak-averaged target actor, ``average`` where it is the policy's
+                   ``actor_average``; absent in older files = online),
                    ``written_by``.
 Integrity          ``__metadata__["content_sha256"]``: SHA-256 of the JSON text and of every tensor (name,
                    dtype, shape, bytes, in name order). A changed byte anywhere that matters is refused.
@@ -94,7 +95,8 @@ LEGACY_SUFFIX = ".zip"
 """Older snapshots: SB3 zips (pickled)."""
 DEFAULT_SCENARIO = ENV_NAME
 """The scenario of every snapshot written before scenarios had names of their own."""
-SNAPSHOT_PARTS = ("actor", "actor_target", "critic", "critic_target")
+SNAPSHOT_PARTS = ("actor", "actor_target", "critic", "critic_target", "actor_average")
+"""The sub-networks a snapshot can hold (``actor_average`` only where the policy keeps one)."""
 ACTOR_SOURCES = FROZEN_ACTORS
 """Which of the model's actors a snapshot stores as its ``actor`` (:func:`save_snapshot`): the ones a
 :class:`~selfplay.teamview.opponents.FrozenPolicy` can freeze."""
@@ -344,8 +346,8 @@ def save_snapshot(model, path: str | Path, parts: tuple[str, ...] = SNAPSHOT_PAR
     """Write a weights-only snapshot of an SB3 TD3/DDPG model with a :class:`CentralCriticTD3Policy` (atomic).
 
     :param path: the file, ending in ``.safetensors``.
-    :param parts: which sub-networks to keep. The default keeps all four, so the policy round-trips
-        exactly; ``("actor",)`` keeps what is needed to play (the league's per-round snapshots, ~36 kB at
+    :param parts: which sub-networks to keep. The default keeps all of them (``actor_average`` where the
+        policy keeps one), so the policy round-trips exactly; ``("actor",)`` keeps what is needed to play (the league's per-round snapshots, ~36 kB at
         the paper preset instead of ~1 MB). Missing parts are rebuilt as SB3 builds them: targets as copies
         of their networks, the critic freshly initialised.
     :param preset: the :class:`policies.presets.AlgoPreset` the model was built from (recorded; optional).
@@ -353,8 +355,8 @@ def save_snapshot(model, path: str | Path, parts: tuple[str, ...] = SNAPSHOT_PAR
     :param scenario: the scenario's name (default ``uav_confrontation_v0``).
     :param team, round_index: recorded as they are (the league's snapshots name both).
     :param actor_source: ``"online"`` stores the actor as it is; ``"target"`` stores the target actor (the
-        Polyak average) as the snapshot's ``actor``, the one a loaded snapshot plays (recorded as
-        ``actor_source``; the league's ``snapshot_actor``).
+        Polyak average) as the snapshot's ``actor``, the one a loaded snapshot plays, and ``"average"`` the
+        policy's ``actor_average`` (recorded as ``actor_source``; the league's ``snapshot_actor``).
     :raises ValueError: for another suffix, unknown parts, another actor source, or a model this format
         cannot describe.
     """
@@ -367,16 +369,21 @@ def save_snapshot(model, path: str | Path, parts: tuple[str, ...] = SNAPSHOT_PAR
     algorithm = _algorithm_name(model)
     if env_config is None:
         env_config = _env_config_of(model)
+    state = model.policy.state_dict()
+    held = {k.split(".")[0] for k in state}
+    parts = tuple(p for p in parts if p in held)  # actor_average only where the policy keeps one
     metadata = _describe(model.policy, model.policy_kwargs, algorithm, _algorithm_kwargs(algorithm, vars(model)),
-                         tuple(parts), preset, env_config, scenario, team, round_index)
+                         parts, preset, env_config, scenario, team, round_index)
     if actor_source not in ACTOR_SOURCES:
         raise ValueError(f"actor_source must be one of {ACTOR_SOURCES}, got {actor_source!r}")
     metadata["actor_source"] = actor_source
-    state = model.policy.state_dict()
     tensors = {k: v for k, v in state.items() if k.split(".")[0] in parts}
-    if actor_source == "target":
-        tensors.update({"actor." + k[len("actor_target."):]: v for k, v in state.items()
-                        if k.startswith("actor_target.")})
+    if actor_source != "online":
+        source = "actor_target." if actor_source == "target" else "actor_average."
+        if not any(k.startswith(source) for k in state):
+            raise ValueError(f"actor_source {actor_source!r} needs a policy that keeps {source[:-1]} "
+                             "(a preset with actor_average_tau set)")
+        tensors.update({"actor." + k[len(source):]: v for k, v in state.items() if k.startswith(source)})
     _write(path, metadata, tensors)
 
 
@@ -480,10 +487,9 @@ def _load_parts(policy, state: Mapping[str, th.Tensor], where: str = "snapshot")
             raise ValueError(f"{where}: parameter {key} is {tensor.dtype} {tuple(tensor.shape)}, its policy needs "
                              f"{expected[key].dtype} {tuple(expected[key].shape)}")
     policy.load_state_dict(state, strict=False)
-    for net in ("actor", "critic"):
-        target = f"{net}_target"
-        if net in present and target not in present and hasattr(policy, target):
-            getattr(policy, target).load_state_dict(getattr(policy, net).state_dict())
+    for net, copy in (("actor", "actor_target"), ("critic", "critic_target"), ("actor", "actor_average")):
+        if net in present and copy not in present and hasattr(policy, copy):
+            getattr(policy, copy).load_state_dict(getattr(policy, net).state_dict())
 
 
 @dataclasses.dataclass(frozen=True)
