@@ -68,6 +68,7 @@ from torch.nn import functional as F
 from torch.optim import optimizer as torch_optimizer
 
 from policies.central_critic import CentralCriticTD3Policy
+from policies.manual_step import ManualStep
 
 __all__ = ["CentralCriticDDPG", "CentralCriticTD3", "FastUpdateMixin", "LeanDummyVecEnv"]
 
@@ -247,9 +248,26 @@ class _LeanAdam:
             self.optimizer.step()
             self.bound = self._bind()
             return
+        self._update(bound, [p.grad for p in self.params])
+
+    def step_with(self, grads: list[th.Tensor]) -> None:
+        """:meth:`step` with ``grads`` (one per parameter, in order) as the gradients; the parameters'
+        ``.grad`` is left ``None`` (set only for the optimizer's own ``step()``, where that runs)."""
+        bound = self.bound
+        if bound is None or not self._still_bound(bound, with_grads=False):
+            for p, grad in zip(self.params, grads):
+                p.grad = grad
+            self.optimizer.step()
+            for p in self.params:
+                p.grad = None
+            self.bound = self._bind()
+            return
+        self._update(bound, grads)
+
+    def _update(self, bound: tuple[list[th.Tensor], list[th.Tensor], list[th.Tensor]],
+                grads: list[th.Tensor]) -> None:
         exp_avgs, exp_avg_sqs, steps = bound
         params = self.params
-        grads = [p.grad for p in params]
         group = self.group
         beta1, beta2 = group["betas"]
         lr, eps = group["lr"], group["eps"]
@@ -276,14 +294,16 @@ class _LeanAdam:
         return ([state[p]["exp_avg"] for p in self.params], [state[p]["exp_avg_sq"] for p in self.params],
                 [state[p]["step"] for p in self.params])
 
-    def _still_bound(self, bound: tuple[list[th.Tensor], list[th.Tensor], list[th.Tensor]]) -> bool:
-        """The optimizer still holds these state tensors and parameters, and every parameter has a gradient
-        (Adam skips a parameter without one; so does ``optimizer.step()``, which then runs instead)."""
+    def _still_bound(self, bound: tuple[list[th.Tensor], list[th.Tensor], list[th.Tensor]],
+                     with_grads: bool = True) -> bool:
+        """The optimizer still holds these state tensors and parameters, and (``with_grads``) every parameter
+        has a gradient (Adam skips a parameter without one; so does ``optimizer.step()``, which then runs
+        instead)."""
         state = self.optimizer.state
         steps = bound[2]
         for p, step in zip(self.params, steps):
             entry = state.get(p)
-            if entry is None or entry.get("step") is not step or p.grad is None:
+            if entry is None or entry.get("step") is not step or (with_grads and p.grad is None):
                 return False
         return self.optimizer.param_groups[0] is self.group and self.group["params"] == self.params
 
@@ -302,6 +322,10 @@ class _Updater:
         self.critic_target_params = list(self.critic_target.parameters())
         self.actor_optimizer = self._lean(self.actor.optimizer)
         self.critic_optimizer = self._lean(self.critic.optimizer)
+        self.manual: ManualStep | None = None
+        if (isinstance(self.actor_optimizer, _LeanAdam) and isinstance(self.critic_optimizer, _LeanAdam)
+                and ManualStep.applies(self.actor, self.actor_target, self.critic, self.critic_target, batch_size=2)):
+            self.manual = ManualStep(self.actor, self.actor_target, self.critic, self.critic_target)
 
     @staticmethod
     def _lean(optimizer: th.optim.Optimizer) -> _LeanAdam | th.optim.Optimizer:
@@ -336,10 +360,13 @@ class FastUpdateMixin:
 
     fast_update: bool = True
     fast_collect: bool = True
+    manual_backward: bool = True
 
-    def __init__(self, *args: Any, fast_update: bool = True, fast_collect: bool = True, **kwargs: Any) -> None:
+    def __init__(self, *args: Any, fast_update: bool = True, fast_collect: bool = True, manual_backward: bool = True,
+                 **kwargs: Any) -> None:
         self.fast_update = _check_bool("fast_update", fast_update)
         self.fast_collect = _check_bool("fast_collect", fast_collect)
+        self.manual_backward = _check_bool("manual_backward", manual_backward)
         super().__init__(*_lean_env_args(fast_collect, args, kwargs), **kwargs)
 
     def _fast_update_applies(self) -> bool:
@@ -411,6 +438,36 @@ class FastUpdateMixin:
         replay_buffer.add(self._last_original_obs, next_obs, buffer_action, reward, dones, infos)
         self._last_obs = new_obs
 
+    def _manual_steps(self, run: _Updater, manual: ManualStep, gradient_steps: int, batch_size: int,
+                      actor_losses: list[th.Tensor], critic_losses: list[th.Tensor]) -> None:
+        """``gradient_steps`` steps of ``train`` with the gradients of :class:`~policies.manual_step.ManualStep`
+        (autograd's operations, written out) instead of ``backward()``."""
+        gamma, tau, policy_delay = self.gamma, self.tau, self.policy_delay
+        noise_std, noise_clip = self.target_policy_noise, self.target_noise_clip
+        critic_optimizer, actor_optimizer = run.critic_optimizer, run.actor_optimizer
+        sample = run.replay.sample
+        with th.no_grad():
+            for _ in range(gradient_steps):
+                self._n_updates += 1
+                observations, actions, next_observations, dones, rewards = sample(batch_size)
+                noise = actions.clone().normal_(0, noise_std)
+                noise = noise.clamp(-noise_clip, noise_clip)
+                next_actions = (manual.target_actions(next_observations) + noise).clamp(-1, 1)
+                next_q = manual.target_q_values(next_observations, next_actions)
+                next_q_values = next_q[0] if len(next_q) == 1 else th.min(th.cat(next_q, dim=1), dim=1, keepdim=True)[0]
+                target_q_values = rewards + (1 - dones) * gamma * next_q_values
+
+                critic_loss, critic_grads = manual.critic_loss_and_grads(observations, actions, target_q_values)
+                critic_losses.append(critic_loss)
+                critic_optimizer.step_with(critic_grads)
+
+                if self._n_updates % policy_delay == 0:
+                    actor_loss, actor_grads = manual.actor_loss_and_grads(observations)
+                    actor_losses.append(actor_loss)
+                    actor_optimizer.step_with(actor_grads)
+                    _polyak(run.critic_params, run.critic_target_params, tau)
+                    _polyak(run.actor_params, run.actor_target_params, tau)
+
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         """SB3's ``TD3.train`` (``gradient_steps`` steps on minibatches of ``batch_size``), faster."""
         if not self._fast_update_applies():
@@ -425,6 +482,10 @@ class FastUpdateMixin:
 
         actor_losses: list[th.Tensor] = []
         critic_losses: list[th.Tensor] = []
+        manual = run.manual
+        if manual is not None and self.manual_backward and batch_size >= 2:
+            self._manual_steps(run, manual, gradient_steps, batch_size, actor_losses, critic_losses)
+            gradient_steps = 0
         for _ in range(gradient_steps):
             self._n_updates += 1
             observations, actions, next_observations, dones, rewards = run.replay.sample(batch_size)
