@@ -212,22 +212,27 @@ class _LeanAdam:
     built once; the state tensors are the optimizer's own (``optimizer.state``), so saving, loading and a
     later plain ``step()`` see one optimizer. The first step (which creates the state), and any step after the
     state or the gradients were replaced, is the optimizer's own ``step()``. Built only for an optimizer
-    :meth:`applies` accepts.
+    :meth:`applies` accepts. For the opt-in fused Adam (``Adam(fused=True)``, the presets' ``adam_fused``) it
+    makes the calls of ``torch.optim.adam._fused_adam`` instead: the step counters, then one
+    ``torch._fused_adam_``.
     """
 
     def __init__(self, optimizer: th.optim.Adam) -> None:
         self.optimizer = optimizer
         self.group = optimizer.param_groups[0]
+        self.fused = bool(self.group.get("fused"))
         self.params: list[th.Tensor] = list(self.group["params"])
         self.bound: tuple[list[th.Tensor], list[th.Tensor], list[th.Tensor]] | None = None
 
     @staticmethod
     def applies(optimizer: th.optim.Optimizer) -> bool:
-        """A plain foreach Adam on CPU float32 parameters, one parameter group, no hooks."""
+        """A plain foreach (or fused) Adam on CPU float32 parameters, one parameter group, no hooks."""
         if type(optimizer) is not th.optim.Adam or len(optimizer.param_groups) != 1:
             return False
         group = optimizer.param_groups[0]
-        plain = (group.get("foreach") is True and not group.get("fused") and not group["amsgrad"]
+        foreach_or_fused = ((group.get("foreach") is True and not group.get("fused"))
+                            or (group.get("fused") is True and not group.get("foreach")))
+        plain = (foreach_or_fused and not group["amsgrad"]
                  and not group["maximize"] and not group["capturable"] and not group["differentiable"]
                  and group["weight_decay"] == 0 and not group.get("decoupled_weight_decay", False)
                  and not th.is_tensor(group["lr"]) and not any(th.is_tensor(b) for b in group["betas"]))
@@ -271,6 +276,14 @@ class _LeanAdam:
         group = self.group
         beta1, beta2 = group["betas"]
         lr, eps = group["lr"], group["eps"]
+        if self.fused:
+            with th.no_grad():
+                # torch.optim.adam._fused_adam, for one device and dtype, no AMSGrad, no grad scaling
+                th._foreach_add_(steps, 1)
+                th._fused_adam_(params, grads, exp_avgs, exp_avg_sqs, [], steps, amsgrad=False, lr=lr,
+                                beta1=beta1, beta2=beta2, weight_decay=group["weight_decay"], eps=eps,
+                                maximize=False, grad_scale=None, found_inf=None)
+            return
         with th.no_grad():
             # torch.optim.adam._multi_tensor_adam, the branch a plain CPU Adam takes
             th._foreach_add_(steps, th.tensor(1.0, device="cpu"), alpha=1.0)
