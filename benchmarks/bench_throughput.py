@@ -19,10 +19,11 @@ median and the min-max over the repeats, and ratios are taken repeat by repeat (
   each B > 1 of ``--arenas``; target: B = 64 at >= 20x the single env.
 * ``update``: milliseconds per gradient step (``model.train(gradient_steps=20)`` on a filled replay
   buffer, batch 32) of the paper presets ``maddpg`` and ``matd3`` (CentralCriticTD3Policy, actor 256, critic
-  512, foreach Adam) with the fast step (``policies.fast_update``, the default) and with SB3's own
-  ``TD3.train`` (``fast_update=False``: the same numbers, the old path), against stock SB3 DDPG and TD3 with
-  ``MlpPolicy`` of the same hidden sizes, and the fast step with the opt-in fused Adam (``adam_fused``: other
-  last bits); target: <= 0.5x stock.
+  512, foreach Adam) with the fast step (``policies.fast_update`` with the hand-written backward pass of
+  ``policies.manual_step``, the default), the fast step with autograd's backward (``manual_backward=False``)
+  and SB3's own ``TD3.train`` (``fast_update=False``), all three the same numbers, against stock SB3 DDPG and
+  TD3 with ``MlpPolicy`` of the same hidden sizes, and the fast step with the opt-in fused Adam
+  (``adam_fused``: other last bits); target: <= 0.5x stock.
 
 ``--clock cpu`` times by this process's CPU time instead of the wall clock: on a shared machine a spell
 where another process holds the core then does not count, and the repeats agree far better.
@@ -183,8 +184,9 @@ def _filled(model, transitions: int = 2000, seed: int = 0):
 
 
 def update_steppers(steps_per_call: int = 20) -> dict:
-    """Contender name -> (step, gradient steps per call): the presets with the fast step and with SB3's,
-    stock SB3 with the same nets, and the presets with fused Adam (opt-in ``adam_fused``)."""
+    """Contender name -> (step, gradient steps per call): the presets with the fast step (hand-written backward,
+    and autograd's) and with SB3's, stock SB3 with the same nets, and the presets with fused Adam (opt-in
+    ``adam_fused``)."""
     from stable_baselines3 import DDPG, TD3
 
     from policies import make_model
@@ -200,9 +202,11 @@ def update_steppers(steps_per_call: int = 20) -> dict:
                           overrides={"buffer_size": 10_000, **overrides})
     models = {
         "maddpg, fast step": preset("maddpg"),
+        "maddpg, fast, autograd": preset("maddpg", manual_backward=False),
         "maddpg, SB3 step": preset("maddpg", fast_update=False),
         "stock SB3 DDPG": DDPG("MlpPolicy", env, **stock_kwargs),
         "matd3, fast step": preset("matd3"),
+        "matd3, fast, autograd": preset("matd3", manual_backward=False),
         "matd3, SB3 step": preset("matd3", fast_update=False),
         "stock SB3 TD3": TD3("MlpPolicy", env, **stock_kwargs),
         "maddpg, fast, fused Adam": preset("maddpg", adam_fused=True),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch as th
 from torch import nn
@@ -112,3 +113,28 @@ def test_the_manual_gradients_are_autograds_for_one_loss():
     loss = -model.critic.q1_from_features(obs, model.actor.actions_from_features(obs)).mean()
     assert th.equal(loss.detach(), actor_loss)
     assert all(th.equal(a, b) for a, b in zip(th.autograd.grad(loss, list(model.actor.parameters())), actor_grads))
+
+
+@pytest.mark.parametrize("preset", ["maddpg", "matd3"])
+def test_the_opt_in_fused_adam_stays_close_to_sb3s_step_and_learns(preset):
+    """``adam_fused`` (opt-in, not SB3's bits): over 200 steps the parameters stay within a tight tolerance of
+    SB3's foreach step on the same minibatches, and the critic's loss goes down."""
+    fused = _model(preset, overrides=dict(adam_fused=True))
+    sb3 = _model(preset)
+    for model in (fused, sb3):
+        _fill(model, 300)
+    losses = []
+    for model, sb3_step in ((fused, False), (sb3, True)):
+        th.manual_seed(2)
+        np.random.seed(2)
+        first = None
+        for call in range(20):
+            _train(model, sb3_step, calls=1, steps=10, seed=100 + call)
+            loss = model.logger.name_to_value["train/critic_loss"]
+            first = loss if first is None else first
+        losses.append((first, loss))
+    for key, value in fused.policy.state_dict().items():
+        reference = sb3.policy.state_dict()[key]
+        assert th.allclose(value, reference, rtol=1e-4, atol=1e-5), (key, (value - reference).abs().max())
+    assert not all(th.equal(v, sb3.policy.state_dict()[k]) for k, v in fused.policy.state_dict().items())
+    assert losses[0][1] < 0.7 * losses[0][0]  # the critic fits the (fixed) replay buffer
