@@ -75,8 +75,8 @@ def _rotate(contenders: dict, seconds: float, repeats: int) -> dict[str, list[fl
     return rates
 
 
-def _summary(values: list[float]) -> str:
-    return f"{statistics.median(values):,.1f} [{min(values):,.1f}, {max(values):,.1f}]"
+def _summary(values: list[float], digits: int = 1) -> str:
+    return f"{statistics.median(values):,.{digits}f} [{min(values):,.{digits}f}, {max(values):,.{digits}f}]"
 
 
 def _ratios(a: list[float], b: list[float]) -> list[float]:
@@ -230,9 +230,9 @@ def bench_update(seconds: float, repeats: int) -> None:
         line = f"  {name:<26} {_summary(values).replace(',', '')}"
         algo = "DDPG" if name.startswith("maddpg") else "TD3" if name.startswith("matd3") else None
         if algo is not None:
-            line += f"   / stock {algo}: {_summary(_ratios(values, ms['stock SB3 ' + algo]))}"
+            line += f"   / stock {algo}: {_summary(_ratios(values, ms['stock SB3 ' + algo]), 2)}"
             if "fast" in name:
-                line += f"   / SB3 step: {_summary(_ratios(values, ms[name.split(',')[0] + ', SB3 step']))}"
+                line += f"   / SB3 step: {_summary(_ratios(values, ms[name.split(',')[0] + ', SB3 step']), 2)}"
         print(line)
 
 

@@ -12,13 +12,26 @@ costs time:
   tensor. Here the buffer's arrays are viewed as torch tensors once (``torch.from_numpy``: the same memory,
   no copy) and each minibatch is gathered with ``index_select`` at the indices SB3 draws, drawn by the same
   two ``np.random.randint`` calls.
-* **The actor loss's backward pass** goes to the actor's parameters only (``backward(inputs=...)``). SB3's
-  also computes the gradient of every critic weight, which the critic's next ``zero_grad`` discards.
+* **No autograd** (``manual_backward``, default on): the forward and backward passes of the actor and the
+  critic are written out under ``no_grad`` by :class:`~policies.manual_step.ManualStep`, with the ATen calls
+  autograd's backward formulas make on operands of the same shapes and strides (``mm`` / ``bmm`` for the
+  weight and input gradients, ``sum`` for the biases, ``threshold_backward`` for ReLU, ``tanh_backward``,
+  ``mse_loss_backward``, the pre-tanh penalty's hook), so the gradients are autograd's bit for bit
+  (``tests/test_manual_step.py`` compares them with ``torch.autograd.grad`` and the parameters after many
+  steps with SB3's). The actor loss's backward stops at the critic's input gradient, as SB3's needs no
+  critic weight gradient from it, and the gradients go straight to Adam (``.grad`` stays ``None``). It
+  covers ReLU MLPs with any number of hidden layers, shared or per-drone (``BatchedLinear``) actor weights,
+  one or two critics, batch >= 2, no module hooks, and a plain foreach or fused Adam; anything else, or
+  ``manual_backward=False``, runs the next point.
+* **With autograd, the actor loss's backward pass** goes to the actor's parameters only
+  (``backward(inputs=...)``). SB3's also computes the gradient of every critic weight, which the critic's
+  next ``zero_grad`` discards.
 * **Adam** runs the multi-tensor (``foreach``) update of ``torch.optim.Adam`` itself, through
   ``torch.optim.adam._multi_tensor_adam`` on parameter / state lists kept between steps; the optimizer's
   bookkeeping per call (hooks, profiling records, rebuilding the lists, grouping by device) is skipped.
-  Only a plain ``Adam(foreach=True)`` (the presets' optimizer) takes this path: any other optimizer, option
-  or a registered hook calls ``optimizer.step()`` as SB3 does.
+  Only a plain ``Adam(foreach=True)`` (the presets' optimizer) or ``Adam(fused=True)`` (the opt-in
+  ``adam_fused``: the calls of ``torch.optim.adam._fused_adam``, that optimizer's own bits) takes this path:
+  any other optimizer, option or a registered hook calls ``optimizer.step()`` as SB3 does.
 * **The Polyak update** of the target networks is two ``torch._foreach_*`` calls per network (the same
   ``mul_`` then ``add(alpha=tau)`` per tensor as SB3's loop).
 * **Python per step**: the networks' forward passes skip SB3's feature-extraction layer (the identity on a
@@ -368,7 +381,9 @@ class FastUpdateMixin:
 
     :param fast_update: use the fast step (default); ``False``: SB3's own ``train``.
     :param fast_collect: the lean collection (default); ``False``: SB3's own methods and ``DummyVecEnv``.
-    :raises ValueError: when ``fast_update`` or ``fast_collect`` is not a bool.
+    :param manual_backward: the fast step's hand-written backward pass (default) or autograd's (``False``);
+        the same numbers either way.
+    :raises ValueError: when ``fast_update``, ``fast_collect`` or ``manual_backward`` is not a bool.
     """
 
     fast_update: bool = True
@@ -555,8 +570,9 @@ class CentralCriticDDPG(FastUpdateMixin, DDPG):
     :param args: SB3 ``DDPG``'s positional arguments.
     :param fast_update: the fast gradient step (default) or SB3's (``False``).
     :param fast_collect: the lean action sampling and transition storing (default) or SB3's (``False``).
+    :param manual_backward: the fast step's hand-written backward pass (default) or autograd's (``False``).
     :param kwargs: SB3 ``DDPG``'s keyword arguments.
-    :raises ValueError: when ``fast_update`` or ``fast_collect`` is not a bool.
+    :raises ValueError: when ``fast_update``, ``fast_collect`` or ``manual_backward`` is not a bool.
     """
 
 
@@ -566,6 +582,7 @@ class CentralCriticTD3(FastUpdateMixin, TD3):
     :param args: SB3 ``TD3``'s positional arguments.
     :param fast_update: the fast gradient step (default) or SB3's (``False``).
     :param fast_collect: the lean action sampling and transition storing (default) or SB3's (``False``).
+    :param manual_backward: the fast step's hand-written backward pass (default) or autograd's (``False``).
     :param kwargs: SB3 ``TD3``'s keyword arguments.
-    :raises ValueError: when ``fast_update`` or ``fast_collect`` is not a bool.
+    :raises ValueError: when ``fast_update``, ``fast_collect`` or ``manual_backward`` is not a bool.
     """
