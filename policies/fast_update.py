@@ -12,13 +12,26 @@ costs time:
   tensor. Here the buffer's arrays are viewed as torch tensors once (``torch.from_numpy``: the same memory,
   no copy) and each minibatch is gathered with ``index_select`` at the indices SB3 draws, drawn by the same
   two ``np.random.randint`` calls.
-* **The actor loss's backward pass** goes to the actor's parameters only (``backward(inputs=...)``). SB3's
-  also computes the gradient of every critic weight, which the critic's next ``zero_grad`` discards.
+* **No autograd** (``manual_backward``, default on): the forward and backward passes of the actor and the
+  critic are written out under ``no_grad`` by :class:`~policies.manual_step.ManualStep`, with the ATen calls
+  autograd's backward formulas make on operands of the same shapes and strides (``mm`` / ``bmm`` for the
+  weight and input gradients, ``sum`` for the biases, ``threshold_backward`` for ReLU, ``tanh_backward``,
+  ``mse_loss_backward``, the pre-tanh penalty's hook), so the gradients are autograd's bit for bit
+  (``tests/test_manual_step.py`` compares them with ``torch.autograd.grad`` and the parameters after many
+  steps with SB3's). The actor loss's backward stops at the critic's input gradient, as SB3's needs no
+  critic weight gradient from it, and the gradients go straight to Adam (``.grad`` stays ``None``). It
+  covers ReLU MLPs with any number of hidden layers, shared or per-drone (``BatchedLinear``) actor weights,
+  one or two critics, batch >= 2, no module hooks, and a plain foreach or fused Adam; anything else, or
+  ``manual_backward=False``, runs the next point.
+* **With autograd, the actor loss's backward pass** goes to the actor's parameters only
+  (``backward(inputs=...)``). SB3's also computes the gradient of every critic weight, which the critic's
+  next ``zero_grad`` discards.
 * **Adam** runs the multi-tensor (``foreach``) update of ``torch.optim.Adam`` itself, through
   ``torch.optim.adam._multi_tensor_adam`` on parameter / state lists kept between steps; the optimizer's
   bookkeeping per call (hooks, profiling records, rebuilding the lists, grouping by device) is skipped.
-  Only a plain ``Adam(foreach=True)`` (the presets' optimizer) takes this path: any other optimizer, option
-  or a registered hook calls ``optimizer.step()`` as SB3 does.
+  Only a plain ``Adam(foreach=True)`` (the presets' optimizer) or ``Adam(fused=True)`` (the opt-in
+  ``adam_fused``: the calls of ``torch.optim.adam._fused_adam``, that optimizer's own bits) takes this path:
+  any other optimizer, option or a registered hook calls ``optimizer.step()`` as SB3 does.
 * **The Polyak update** of the target networks is two ``torch._foreach_*`` calls per network (the same
   ``mul_`` then ``add(alpha=tau)`` per tensor as SB3's loop).
 * **Python per step**: the networks' forward passes skip SB3's feature-extraction layer (the identity on a
@@ -68,6 +81,7 @@ from torch.nn import functional as F
 from torch.optim import optimizer as torch_optimizer
 
 from policies.central_critic import CentralCriticTD3Policy
+from policies.manual_step import ManualStep
 
 __all__ = ["CentralCriticDDPG", "CentralCriticTD3", "FastUpdateMixin", "LeanDummyVecEnv"]
 
@@ -211,22 +225,27 @@ class _LeanAdam:
     built once; the state tensors are the optimizer's own (``optimizer.state``), so saving, loading and a
     later plain ``step()`` see one optimizer. The first step (which creates the state), and any step after the
     state or the gradients were replaced, is the optimizer's own ``step()``. Built only for an optimizer
-    :meth:`applies` accepts.
+    :meth:`applies` accepts. For the opt-in fused Adam (``Adam(fused=True)``, the presets' ``adam_fused``) it
+    makes the calls of ``torch.optim.adam._fused_adam`` instead: the step counters, then one
+    ``torch._fused_adam_``.
     """
 
     def __init__(self, optimizer: th.optim.Adam) -> None:
         self.optimizer = optimizer
         self.group = optimizer.param_groups[0]
+        self.fused = bool(self.group.get("fused"))
         self.params: list[th.Tensor] = list(self.group["params"])
         self.bound: tuple[list[th.Tensor], list[th.Tensor], list[th.Tensor]] | None = None
 
     @staticmethod
     def applies(optimizer: th.optim.Optimizer) -> bool:
-        """A plain foreach Adam on CPU float32 parameters, one parameter group, no hooks."""
+        """A plain foreach (or fused) Adam on CPU float32 parameters, one parameter group, no hooks."""
         if type(optimizer) is not th.optim.Adam or len(optimizer.param_groups) != 1:
             return False
         group = optimizer.param_groups[0]
-        plain = (group.get("foreach") is True and not group.get("fused") and not group["amsgrad"]
+        foreach_or_fused = ((group.get("foreach") is True and not group.get("fused"))
+                            or (group.get("fused") is True and not group.get("foreach")))
+        plain = (foreach_or_fused and not group["amsgrad"]
                  and not group["maximize"] and not group["capturable"] and not group["differentiable"]
                  and group["weight_decay"] == 0 and not group.get("decoupled_weight_decay", False)
                  and not th.is_tensor(group["lr"]) and not any(th.is_tensor(b) for b in group["betas"]))
@@ -247,12 +266,37 @@ class _LeanAdam:
             self.optimizer.step()
             self.bound = self._bind()
             return
+        self._update(bound, [p.grad for p in self.params])
+
+    def step_with(self, grads: list[th.Tensor]) -> None:
+        """:meth:`step` with ``grads`` (one per parameter, in order) as the gradients; the parameters'
+        ``.grad`` is left ``None`` (set only for the optimizer's own ``step()``, where that runs)."""
+        bound = self.bound
+        if bound is None or not self._still_bound(bound, with_grads=False):
+            for p, grad in zip(self.params, grads):
+                p.grad = grad
+            self.optimizer.step()
+            for p in self.params:
+                p.grad = None
+            self.bound = self._bind()
+            return
+        self._update(bound, grads)
+
+    def _update(self, bound: tuple[list[th.Tensor], list[th.Tensor], list[th.Tensor]],
+                grads: list[th.Tensor]) -> None:
         exp_avgs, exp_avg_sqs, steps = bound
         params = self.params
-        grads = [p.grad for p in params]
         group = self.group
         beta1, beta2 = group["betas"]
         lr, eps = group["lr"], group["eps"]
+        if self.fused:
+            with th.no_grad():
+                # torch.optim.adam._fused_adam, for one device and dtype, no AMSGrad, no grad scaling
+                th._foreach_add_(steps, 1)
+                th._fused_adam_(params, grads, exp_avgs, exp_avg_sqs, [], steps, amsgrad=False, lr=lr,
+                                beta1=beta1, beta2=beta2, weight_decay=group["weight_decay"], eps=eps,
+                                maximize=False, grad_scale=None, found_inf=None)
+            return
         with th.no_grad():
             # torch.optim.adam._multi_tensor_adam, the branch a plain CPU Adam takes
             th._foreach_add_(steps, th.tensor(1.0, device="cpu"), alpha=1.0)
@@ -276,14 +320,16 @@ class _LeanAdam:
         return ([state[p]["exp_avg"] for p in self.params], [state[p]["exp_avg_sq"] for p in self.params],
                 [state[p]["step"] for p in self.params])
 
-    def _still_bound(self, bound: tuple[list[th.Tensor], list[th.Tensor], list[th.Tensor]]) -> bool:
-        """The optimizer still holds these state tensors and parameters, and every parameter has a gradient
-        (Adam skips a parameter without one; so does ``optimizer.step()``, which then runs instead)."""
+    def _still_bound(self, bound: tuple[list[th.Tensor], list[th.Tensor], list[th.Tensor]],
+                     with_grads: bool = True) -> bool:
+        """The optimizer still holds these state tensors and parameters, and (``with_grads``) every parameter
+        has a gradient (Adam skips a parameter without one; so does ``optimizer.step()``, which then runs
+        instead)."""
         state = self.optimizer.state
         steps = bound[2]
         for p, step in zip(self.params, steps):
             entry = state.get(p)
-            if entry is None or entry.get("step") is not step or p.grad is None:
+            if entry is None or entry.get("step") is not step or (with_grads and p.grad is None):
                 return False
         return self.optimizer.param_groups[0] is self.group and self.group["params"] == self.params
 
@@ -302,6 +348,10 @@ class _Updater:
         self.critic_target_params = list(self.critic_target.parameters())
         self.actor_optimizer = self._lean(self.actor.optimizer)
         self.critic_optimizer = self._lean(self.critic.optimizer)
+        self.manual: ManualStep | None = None
+        if (isinstance(self.actor_optimizer, _LeanAdam) and isinstance(self.critic_optimizer, _LeanAdam)
+                and ManualStep.applies(self.actor, self.actor_target, self.critic, self.critic_target, batch_size=2)):
+            self.manual = ManualStep(self.actor, self.actor_target, self.critic, self.critic_target)
 
     @staticmethod
     def _lean(optimizer: th.optim.Optimizer) -> _LeanAdam | th.optim.Optimizer:
@@ -331,15 +381,20 @@ class FastUpdateMixin:
 
     :param fast_update: use the fast step (default); ``False``: SB3's own ``train``.
     :param fast_collect: the lean collection (default); ``False``: SB3's own methods and ``DummyVecEnv``.
-    :raises ValueError: when ``fast_update`` or ``fast_collect`` is not a bool.
+    :param manual_backward: the fast step's hand-written backward pass (default) or autograd's (``False``);
+        the same numbers either way.
+    :raises ValueError: when ``fast_update``, ``fast_collect`` or ``manual_backward`` is not a bool.
     """
 
     fast_update: bool = True
     fast_collect: bool = True
+    manual_backward: bool = True
 
-    def __init__(self, *args: Any, fast_update: bool = True, fast_collect: bool = True, **kwargs: Any) -> None:
+    def __init__(self, *args: Any, fast_update: bool = True, fast_collect: bool = True, manual_backward: bool = True,
+                 **kwargs: Any) -> None:
         self.fast_update = _check_bool("fast_update", fast_update)
         self.fast_collect = _check_bool("fast_collect", fast_collect)
+        self.manual_backward = _check_bool("manual_backward", manual_backward)
         super().__init__(*_lean_env_args(fast_collect, args, kwargs), **kwargs)
 
     def _fast_update_applies(self) -> bool:
@@ -411,6 +466,36 @@ class FastUpdateMixin:
         replay_buffer.add(self._last_original_obs, next_obs, buffer_action, reward, dones, infos)
         self._last_obs = new_obs
 
+    def _manual_steps(self, run: _Updater, manual: ManualStep, gradient_steps: int, batch_size: int,
+                      actor_losses: list[th.Tensor], critic_losses: list[th.Tensor]) -> None:
+        """``gradient_steps`` steps of ``train`` with the gradients of :class:`~policies.manual_step.ManualStep`
+        (autograd's operations, written out) instead of ``backward()``."""
+        gamma, tau, policy_delay = self.gamma, self.tau, self.policy_delay
+        noise_std, noise_clip = self.target_policy_noise, self.target_noise_clip
+        critic_optimizer, actor_optimizer = run.critic_optimizer, run.actor_optimizer
+        sample = run.replay.sample
+        with th.no_grad():
+            for _ in range(gradient_steps):
+                self._n_updates += 1
+                observations, actions, next_observations, dones, rewards = sample(batch_size)
+                noise = actions.clone().normal_(0, noise_std)
+                noise = noise.clamp(-noise_clip, noise_clip)
+                next_actions = (manual.target_actions(next_observations) + noise).clamp(-1, 1)
+                next_q = manual.target_q_values(next_observations, next_actions)
+                next_q_values = next_q[0] if len(next_q) == 1 else th.min(th.cat(next_q, dim=1), dim=1, keepdim=True)[0]
+                target_q_values = rewards + (1 - dones) * gamma * next_q_values
+
+                critic_loss, critic_grads = manual.critic_loss_and_grads(observations, actions, target_q_values)
+                critic_losses.append(critic_loss)
+                critic_optimizer.step_with(critic_grads)
+
+                if self._n_updates % policy_delay == 0:
+                    actor_loss, actor_grads = manual.actor_loss_and_grads(observations)
+                    actor_losses.append(actor_loss)
+                    actor_optimizer.step_with(actor_grads)
+                    _polyak(run.critic_params, run.critic_target_params, tau)
+                    _polyak(run.actor_params, run.actor_target_params, tau)
+
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         """SB3's ``TD3.train`` (``gradient_steps`` steps on minibatches of ``batch_size``), faster; then the
         policy's ``actor_average`` (where it keeps one) follows the actor updates made."""
@@ -434,6 +519,10 @@ class FastUpdateMixin:
 
         actor_losses: list[th.Tensor] = []
         critic_losses: list[th.Tensor] = []
+        manual = run.manual
+        if manual is not None and self.manual_backward and batch_size >= 2:
+            self._manual_steps(run, manual, gradient_steps, batch_size, actor_losses, critic_losses)
+            gradient_steps = 0
         for _ in range(gradient_steps):
             self._n_updates += 1
             observations, actions, next_observations, dones, rewards = run.replay.sample(batch_size)
@@ -490,8 +579,9 @@ class CentralCriticDDPG(FastUpdateMixin, DDPG):
     :param args: SB3 ``DDPG``'s positional arguments.
     :param fast_update: the fast gradient step (default) or SB3's (``False``).
     :param fast_collect: the lean action sampling and transition storing (default) or SB3's (``False``).
+    :param manual_backward: the fast step's hand-written backward pass (default) or autograd's (``False``).
     :param kwargs: SB3 ``DDPG``'s keyword arguments.
-    :raises ValueError: when ``fast_update`` or ``fast_collect`` is not a bool.
+    :raises ValueError: when ``fast_update``, ``fast_collect`` or ``manual_backward`` is not a bool.
     """
 
 
@@ -501,6 +591,7 @@ class CentralCriticTD3(FastUpdateMixin, TD3):
     :param args: SB3 ``TD3``'s positional arguments.
     :param fast_update: the fast gradient step (default) or SB3's (``False``).
     :param fast_collect: the lean action sampling and transition storing (default) or SB3's (``False``).
+    :param manual_backward: the fast step's hand-written backward pass (default) or autograd's (``False``).
     :param kwargs: SB3 ``TD3``'s keyword arguments.
-    :raises ValueError: when ``fast_update`` or ``fast_collect`` is not a bool.
+    :raises ValueError: when ``fast_update``, ``fast_collect`` or ``manual_backward`` is not a bool.
     """
