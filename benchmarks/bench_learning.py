@@ -23,6 +23,13 @@ the critic's targets use) on the same seeds, printed as ``target`` and stored as
 ``--also-average`` the policy's ``actor_average`` (a longer Polyak average kept for play, which needs
 ``--preset actor_average_tau=T``), printed as ``average`` and stored as ``average_curve``.
 
+With ``--select-episodes M`` (checkpoint selection, off by default) every point also plays the online and the
+target actor for ``M`` validation episodes against idle on other seeds (20_000 + k, never the evaluation
+seeds), keeps the best actor seen so far (highest validation win rate, then margin), and evaluates the kept
+actor on the evaluation seeds: printed as ``selected`` and stored as ``selected_curve`` (each point names the
+step and actor it keeps, and its validation figures). The validation episodes are env steps that train
+nothing; the run prints how many.
+
 It writes ``curve.csv``, ``curve.json`` (with the run's arguments and preset) and ``curve.png`` into
 ``--out`` (default ``runs/bench_learning/<algo>_seed<seed>``). Nothing is asserted: the figures are measured.
 """
@@ -49,6 +56,7 @@ from selfplay.teamview.opponents import FrozenPolicy, IdleTeam
 from selfplay.teamview.team_env import TeamEnv, team_layout
 
 EVAL_SEED_BASE = 10_000
+VALIDATION_SEED_BASE = 20_000
 FIELDS = ("steps", "seconds", "margin", "margin_low", "margin_high", "win_rate", "win_rate_low", "win_rate_high",
           "ties", "kills", "losses", "red_reward", "saturated_share")
 
@@ -62,13 +70,41 @@ def build_preset(algo: str, pairs: list[str]) -> AlgoPreset:
 
 
 def evaluate(player, config: UAVConfig, episodes: int, noise: float, steps: int, seconds: float,
-             team: str = "red") -> dict:
-    """``player`` flies ``team`` against idle on the fixed seeds; the figures from ``team``'s side."""
+             team: str = "red", seed_base: int = EVAL_SEED_BASE) -> dict:
+    """``player`` flies ``team`` against idle on the fixed seeds ``seed_base + k``; the figures from ``team``'s
+    side (``env_steps``: the episodes' length summed)."""
     recorder = ActionRecorder(player)
     idle = IdleTeam(3 * config.n_per_team)
     pair = (recorder, idle) if team == "red" else (idle, recorder)
-    rows = evaluate_matchup(*pair, config, [EVAL_SEED_BASE + k for k in range(episodes)], noise)
-    return {"steps": steps, "seconds": seconds, **summarize_matches(rows, recorder, team=team)}
+    rows = evaluate_matchup(*pair, config, [seed_base + k for k in range(episodes)], noise)
+    return {"steps": steps, "seconds": seconds, **summarize_matches(rows, recorder, team=team),
+            "env_steps": int(sum(row["steps"] for row in rows))}
+
+
+class CheckpointSelection:
+    """Keeps the best actor seen so far by its validation figures (win rate, then margin) against idle."""
+
+    def __init__(self, config: UAVConfig, episodes: int, noise: float, team: str) -> None:
+        self.config, self.episodes, self.noise, self.team = config, episodes, noise, team
+        self.best: FrozenPolicy | None = None
+        self.best_key: tuple[float, float] | None = None
+        self.best_from: dict = {}
+        self.validation_env_steps = 0
+        self.changed = False
+
+    def offer(self, model, steps: int, seconds: float) -> None:
+        """Validate the model's online and target actors; keep either if it beats the kept one."""
+        self.changed = False
+        for actor in ("online", "target"):
+            player = FrozenPolicy.from_model(model, actor=actor)
+            point = evaluate(player, self.config, self.episodes, self.noise, steps, seconds, self.team,
+                             seed_base=VALIDATION_SEED_BASE)
+            self.validation_env_steps += point["env_steps"]
+            key = (point["win_rate"], point["margin"])
+            if self.best_key is None or key > self.best_key:
+                self.best, self.best_key, self.changed = player, key, True
+                self.best_from = {"kept_step": steps, "kept_actor": actor, "validation_win_rate": point["win_rate"],
+                                  "validation_margin": point["margin"]}
 
 
 def print_point(point: dict, label: str) -> None:
@@ -121,6 +157,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default=None, help="output folder")
     parser.add_argument("--also-target", action="store_true",
                         help="also evaluate the target actor (the Polyak average of the actor) at every point")
+    parser.add_argument("--select-episodes", type=int, default=0,
+                        help="checkpoint selection: validation episodes per point (0: off)")
     parser.add_argument("--also-average", action="store_true",
                         help="also evaluate the actor average kept for play (needs --preset actor_average_tau=T)")
     args = parser.parse_args(argv)
@@ -132,6 +170,8 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError(f"--team must be red or blue, got {args.team!r}")
         if not args.eval_noise >= 0:
             raise ValueError(f"--eval-noise must be >= 0, got {args.eval_noise}")
+        if args.select_episodes < 0:
+            raise ValueError(f"--select-episodes must be >= 0, got {args.select_episodes}")
         preset = build_preset(args.algo, args.preset)
         if args.also_average and preset.actor_average_tau is None:
             raise ValueError("--also-average needs an actor average: add --preset actor_average_tau=T")
@@ -159,6 +199,9 @@ def main(argv: list[str] | None = None) -> int:
     trained, seconds = 0, 0.0
     extra_actors = [actor for actor, asked in (("target", args.also_target), ("average", args.also_average)) if asked]
     extra_points: dict[str, list[dict]] = {actor: [] for actor in extra_actors}
+    selection = (CheckpointSelection(config, args.select_episodes, args.eval_noise, args.team)
+                 if args.select_episodes else None)
+    selected_points: list[dict] = []
     while trained < args.steps:
         chunk = min(args.eval_every, args.steps - trained)
         start = time.perf_counter()
@@ -172,7 +215,21 @@ def main(argv: list[str] | None = None) -> int:
             extra_points[actor].append(evaluate(FrozenPolicy.from_model(model, actor=actor), config,
                                                 args.eval_episodes, args.eval_noise, trained, seconds, args.team))
             print_point(extra_points[actor][-1], actor)
+        if selection is not None:
+            selection.offer(model, trained, seconds)
+            if selection.changed or not selected_points:
+                point = evaluate(selection.best, config, args.eval_episodes, args.eval_noise, trained, seconds,
+                                 args.team)
+            else:  # the same kept actor: the same evaluation
+                point = {**selected_points[-1], "steps": trained, "seconds": seconds}
+            selected_points.append({**point, **selection.best_from})
+            print_point(selected_points[-1], "selected")
+            print(f"{'':>12}  kept: the {selection.best_from['kept_actor']} actor of step "
+                  f"{selection.best_from['kept_step']} (validation win {100 * selection.best_key[0]:.0f} %)", flush=True)
     print(f"training: {trained} env steps in {seconds:.0f} s ({trained / seconds:.0f} steps/s)")
+    if selection is not None:
+        print(f"checkpoint selection: {selection.validation_env_steps} validation env steps (no training), "
+              f"{args.select_episodes} episodes x 2 actors x {len(selected_points)} points")
 
     with open(out / "curve.csv", "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=FIELDS)
@@ -182,6 +239,9 @@ def main(argv: list[str] | None = None) -> int:
     record = {"args": vars(args), "preset": dataclasses.asdict(preset), "baseline": baseline, "curve": points}
     for actor in extra_actors:
         record[f"{actor}_curve"] = extra_points[actor]
+    if selection is not None:
+        record["selected_curve"] = selected_points
+        record["validation_env_steps"] = selection.validation_env_steps
     (out / "curve.json").write_text(json.dumps(record, indent=2))
     plot(points, baseline, out / "curve.png", f"{args.algo} {' '.join(args.preset)} {' '.join(args.env)}")
     print(f"wrote {out}/curve.csv, curve.json, curve.png")

@@ -8,7 +8,8 @@ Reads each run's ``curve.json`` and prints, per evaluation step, every seed's wi
 margin over idle, then their mean over the runs with a 95 % Student-t interval across seeds (each run is
 one sample: its own 100-episode figures). The runs must share their evaluation steps. ``--curve target``
 reads the target actor's points of runs made with ``bench_learning.py --also-target``, ``--curve average``
-the actor average's (``--also-average``). Nothing is asserted.
+the actor average's (``--also-average``), ``--curve selected`` the kept actor's of checkpoint selection
+(``--select-episodes``). Nothing is asserted.
 """
 
 from __future__ import annotations
@@ -33,7 +34,8 @@ def load_curves(runs: list[str], curve: str = "actor") -> list[dict]:
         except (OSError, ValueError) as exc:
             raise ValueError(f"{str(path)!r} is not a bench_learning curve: {exc}") from exc
         if key not in record:
-            raise ValueError(f"{str(path)!r} has no {curve} curve (run bench_learning.py with --also-{curve})")
+            raise ValueError(f"{str(path)!r} has no {curve} curve (run bench_learning.py with "
+                             f"{'--select-episodes' if curve == 'selected' else '--also-' + curve})")
         if curve != "actor":  # the other actors have no step-0 point: the actor's (the same zero start) leads
             record = {**record, "curve": record["curve"][:1] + record[key]}
         curves.append(record)
@@ -48,9 +50,9 @@ def main(argv: list[str] | None = None) -> int:
                                      description=__doc__.split("\n")[0])
     parser.add_argument("runs", nargs="+", help="bench_learning output folders (one per seed)")
     parser.add_argument("--label", default="", help="name of the configuration in the printout")
-    parser.add_argument("--curve", choices=("actor", "target", "average"), default="actor",
-                        help="the actor's points, the target actor's (runs made with --also-target) or the actor "
-                             "average's (--also-average)")
+    parser.add_argument("--curve", choices=("actor", "target", "average", "selected"), default="actor",
+                        help="the actor's points, the target actor's (runs made with --also-target), the actor "
+                             "average's (--also-average) or the selected actor's (--select-episodes)")
     args = parser.parse_args(argv)
     try:
         curves = load_curves(args.runs, args.curve)

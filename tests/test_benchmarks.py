@@ -68,6 +68,37 @@ def test_bench_learning_evaluates_the_average(tmp_path, capsys):
     assert len(record["average_curve"]) == 1 and record["preset"]["actor_average_tau"] == 0.01
 
 
+def test_bench_learning_selects_checkpoints_on_validation_seeds(tmp_path, capsys):
+    import json
+
+    from envs.config import UAVConfig
+    from policies import make_model
+    from selfplay.teamview.team_env import TeamEnv
+
+    module = _load_learning()
+    argv = ["--steps", "120", "--eval-every", "60", "--eval-episodes", "2", "--env", "max_steps=30",
+            "--preset", "learning_starts=20", "--preset", "actor_hidden=[8]", "--preset", "critic_hidden=[8]",
+            "--preset", "buffer_size=500", "--out", str(tmp_path), "--select-episodes", "3"]
+    assert module.main(argv) == 0
+    out = capsys.readouterr().out
+    assert out.count("selected  margin") == 2 and "validation env steps" in out
+    record = json.loads((tmp_path / "curve.json").read_text())
+    selected = record["selected_curve"]
+    assert [p["steps"] for p in selected] == [60, 120]
+    assert all(p["kept_actor"] in ("online", "target") and p["kept_step"] in (60, 120) for p in selected)
+    assert record["validation_env_steps"] == 2 * 2 * 3 * 30  # 2 points x 2 actors x 3 episodes of 30 steps
+    seen = []
+    real = module.evaluate_matchup
+    module.evaluate_matchup = lambda *a, **k: (seen.append(list(a[3])), real(*a, **k))[1]
+    try:
+        module.CheckpointSelection(UAVConfig(max_steps=30), 3, 0.1, "red").offer(
+            make_model("maddpg", TeamEnv("red", "idle", max_steps=30), overrides={"buffer_size": 100}), 0, 0.0)
+    finally:
+        module.evaluate_matchup = real
+    assert seen == [[20_000, 20_001, 20_002]] * 2  # validation seeds, never the evaluation seeds 10_000 + k
+    assert module.main([*argv[:-1], "-1"]) == 2
+
+
 def test_bench_learning_trains_the_blue_team_from_its_side(tmp_path, capsys):
     import json
 
