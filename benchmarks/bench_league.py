@@ -3,7 +3,7 @@
 Usage::
 
     python benchmarks/bench_league.py [--rounds 6] [--seed 1] [--obstacle-speed 0.05] [--threads 1]
-                                      [--modes semi-static simultaneous] [--paths lean fast-step sb3]
+                                      [--modes semi-static simultaneous] [--paths lean autograd fast-step sb3]
                                       [--repeats 1]
 
 Runs ``--rounds`` rounds of the default league (preset ``maddpg``, full-length episodes, SPEC §8
@@ -18,7 +18,8 @@ threads (default 1, as the league's ``--threads``).
 
 ``--paths`` picks the code paths the models take, each measured in turn within one repeat (``--repeats``
 times, so the comparison is paired on the same machine load; the results are the same numbers on every path):
-``lean`` (the default: the fast gradient step and the lean collection, ``policies.fast_update``), ``fast-step``
+``lean`` (the default: the fast gradient step, hand-written backward, and the lean collection,
+``policies.fast_update``), ``autograd`` (the same with autograd's backward, ``manual_backward=False``), ``fast-step``
 (the fast step with SB3's own collection, ``fast_collect=False``: the code before the lean collection) and
 ``sb3`` (SB3's step and collection, ``fast_update=False, fast_collect=False``). With several paths the
 training rounds of all repeats are summarised per path at the end.
@@ -40,7 +41,8 @@ from selfplay.league import League, LeagueConfig
 from selfplay.league import controller
 
 PAPER_SECONDS = {"semi-static": 13.1, "simultaneous": 22.4}
-PATH_OPTIONS = {"lean": {}, "fast-step": {"fast_collect": False}, "sb3": {"fast_collect": False, "fast_update": False}}
+PATH_OPTIONS = {"lean": {}, "autograd": {"manual_backward": False}, "fast-step": {"fast_collect": False},
+                "sb3": {"fast_collect": False, "fast_update": False}}
 """The models' keyword arguments of each ``--paths`` choice."""
 
 

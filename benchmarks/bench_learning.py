@@ -7,7 +7,8 @@ Usage::
 
 Trains the red team (``--team blue``: the blue one) of :class:`selfplay.teamview.team_env.TeamEnv` against the
 zero-action team ``idle`` (the pure flow field) for ``--steps`` env steps with a preset of :mod:`policies.presets`, the training env shaped as
-the preset says. Before training (step 0) and every ``--eval-every`` steps it plays ``--eval-episodes``
+the preset says (``--train-opponent-noise S``: idle plays with Gaussian action noise of std S in training, as
+the evaluation's idle does; default 0, the pure flow field). Before training (step 0) and every ``--eval-every`` steps it plays ``--eval-episodes``
 evaluation episodes against ``idle`` on fixed seeds (10_000 + k, the same at every point and for every run),
 both teams with evaluation noise ``--eval-noise`` (σ 0.1, as the league evaluates), and prints:
 
@@ -52,7 +53,7 @@ from policies.presets import AlgoPreset, make_model
 from selfplay.analysis.evaluation import ActionRecorder, evaluate_matchup, summarize_matches
 from selfplay.league import LeagueConfig, LeagueError
 from selfplay.league.controller import _parse_overrides
-from selfplay.teamview.opponents import FrozenPolicy, IdleTeam
+from selfplay.teamview.opponents import FrozenPolicy, IdleTeam, NoisyTeam
 from selfplay.teamview.team_env import TeamEnv, team_layout
 
 EVAL_SEED_BASE = 10_000
@@ -157,6 +158,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default=None, help="output folder")
     parser.add_argument("--also-target", action="store_true",
                         help="also evaluate the target actor (the Polyak average of the actor) at every point")
+    parser.add_argument("--train-opponent-noise", type=float, default=0.0,
+                        help="action noise of the idle team in the training episodes (0: the pure flow field; the "
+                             "evaluation's idle always plays with --eval-noise)")
     parser.add_argument("--select-episodes", type=int, default=0,
                         help="checkpoint selection: validation episodes per point (0: off)")
     parser.add_argument("--also-average", action="store_true",
@@ -170,6 +174,8 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError(f"--team must be red or blue, got {args.team!r}")
         if not args.eval_noise >= 0:
             raise ValueError(f"--eval-noise must be >= 0, got {args.eval_noise}")
+        if not args.train_opponent_noise >= 0:
+            raise ValueError(f"--train-opponent-noise must be >= 0, got {args.train_opponent_noise}")
         if args.select_episodes < 0:
             raise ValueError(f"--select-episodes must be >= 0, got {args.select_episodes}")
         preset = build_preset(args.algo, args.preset)
@@ -184,8 +190,10 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
 
     shaping = preset.gamma if preset.potential_shaping else None
-    env = TeamEnv(args.team, "idle", config=config, shaping_gamma=shaping, zero_sum=preset.zero_sum)
     n, local, _ = team_layout(config)
+    opponent = (NoisyTeam(IdleTeam(3 * n), args.train_opponent_noise, seed=args.seed)
+                if args.train_opponent_noise > 0 else "idle")
+    env = TeamEnv(args.team, opponent, config=config, shaping_gamma=shaping, zero_sum=preset.zero_sum)
     model = make_model(preset, env, n_agents=n, local_obs_dim=local, seed=args.seed,
                        overrides={"replay_buffer_kwargs": {"handle_timeout_termination": True}})
     print(f"preset {preset}\nenv overrides {parse_env_overrides(args.env)}; {platform.processor() or platform.machine()}, "
