@@ -24,9 +24,9 @@ the critic's targets use) on the same seeds, printed as ``target`` and stored as
 ``--also-average`` the policy's ``actor_average`` (a longer Polyak average kept for play, which needs
 ``--preset actor_average_tau=T``), printed as ``average`` and stored as ``average_curve``.
 
-With ``--select-episodes M`` (checkpoint selection, off by default) every point also plays the online and the
-target actor for ``M`` validation episodes against idle on other seeds (20_000 + k, never the evaluation
-seeds), keeps the best actor seen so far (highest validation win rate, then margin), and evaluates the kept
+With ``--select-episodes M`` (checkpoint selection, off by default) every ``--select-every`` env steps (default:
+every point) the run plays the online and the target actor for ``M`` validation episodes against idle on
+other seeds (20_000 + k, never the evaluation seeds), keeps the best actor seen so far (highest validation win rate, then margin), and evaluates the kept
 actor on the evaluation seeds: printed as ``selected`` and stored as ``selected_curve`` (each point names the
 step and actor it keeps, and its validation figures). The validation episodes are env steps that train
 nothing; the run prints how many.
@@ -91,11 +91,13 @@ class CheckpointSelection:
         self.best_key: tuple[float, float] | None = None
         self.best_from: dict = {}
         self.validation_env_steps = 0
+        self.offers = 0
         self.changed = False
 
     def offer(self, model, steps: int, seconds: float) -> None:
         """Validate the model's online and target actors; keep either if it beats the kept one."""
         self.changed = False
+        self.offers += 1
         for actor in ("online", "target"):
             player = FrozenPolicy.from_model(model, actor=actor)
             point = evaluate(player, self.config, self.episodes, self.noise, steps, seconds, self.team,
@@ -163,6 +165,9 @@ def main(argv: list[str] | None = None) -> int:
                              "evaluation's idle always plays with --eval-noise)")
     parser.add_argument("--select-episodes", type=int, default=0,
                         help="checkpoint selection: validation episodes per point (0: off)")
+    parser.add_argument("--select-every", type=int, default=None,
+                        help="env steps between validations of checkpoint selection (default: --eval-every; must "
+                             "divide it)")
     parser.add_argument("--also-average", action="store_true",
                         help="also evaluate the actor average kept for play (needs --preset actor_average_tau=T)")
     args = parser.parse_args(argv)
@@ -178,6 +183,11 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError(f"--train-opponent-noise must be >= 0, got {args.train_opponent_noise}")
         if args.select_episodes < 0:
             raise ValueError(f"--select-episodes must be >= 0, got {args.select_episodes}")
+        if args.select_every is None:
+            args.select_every = args.eval_every
+        if args.select_every < 1 or args.eval_every % args.select_every:
+            raise ValueError(f"--select-every must be >= 1 and divide --eval-every ({args.eval_every}), "
+                             f"got {args.select_every}")
         preset = build_preset(args.algo, args.preset)
         if args.also_average and preset.actor_average_tau is None:
             raise ValueError("--also-average needs an actor average: add --preset actor_average_tau=T")
@@ -210,12 +220,20 @@ def main(argv: list[str] | None = None) -> int:
     selection = (CheckpointSelection(config, args.select_episodes, args.eval_noise, args.team)
                  if args.select_episodes else None)
     selected_points: list[dict] = []
+    kept_changed = False  # the kept actor changed since its last evaluation
     while trained < args.steps:
-        chunk = min(args.eval_every, args.steps - trained)
+        chunk = min(args.eval_every - trained % args.eval_every, args.steps - trained)
+        if selection is not None:
+            chunk = min(chunk, args.select_every - trained % args.select_every)
         start = time.perf_counter()
         model.learn(chunk, reset_num_timesteps=False, progress_bar=False)
         seconds += time.perf_counter() - start
         trained += chunk
+        if selection is not None and (trained % args.select_every == 0 or trained == args.steps):
+            selection.offer(model, trained, seconds)
+            kept_changed = kept_changed or selection.changed
+        if trained % args.eval_every and trained != args.steps:
+            continue
         points.append(evaluate(FrozenPolicy.from_model(model), config, args.eval_episodes, args.eval_noise,
                                trained, seconds, args.team))
         print_point(points[-1], f"step {trained}")
@@ -224,12 +242,12 @@ def main(argv: list[str] | None = None) -> int:
                                                 args.eval_episodes, args.eval_noise, trained, seconds, args.team))
             print_point(extra_points[actor][-1], actor)
         if selection is not None:
-            selection.offer(model, trained, seconds)
-            if selection.changed or not selected_points:
+            if kept_changed or not selected_points:
                 point = evaluate(selection.best, config, args.eval_episodes, args.eval_noise, trained, seconds,
                                  args.team)
             else:  # the same kept actor: the same evaluation
                 point = {**selected_points[-1], "steps": trained, "seconds": seconds}
+            kept_changed = False
             selected_points.append({**point, **selection.best_from})
             print_point(selected_points[-1], "selected")
             print(f"{'':>12}  kept: the {selection.best_from['kept_actor']} actor of step "
@@ -237,7 +255,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"training: {trained} env steps in {seconds:.0f} s ({trained / seconds:.0f} steps/s)")
     if selection is not None:
         print(f"checkpoint selection: {selection.validation_env_steps} validation env steps (no training), "
-              f"{args.select_episodes} episodes x 2 actors x {len(selected_points)} points")
+              f"{args.select_episodes} episodes x 2 actors x {selection.offers} validations")
 
     with open(out / "curve.csv", "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=FIELDS)

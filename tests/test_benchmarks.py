@@ -97,6 +97,12 @@ def test_bench_learning_selects_checkpoints_on_validation_seeds(tmp_path, capsys
         module.evaluate_matchup = real
     assert seen == [[20_000, 20_001, 20_002]] * 2  # validation seeds, never the evaluation seeds 10_000 + k
     assert module.main([*argv[:-1], "-1"]) == 2
+    assert module.main([*argv, "--select-every", "40"]) == 2  # must divide --eval-every
+    assert module.main([*argv, "--select-every", "30"]) == 0
+    record = json.loads((tmp_path / "curve.json").read_text())
+    assert record["validation_env_steps"] == 4 * 2 * 3 * 30  # validations at 30, 60, 90, 120
+    assert [p["steps"] for p in record["selected_curve"]] == [60, 120]
+    assert {p["kept_step"] for p in record["selected_curve"]} <= {30, 60, 90, 120}
 
 
 def test_bench_learning_trains_the_blue_team_from_its_side(tmp_path, capsys):
