@@ -347,8 +347,8 @@ def save_snapshot(model, path: str | Path, parts: tuple[str, ...] = SNAPSHOT_PAR
 
     :param path: the file, ending in ``.safetensors``.
     :param parts: which sub-networks to keep. The default keeps all of them (``actor_average`` where the
-        policy keeps one), so the policy round-trips exactly; ``("actor",)`` keeps what is needed to play (the league's per-round snapshots, ~36 kB at
-        the paper preset instead of ~1 MB). Missing parts are rebuilt as SB3 builds them: targets as copies
+        policy keeps one), so the policy round-trips exactly; ``("actor",)`` keeps what is needed to play
+        (the league's per-round snapshots, ~36 kB at the paper preset instead of ~1 MB). Missing parts are rebuilt as SB3 builds them: targets as copies
         of their networks, the critic freshly initialised.
     :param preset: the :class:`policies.presets.AlgoPreset` the model was built from (recorded; optional).
     :param env_config: the :class:`envs.config.UAVConfig` it trains in (default: its env's, where it tells).
@@ -370,8 +370,8 @@ def save_snapshot(model, path: str | Path, parts: tuple[str, ...] = SNAPSHOT_PAR
     if env_config is None:
         env_config = _env_config_of(model)
     state = model.policy.state_dict()
-    held = {k.split(".")[0] for k in state}
-    parts = tuple(p for p in parts if p in held)  # actor_average only where the policy keeps one
+    if not any(k.startswith("actor_average.") for k in state):  # a part only some policies keep
+        parts = tuple(p for p in parts if p != "actor_average")
     metadata = _describe(model.policy, model.policy_kwargs, algorithm, _algorithm_kwargs(algorithm, vars(model)),
                          parts, preset, env_config, scenario, team, round_index)
     if actor_source not in ACTOR_SOURCES:
