@@ -376,6 +376,20 @@ def _polyak(params: list[th.Tensor], target_params: list[th.Tensor], tau: float)
         th._foreach_add_(target_params, params, alpha=tau)
 
 
+def _td_target(actions: th.Tensor, next_observations: th.Tensor, rewards: th.Tensor, dones: th.Tensor,
+               target_actions: Any, target_q_values: Any, noise_std: float, noise_clip: float,
+               gamma: float) -> th.Tensor:
+    """SB3's ``TD3.train`` target ``r + (1 - done) * gamma * min_k Q'_k(s', clip(mu'(s') + clip(noise)))``, its
+    operations in its order (the noise drawn from torch's generator as SB3 draws it); call it under ``no_grad``."""
+    noise = actions.clone().normal_(0, noise_std)
+    noise = noise.clamp(-noise_clip, noise_clip)
+    next_actions = (target_actions(next_observations) + noise).clamp(-1, 1)
+    next_q = target_q_values(next_observations, next_actions)
+    # the minimum over one critic is that critic's value, bit for bit
+    next_q_values = next_q[0] if len(next_q) == 1 else th.min(th.cat(next_q, dim=1), dim=1, keepdim=True)[0]
+    return rewards + (1 - dones) * gamma * next_q_values
+
+
 class FastUpdateMixin:
     """``train`` of SB3's TD3 / DDPG with the same arithmetic and less work (see the module docstring).
 
@@ -478,12 +492,8 @@ class FastUpdateMixin:
             for _ in range(gradient_steps):
                 self._n_updates += 1
                 observations, actions, next_observations, dones, rewards = sample(batch_size)
-                noise = actions.clone().normal_(0, noise_std)
-                noise = noise.clamp(-noise_clip, noise_clip)
-                next_actions = (manual.target_actions(next_observations) + noise).clamp(-1, 1)
-                next_q = manual.target_q_values(next_observations, next_actions)
-                next_q_values = next_q[0] if len(next_q) == 1 else th.min(th.cat(next_q, dim=1), dim=1, keepdim=True)[0]
-                target_q_values = rewards + (1 - dones) * gamma * next_q_values
+                target_q_values = _td_target(actions, next_observations, rewards, dones, manual.target_actions,
+                                             manual.target_q_values, noise_std, noise_clip, gamma)
 
                 critic_loss, critic_grads = manual.critic_loss_and_grads(observations, actions, target_q_values)
                 critic_losses.append(critic_loss)
@@ -527,13 +537,9 @@ class FastUpdateMixin:
             self._n_updates += 1
             observations, actions, next_observations, dones, rewards = run.replay.sample(batch_size)
             with th.no_grad():
-                noise = actions.clone().normal_(0, noise_std)
-                noise = noise.clamp(-noise_clip, noise_clip)
-                next_actions = (actor_target.actions_from_features(next_observations) + noise).clamp(-1, 1)
-                next_q = critic_target.q_values_from_features(next_observations, next_actions)
-                # the minimum over one critic is that critic's value, bit for bit
-                next_q_values = next_q[0] if len(next_q) == 1 else th.min(th.cat(next_q, dim=1), dim=1, keepdim=True)[0]
-                target_q_values = rewards + (1 - dones) * gamma * next_q_values
+                target_q_values = _td_target(actions, next_observations, rewards, dones,
+                                             actor_target.actions_from_features, critic_target.q_values_from_features,
+                                             noise_std, noise_clip, gamma)
 
             current_q_values = critic.q_values_from_features(observations, actions)
             critic_loss = F.mse_loss(current_q_values[0], target_q_values)
