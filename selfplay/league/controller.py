@@ -99,11 +99,13 @@ ROUND_FIELDS = round_fields(scenarios.get(UAV_SCENARIO))
 RESUMABLE_CHANGES = ("rounds", "quiet", "device", "out")
 # keys added after runs were written, with the value such a run had (its config.json lacks them)
 ADDED_KEYS = {"n_envs": 1, "scenario": UAV_SCENARIO, "opponents": "latest", "window": 10, "latest_ratio": 0.5,
-              "snapshot_actor": "online"}
+              "snapshot_actor": "online", "gate_episodes": 0}
 # AlgoPreset fields added after runs were written, with the value such runs had
 ADDED_PRESET_FIELDS = {"adam_fused": False, "actor_average_tau": None}
-_PURPOSE = {"model": 0, "train": 1, "eval": 2, "noise": 3, "opponents": 4}
+_PURPOSE = {"model": 0, "train": 1, "eval": 2, "noise": 3, "opponents": 4, "gate": 5}
 OPPONENT_MODES = ("latest", "pool")
+# the policy module that holds each FrozenPolicy actor
+_ACTOR_SOURCE_MODULE = {"online": "actor", "target": "actor_target", "average": "actor_average"}
 
 
 class LeagueError(Exception):
@@ -177,6 +179,12 @@ class LeagueConfig:
     """Which actor a team plays outside its own training: ``online`` (the actor that trains) or ``target``
     (its Polyak average, the critic's target actor). It is the frozen opponent the other team trains against,
     the player of the evaluation and what the round's snapshot stores."""
+    gate_episodes: int = 0
+    """0 (default, the paper's protocol) or G > 0: after a team trains in a round, its new actor and the actor it
+    started the round with each play G gate episodes against the opponent it trained against (the same seeds
+    and noise); if the new one's mean margin is below the old one's, the team's actors go back to their
+    round-start weights (critic, replay buffer and optimizer keep what they learned). rounds.csv gains
+    ``<team>_gate`` (kept / reverted) and ``<team>_gate_gain`` (new minus old mean margin)."""
     device: str = "cpu"
     """Torch device for both teams' models."""
     quiet: bool = False
@@ -204,6 +212,8 @@ class LeagueConfig:
             raise LeagueError(f"latest-ratio must be a number in [0, 1], got {self.latest_ratio!r}")
         if self.snapshot_actor not in FROZEN_ACTORS:
             raise LeagueError(f"unknown snapshot-actor {self.snapshot_actor!r}: use one of {', '.join(FROZEN_ACTORS)}")
+        if not isinstance(self.gate_episodes, int) or isinstance(self.gate_episodes, bool) or self.gate_episodes < 0:
+            raise LeagueError(f"gate-episodes must be an integer >= 0, got {self.gate_episodes!r}")
         if self.opponents == "pool" and self.n_envs != 1:
             raise LeagueError("--opponents pool needs --n-envs 1 (one opponent per training episode)")
         if not isinstance(self.seed, int) or self.seed < 0:
@@ -249,10 +259,13 @@ class LeagueConfig:
     @property
     def round_fields(self) -> tuple[str, ...]:
         """The columns of this run's rounds.csv: the scenario's, then (``pool`` runs) the opponent snapshot
-        round each training episode of each team met, ``<team>_opponents``."""
+        round each training episode of each team met, ``<team>_opponents``; and (gated runs) ``<team>_gate``,
+        ``<team>_gate_gain``."""
         scenario = scenarios.get(self.scenario)
         pool = tuple(f"{team}_opponents" for team in scenario.teams) if self.opponents == "pool" else ()
-        return round_fields(scenario) + pool
+        gate = tuple(f"{team}_{column}" for team in scenario.teams for column in ("gate", "gate_gain")
+                     ) if self.gate_episodes else ()
+        return round_fields(scenario) + pool + gate
 
     def env_config(self) -> UAVConfig | dict[str, Any]:
         """The validated UAV scenario config; for another scenario its env config as given."""
@@ -386,6 +399,8 @@ class League:
         shaping = self.preset.gamma if self.preset.potential_shaping else None
         self.train_envs = {team: self._make_train_env(team, shaping) for team in self.teams}
         self.eval_env = self._team_env(self.teams[0])  # reseeded per evaluation episode
+        # the second team's gate episodes (config.gate_episodes); the first team's reuse eval_env
+        self.gate_env = self._team_env(self.teams[1]) if config.gate_episodes else None
         self.models = {team: self._make_model(team) for team in self.teams}
         self.rows: list[dict[str, Any]] = []
         self.last_winner: str | None = None
@@ -504,6 +519,53 @@ class League:
         winner = "tie" if totals[first] == totals[second] else max(totals, key=totals.get)
         return {f"{first}_reward": totals[first], f"{second}_reward": totals[second], "winner": winner, **facts}
 
+    _ACTOR_MODULES = ("actor", "actor_target", "actor_average")
+
+    def _actor_states(self, team: str) -> dict[str, dict[str, th.Tensor]]:
+        """Copies of the team's actor modules' weights (the ones its policy has)."""
+        policy = self.models[team].policy
+        return {name: {k: v.detach().clone() for k, v in getattr(policy, name).state_dict().items()}
+                for name in self._ACTOR_MODULES if hasattr(policy, name)}
+
+    def _gate_margin(self, team: str, player: FrozenPolicy, opponent: FrozenPolicy, round_index: int) -> float:
+        """Mean own - enemy team reward of ``player`` flying ``team`` against ``opponent`` over the gate
+        episodes (paper reward, evaluation noise; the same seeds for every player of this round and team)."""
+        cfg = self.config
+        sigma = cfg.resolved_eval_noise
+        env = self.eval_env if team == self.teams[0] else self.gate_env
+        other = self.teams[1 - self.teams.index(team)]
+        total = 0.0
+        for episode in range(cfg.gate_episodes):
+            key = (round_index, self.teams.index(team), episode)
+            own = NoisyTeam(player, sigma, seed=derive_seed(cfg.seed, _PURPOSE["gate"], *key, 0))
+            env.set_opponent(NoisyTeam(opponent, sigma, seed=derive_seed(cfg.seed, _PURPOSE["gate"], *key, 1)))
+            obs, _ = env.reset(seed=derive_seed(cfg.seed, _PURPOSE["gate"], *key))
+            done = False
+            while not done:
+                action, _ = own.predict(obs)
+                obs, reward, terminated, truncated, _ = env.step(action)
+                total += reward - env.last_team_rewards[other]
+                done = terminated or truncated
+        return total / cfg.gate_episodes
+
+    def gate(self, team: str, round_index: int, at_start: dict[str, dict[str, th.Tensor]],
+             opponent: FrozenPolicy) -> dict[str, Any]:
+        """Keep the team's freshly trained actors only if they play the opponent at least as well as the
+        round-start ones did (``gate_episodes``); otherwise load the round-start weights back in place."""
+        policy = self.models[team].policy
+        new = FrozenPolicy.from_model(self.models[team], actor=self.config.snapshot_actor)
+        old = FrozenPolicy(policy, actor="online")
+        old.actor.load_state_dict(at_start[_ACTOR_SOURCE_MODULE[self.config.snapshot_actor]])
+        gain = (self._gate_margin(team, new, opponent, round_index)
+                - self._gate_margin(team, old, opponent, round_index))
+        if not math.isfinite(gain):
+            raise DivergenceError(f"the gate of round {round_index} produced a non-finite reward")
+        if gain < 0.0:
+            with th.no_grad():  # in place: the optimizer and the fast step keep their references
+                for name, state in at_start.items():
+                    getattr(policy, name).load_state_dict(state)
+        return {"gate": "kept" if gain >= 0.0 else "reverted", "gate_gain": gain}
+
     def play_round(self, round_index: int) -> dict[str, Any]:
         trainers = self.trainers(round_index)
         start = time.perf_counter()
@@ -513,14 +575,18 @@ class League:
                            for team in trainers}
         env_steps = gradient_steps = 0
         met = {team: "" for team in self.teams}
+        gates = {team: {"gate": "", "gate_gain": ""} for team in self.teams}
         for team in trainers:
             opponent: Any = frozen_at_start[team]
             if self.config.opponents == "pool":
                 opponent, rounds = self.opponent_schedule(team, round_index, frozen_at_start[team])
                 met[team] = " ".join(str(r) for r in rounds)
+            at_start = self._actor_states(team) if self.config.gate_episodes else None
             steps, updates = self.train_team(team, round_index, opponent)
             env_steps += steps
             gradient_steps += updates
+            if at_start is not None:
+                gates[team] = self.gate(team, round_index, at_start, frozen_at_start[team])
         train_seconds = time.perf_counter() - start
         start = time.perf_counter()
         result = self.evaluate(round_index)
@@ -533,6 +599,8 @@ class League:
                **{k: result[k] for k in self.scenario.fact_columns}}
         if self.config.opponents == "pool":
             row.update({f"{team}_opponents": met[team] for team in self.teams})
+        if self.config.gate_episodes:
+            row.update({f"{team}_{column}": value for team in self.teams for column, value in gates[team].items()})
         self.last_winner = result["winner"]
         return row
 
@@ -732,6 +800,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="the actor a team plays as opponent, in the evaluation and in its snapshots: online "
                              "(the actor that trains), target (its Polyak average) or average (the longer average "
                              "kept with --preset actor_average_tau=T)")
+    parser.add_argument("--gate-episodes", type=int, default=0,
+                        help="0: off (the paper's protocol); G: a team keeps what it learned in a round only if its "
+                             "new actor plays the opponent at least as well as its round-start actor over G episodes")
     parser.add_argument("--device", default="cpu", help="torch device")
     parser.add_argument("--threads", type=int, default=1,
                         help="torch CPU threads of this process (recorded in config.json as torch_threads; not part of "
@@ -752,7 +823,8 @@ def config_from_args(args: argparse.Namespace) -> LeagueConfig:
                         eval_episodes=args.eval_episodes, eval_noise=args.eval_noise, env=env,
                         preset_overrides=_parse_overrides(args.preset, "--preset"), opponents=args.opponents,
                         window=args.window, latest_ratio=args.latest_ratio, snapshot_actor=args.snapshot_actor,
-                        device=args.device, quiet=args.quiet, scenario=args.scenario)
+                        gate_episodes=args.gate_episodes, device=args.device, quiet=args.quiet,
+                        scenario=args.scenario)
 
 
 class _Progress:

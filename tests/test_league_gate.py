@@ -1,0 +1,105 @@
+"""The league's gate (``gate_episodes``): a team keeps a round's training only if its new actor plays the
+opponent at least as well as its round-start actor; columns, in-place revert, determinism, bad input."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import pytest
+import torch as th
+
+from selfplay.league import League, LeagueConfig, LeagueError, main, run_league
+from selfplay.league.controller import ROUND_FIELDS
+from selfplay.teamview.opponents import FrozenPolicy
+
+TINY_PRESET = {"actor_hidden": [16], "critic_hidden": [32], "learning_starts": 10, "buffer_size": 5000}
+
+
+def tiny(**kw):
+    return LeagueConfig(mode=kw.pop("mode", "simultaneous"), rounds=kw.pop("rounds", 2), seed=3,
+                        env={"max_steps": 40}, preset_overrides=dict(TINY_PRESET), quiet=True, **kw)
+
+
+def rows_of(out: Path):
+    with open(out / "rounds.csv") as handle:
+        return list(csv.DictReader(handle))
+
+
+def actors(league, team):
+    policy = league.models[team].policy
+    return {name: {k: v.clone() for k, v in getattr(policy, name).state_dict().items()}
+            for name in ("actor", "actor_target")}
+
+
+def same(a, b):
+    return all(th.equal(a[name][k], b[name][k]) for name in a for k in a[name])
+
+
+def scripted_margins(monkeypatch, new: float, old: float):
+    """Make the gate see ``new`` for the freshly trained actor and ``old`` for the round-start one."""
+    calls = []
+
+    def fake(self, team, player, opponent, round_index):
+        calls.append(team)
+        return new if len(calls) % 2 == 1 else old  # gate() asks for the new actor first
+
+    monkeypatch.setattr(League, "_gate_margin", fake)
+    return calls
+
+
+@pytest.mark.parametrize("new, old, verdict", [(-1.0, 0.0, "reverted"), (1.0, 0.0, "kept"), (0.0, 0.0, "kept")])
+def test_the_gate_reverts_a_worse_actor_in_place_and_keeps_a_better_one(tmp_path, monkeypatch, new, old, verdict):
+    league = League(tiny(gate_episodes=2), tmp_path)
+    league.write_round_files(league.play_round(1))
+    before = {team: actors(league, team) for team in league.teams}
+    optimizer_params = {team: [p for g in league.models[team].actor.optimizer.param_groups for p in g["params"]]
+                        for team in league.teams}
+    calls = scripted_margins(monkeypatch, new, old)
+    row = league.play_round(2)
+    assert calls == ["red", "red", "blue", "blue"]
+    for team in league.teams:
+        assert row[f"{team}_gate"] == verdict and row[f"{team}_gate_gain"] == new - old
+        after = actors(league, team)
+        assert same(before[team], after) == (verdict == "reverted")
+        # the optimizer still holds the policy's own parameter tensors (the revert copied in place)
+        assert all(a is b for a, b in zip(optimizer_params[team], league.models[team].actor.parameters()))
+
+
+def test_gated_runs_record_the_gate_and_are_reproducible(tmp_path):
+    run_league(tiny(gate_episodes=1, rounds=3, mode="semi-static"), tmp_path / "a")
+    run_league(tiny(gate_episodes=1, rounds=3, mode="semi-static"), tmp_path / "b")
+    first, second = rows_of(tmp_path / "a"), rows_of(tmp_path / "b")
+    assert list(first[0]) == [*ROUND_FIELDS, "red_gate", "red_gate_gain", "blue_gate", "blue_gate_gain"]
+    timing = ("train_seconds", "eval_seconds")
+    assert [{k: v for k, v in r.items() if k not in timing} for r in first] == \
+        [{k: v for k, v in r.items() if k not in timing} for r in second]
+    for row in first:
+        for team in ("red", "blue"):
+            trained = team in row["trained"].split("+")
+            assert (row[f"{team}_gate"] in ("kept", "reverted")) == trained
+            assert (row[f"{team}_gate_gain"] != "") == trained
+    run_league(tiny(rounds=1), tmp_path / "plain")
+    assert list(rows_of(tmp_path / "plain")[0]) == list(ROUND_FIELDS)
+
+
+def test_the_gate_plays_the_same_seeds_for_both_actors(tmp_path, monkeypatch):
+    league = League(tiny(gate_episodes=2), tmp_path)
+    seeds = []
+    real_reset = league.eval_env.reset
+
+    def spy(*args, **kwargs):
+        seeds.append(kwargs.get("seed"))
+        return real_reset(*args, **kwargs)
+
+    monkeypatch.setattr(league.eval_env, "reset", spy)
+    league.gate("red", 1, actors(league, "red"), FrozenPolicy.from_model(league.models["blue"]))
+    assert len(seeds) == 4 and seeds[:2] == seeds[2:] and seeds[0] != seeds[1]
+
+
+def test_bad_gate_values_are_refused(capsys):
+    for bad in (-1, 1.5, True):
+        with pytest.raises(LeagueError, match="gate-episodes"):
+            tiny(gate_episodes=bad)
+    assert main(["--gate-episodes", "-2", "--rounds", "1", "--quiet"]) == 2
+    assert "gate-episodes" in capsys.readouterr().err
