@@ -25,6 +25,12 @@ policy, so the window includes it, as ML-Agents' does). The draws come from
 snapshot each training episode of that team met, space-separated (0: the untrained initial policy of round
 1). ``pool`` needs ``n_envs`` = 1 (one opponent per episode).
 
+Gating (``gate_episodes`` = G > 0; default 0, off): after a team trains in a round, its new actor and its
+round-start actor play G episodes each against the opponent it trained against, on the same seeds and noise
+(``derive_seed(seed, 5, round, team, episode)``); a new actor with a lower mean margin is reverted to the
+round-start weights (all its actors, in place; critic, buffer and optimizer keep their updates). rounds.csv
+gains ``<team>_gate`` and ``<team>_gate_gain``.
+
 Repeated ``learn()`` calls behave like one long run: the timestep counter, the replay buffer, the
 action noise and ``learning_starts`` (applied once) carry over (``reset_num_timesteps=False``; see SB3
 issue #957). A training episode ends exactly at its last step: :class:`StopAfterEpisodes` stores the final
