@@ -77,7 +77,7 @@ from envs.config import UAVConfig, parse_env_overrides
 from policies.presets import PRESETS, AlgoPreset, make_model
 from selfplay import scenarios
 from selfplay.league.metrics import summarize
-from selfplay.teamview.opponents import FROZEN_ACTORS, FrozenPolicy, NoisyTeam
+from selfplay.teamview.opponents import ACTOR_MODULES, FROZEN_ACTORS, FrozenPolicy, NoisyTeam
 from selfplay.teamview.snapshots import (
     atomic_write,
     load_replay_buffer,
@@ -110,8 +110,6 @@ ADDED_KEYS = {"n_envs": 1, "scenario": UAV_SCENARIO, "opponents": "latest", "win
 ADDED_PRESET_FIELDS = {"adam_fused": False, "actor_average_tau": None}
 _PURPOSE = {"model": 0, "train": 1, "eval": 2, "noise": 3, "opponents": 4, "gate": 5}
 OPPONENT_MODES = ("latest", "pool")
-# the policy module that holds each FrozenPolicy actor
-_ACTOR_SOURCE_MODULE = {"online": "actor", "target": "actor_target", "average": "actor_average"}
 
 
 class LeagueError(Exception):
@@ -525,13 +523,11 @@ class League:
         winner = "tie" if totals[first] == totals[second] else max(totals, key=totals.get)
         return {f"{first}_reward": totals[first], f"{second}_reward": totals[second], "winner": winner, **facts}
 
-    _ACTOR_MODULES = ("actor", "actor_target", "actor_average")
-
     def _actor_states(self, team: str) -> dict[str, dict[str, th.Tensor]]:
         """Copies of the team's actor modules' weights (the ones its policy has)."""
         policy = self.models[team].policy
         return {name: {k: v.detach().clone() for k, v in getattr(policy, name).state_dict().items()}
-                for name in self._ACTOR_MODULES if hasattr(policy, name)}
+                for name in ACTOR_MODULES.values() if hasattr(policy, name)}
 
     def _gate_margin(self, team: str, player: FrozenPolicy, opponent: FrozenPolicy, round_index: int) -> float:
         """Mean own - enemy team reward of ``player`` flying ``team`` against ``opponent`` over the gate
@@ -561,7 +557,7 @@ class League:
         policy = self.models[team].policy
         new = FrozenPolicy.from_model(self.models[team], actor=self.config.snapshot_actor)
         old = FrozenPolicy(policy, actor="online")
-        old.actor.load_state_dict(at_start[_ACTOR_SOURCE_MODULE[self.config.snapshot_actor]])
+        old.actor.load_state_dict(at_start[ACTOR_MODULES[self.config.snapshot_actor]])
         gain = (self._gate_margin(team, new, opponent, round_index)
                 - self._gate_margin(team, old, opponent, round_index))
         if not math.isfinite(gain):

@@ -158,7 +158,9 @@ class EvadeTeam(SteeringTeam):
         return -enemy, distance < self.evade_radius
 
 
-FROZEN_ACTORS = ("online", "target", "average")
+ACTOR_MODULES = {"online": "actor", "target": "actor_target", "average": "actor_average"}
+"""The actors :class:`FrozenPolicy` can copy, and the policy module that holds each."""
+FROZEN_ACTORS = tuple(ACTOR_MODULES)
 """Which of a model's actors :class:`FrozenPolicy` copies."""
 
 
@@ -169,12 +171,10 @@ def actor_of(policy: th.nn.Module, actor: str) -> th.nn.Module:
     """
     if actor not in FROZEN_ACTORS:
         raise ValueError(f"actor must be one of {FROZEN_ACTORS}, got {actor!r}")
-    if actor == "average":
-        if getattr(policy, "actor_average_tau", None) is None:
-            raise ValueError("actor='average' needs a policy that keeps an actor average "
-                             "(a preset with actor_average_tau set)")
-        return policy.actor_average
-    return policy.actor if actor == "online" else policy.actor_target
+    if actor == "average" and getattr(policy, "actor_average_tau", None) is None:
+        raise ValueError("actor='average' needs a policy that keeps an actor average "
+                         "(a preset with actor_average_tau set)")
+    return getattr(policy, ACTOR_MODULES[actor])
 
 
 class FrozenPolicy:

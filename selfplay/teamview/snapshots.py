@@ -79,7 +79,7 @@ from torch import nn
 
 from envs.uav_confrontation_v0 import ENV_NAME, ENV_REVISION
 from policies.central_critic import CentralCriticTD3Policy
-from selfplay.teamview.opponents import FROZEN_ACTORS
+from selfplay.teamview.opponents import ACTOR_MODULES, FROZEN_ACTORS
 
 __all__ = ["ALGORITHMS", "FORMAT", "FORMAT_VERSION", "SUFFIX", "LEGACY_SUFFIX", "SNAPSHOT_PARTS", "SnapshotEntry",
            "SnapshotInfo", "atomic_write", "save_snapshot", "read_info", "load_policy", "load_model", "load",
@@ -379,7 +379,7 @@ def save_snapshot(model, path: str | Path, parts: tuple[str, ...] = SNAPSHOT_PAR
     metadata["actor_source"] = actor_source
     tensors = {k: v for k, v in state.items() if k.split(".")[0] in parts}
     if actor_source != "online":
-        source = "actor_target." if actor_source == "target" else "actor_average."
+        source = ACTOR_MODULES[actor_source] + "."
         if not any(k.startswith(source) for k in state):
             raise ValueError(f"actor_source {actor_source!r} needs a policy that keeps {source[:-1]} "
                              "(a preset with actor_average_tau set)")
