@@ -26,8 +26,8 @@ the critic's targets use) on the same seeds, printed as ``target`` and stored as
 
 With ``--select-episodes M`` (checkpoint selection, off by default) every ``--select-every`` env steps (default:
 every point) the run plays the online and the target actor for ``M`` validation episodes against idle on
-other seeds (20_000 + k, never the evaluation seeds), keeps the best actor seen so far (highest validation win rate, then margin), and evaluates the kept
-actor on the evaluation seeds: printed as ``selected`` and stored as ``selected_curve`` (each point names the
+other seeds (20_000 + k, never the evaluation seeds), keeps the best actor seen so far (highest validation
+win rate, then margin), and evaluates the kept actor on the evaluation seeds: printed as ``selected`` and stored as ``selected_curve`` (each point names the
 step and actor it keeps, and its validation figures). The validation episodes are env steps that train
 nothing; the run prints how many.
 

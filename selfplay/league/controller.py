@@ -112,6 +112,19 @@ _PURPOSE = {"model": 0, "train": 1, "eval": 2, "noise": 3, "opponents": 4, "gate
 OPPONENT_MODES = ("latest", "pool")
 
 
+def _episode_rewards(env: TeamEnv, other: str, player: Any, opponent: Any, seed: int):
+    """Play one episode of ``env`` (reset with ``seed``), ``player`` for its team against ``opponent`` (team
+    ``other``); yield each step's (own team reward, other team reward), the env's plain reward."""
+    env.set_opponent(opponent)
+    obs, _ = env.reset(seed=seed)
+    done = False
+    while not done:
+        action, _ = player.predict(obs)
+        obs, reward, terminated, truncated, _ = env.step(action)
+        yield reward, env.last_team_rewards[other]
+        done = terminated or truncated
+
+
 class LeagueError(Exception):
     """A bad request (exit status 2): nothing has been written."""
 
@@ -507,15 +520,10 @@ class League:
             key = (round_index, episode)
             player = NoisyTeam(first_player, sigma, seed=derive_seed(cfg.seed, _PURPOSE["noise"], *key, 0))
             opponent = NoisyTeam(second_player, sigma, seed=derive_seed(cfg.seed, _PURPOSE["noise"], *key, 1))
-            env.set_opponent(opponent)
-            obs, _ = env.reset(seed=derive_seed(cfg.seed, _PURPOSE["eval"], *key))
-            done = False
-            while not done:
-                action, _ = player.predict(obs)
-                obs, reward, terminated, truncated, _ = env.step(action)
+            for reward, other_reward in _episode_rewards(env, second, player, opponent,
+                                                         derive_seed(cfg.seed, _PURPOSE["eval"], *key)):
                 totals[first] += reward
-                totals[second] += env.last_team_rewards[second]
-                done = terminated or truncated
+                totals[second] += other_reward
             for column, value in env.episode_facts().items():
                 facts[column] += value
         if not all(math.isfinite(v) for v in totals.values()):
@@ -539,15 +547,11 @@ class League:
         total = 0.0
         for episode in range(cfg.gate_episodes):
             key = (round_index, self.teams.index(team), episode)
-            own = NoisyTeam(player, sigma, seed=derive_seed(cfg.seed, _PURPOSE["gate"], *key, 0))
-            env.set_opponent(NoisyTeam(opponent, sigma, seed=derive_seed(cfg.seed, _PURPOSE["gate"], *key, 1)))
-            obs, _ = env.reset(seed=derive_seed(cfg.seed, _PURPOSE["gate"], *key))
-            done = False
-            while not done:
-                action, _ = own.predict(obs)
-                obs, reward, terminated, truncated, _ = env.step(action)
-                total += reward - env.last_team_rewards[other]
-                done = terminated or truncated
+            for reward, other_reward in _episode_rewards(
+                    env, other, NoisyTeam(player, sigma, seed=derive_seed(cfg.seed, _PURPOSE["gate"], *key, 0)),
+                    NoisyTeam(opponent, sigma, seed=derive_seed(cfg.seed, _PURPOSE["gate"], *key, 1)),
+                    derive_seed(cfg.seed, _PURPOSE["gate"], *key)):
+                total += reward - other_reward
         return total / cfg.gate_episodes
 
     def gate(self, team: str, round_index: int, at_start: dict[str, dict[str, th.Tensor]],
