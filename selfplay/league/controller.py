@@ -110,6 +110,7 @@ ADDED_KEYS = {"n_envs": 1, "scenario": UAV_SCENARIO, "opponents": "latest", "win
 ADDED_PRESET_FIELDS = {"adam_fused": False, "actor_average_tau": None}
 _PURPOSE = {"model": 0, "train": 1, "eval": 2, "noise": 3, "opponents": 4, "gate": 5}
 OPPONENT_MODES = ("latest", "pool")
+BUFFER_FOLDER = "buffers"  # inside checkpoint/: the replay buffers' incremental files
 
 
 def _episode_rewards(env: TeamEnv, other: str, player: Any, opponent: Any, seed: int):
@@ -423,6 +424,8 @@ class League:
         self.last_winner: str | None = None
         self._league_writer = None  # TensorBoard writer of the league scalars, opened at the first round
         self._snapshot_cache: dict[tuple[str, int], FrozenPolicy] = {}
+        # per team, the checkpoint's replay buffer files in order: {"file", "start", "end"} (write_checkpoint)
+        self._buffer_files: dict[str, list[dict[str, Any]]] = {team: [] for team in self.teams}
 
     def _make_train_env(self, team: str, shaping: float | None):
         """One TeamEnv (SB3 wraps it in Monitor and DummyVecEnv) or, with n_envs > 1 (the UAVs only), a
@@ -626,22 +629,51 @@ class League:
         self.log_tensorboard(row)
 
     def write_checkpoint(self, round_index: int) -> None:
+        """The resume point: both models (with optimizers) and the run's state in ``checkpoint/round_XXX/``,
+        the replay buffers in ``checkpoint/buffers/``; ``LATEST`` names the folder, and moving it commits.
+
+        The buffers are written incrementally: each checkpoint adds one file of the rows a team collected
+        since the last one (``<team>_round_XXX.npz``), and the state lists the files that rebuild each buffer,
+        in order. Rewriting the whole buffer every round made checkpoints cost as much as the training by
+        round 100. A buffer that has wrapped round is written whole. Files no state refers to are removed
+        only after ``LATEST`` has moved, so a crash at any point leaves the previous round resumable.
+        """
         root = self.out / "checkpoint"
         folder = root / f"round_{round_index:03d}"
+        buffers = root / BUFFER_FOLDER
         if folder.exists():
             shutil.rmtree(folder)
         folder.mkdir(parents=True)
         for team in self.teams:
             model = self.models[team]
             atomic_write(folder / f"{team}.zip", lambda tmp, m=model: m.save(tmp, exclude=["replay_buffer"]))
-            save_replay_buffer(model.replay_buffer, folder / f"{team}_buffer.npz")
-        state = {"round": round_index, "last_winner": self.last_winner,
-                 "rows": self.rows, "num_timesteps": {t: self.models[t].num_timesteps for t in self.teams}}
+            self._buffer_files[team] = self._append_buffer_file(team, round_index, buffers)
+        state = {"round": round_index, "last_winner": self.last_winner, "rows": self.rows,
+                 "num_timesteps": {t: self.models[t].num_timesteps for t in self.teams},
+                 "buffers": self._buffer_files}
         atomic_write(folder / "state.json", lambda tmp: Path(tmp).write_text(json.dumps(state)))
         atomic_write(root / "LATEST", lambda tmp: Path(tmp).write_text(folder.name))
         for old in root.glob("round_*"):
             if old.name != folder.name:
                 shutil.rmtree(old, ignore_errors=True)
+        kept = {entry["file"] for files in self._buffer_files.values() for entry in files}
+        for old in buffers.glob("*.npz"):
+            if old.name not in kept:
+                old.unlink(missing_ok=True)
+
+    def _append_buffer_file(self, team: str, round_index: int, folder: Path) -> list[dict[str, Any]]:
+        """The files that rebuild ``team``'s replay buffer after writing the rows not yet on disk."""
+        buffer = self.models[team].replay_buffer
+        files = list(self._buffer_files[team])
+        written = files[-1]["end"] if files else 0
+        filled = buffer.buffer_size if buffer.full else buffer.pos
+        if buffer.full or filled < written:  # wrapped round: older rows were overwritten in place
+            files, written = [], 0
+        if files and filled == written:
+            return files
+        name = f"{team}_round_{round_index:03d}.npz"
+        end = save_replay_buffer(buffer, folder / name, start=written)
+        return files + [{"file": name, "start": written, "end": end}]
 
     def restore(self) -> int:
         """Load the last completed round's checkpoint; returns that round (0 if none)."""
@@ -654,7 +686,20 @@ class League:
         algo = type(self.models[self.teams[0]])
         for team in self.teams:
             model = algo.load(folder / f"{team}.zip", env=self.train_envs[team], device=self.config.device)
-            load_replay_buffer(model.replay_buffer, folder / f"{team}_buffer.npz")
+            if "buffers" in state:
+                files = state["buffers"][team]
+                expected = 0
+                for entry in files:
+                    path = root / BUFFER_FOLDER / entry["file"]
+                    rows = load_replay_buffer(model.replay_buffer, path)
+                    if rows != (expected, entry["end"]):
+                        raise LeagueError(f"checkpoint buffer file {str(path)!r} holds rows {rows[0]}-{rows[1]}, "
+                                          f"the checkpoint expects {expected}-{entry['end']}")
+                    expected = entry["end"]
+            else:  # a checkpoint written before the incremental buffers: one file of the whole buffer
+                load_replay_buffer(model.replay_buffer, folder / f"{team}_buffer.npz")
+                files = []  # the next checkpoint writes the whole buffer into the new layout
+            self._buffer_files[team] = files
             model.tensorboard_log = str(self.out / "tensorboard")
             self.models[team] = model
         self.rows = state["rows"]

@@ -882,27 +882,42 @@ def _following_observations(observations: np.ndarray) -> np.ndarray:
     return np.roll(observations, -1, axis=0)
 
 
-def save_replay_buffer(buffer, path: str | Path) -> None:
-    """Write the filled part of an SB3 ``ReplayBuffer`` (compressed ``.npz``, atomic).
+def _filled_rows(buffer) -> int:
+    return buffer.buffer_size if buffer.full else buffer.pos
+
+
+def save_replay_buffer(buffer, path: str | Path, start: int = 0) -> int:
+    """Write the filled part of an SB3 ``ReplayBuffer`` from row ``start`` on (compressed ``.npz``, atomic).
 
     SB3's own ``save_replay_buffer`` pickles the whole preallocated buffer (1e6 rows at the paper preset,
     gigabytes); this keeps only the rows written so far, so a resume checkpoint stays small. Every array the
     buffer holds comes back exactly: observations, actions, rewards, dones, the timeouts that mark truncated
     episodes and, for a buffer without ``optimize_memory_usage``, the next observations. Inside an episode a
     row's next observation is the following row's observation, so only the rows where it is not (an
-    episode's last step, the newest row) are written.
+    episode's last step, the file's last row) are written.
+
+    With ``start`` > 0 the file is one chunk of an incremental checkpoint: the rows ``start`` to the newest,
+    for a buffer whose rows before ``start`` are already on disk and unchanged (SB3 only appends until the
+    buffer wraps round). :func:`load_replay_buffer` loads the chunks in order.
+
+    :returns: the end of the rows written (the buffer's filled length).
+    :raises ValueError: if ``start`` is not within the filled rows, or is > 0 for a buffer that has wrapped
+        round (its older rows are overwritten in place, so it is written whole).
     """
-    filled = buffer.buffer_size if buffer.full else buffer.pos
-    arrays: dict[str, Any] = {"pos": np.array(buffer.pos), "full": np.array(buffer.full)}
+    filled = _filled_rows(buffer)
+    if not 0 <= start <= filled or (start > 0 and buffer.full):
+        raise ValueError(f"cannot write a replay buffer chunk from row {start}: the buffer holds {filled} rows"
+                         + (" and has wrapped round (write it whole, start=0)" if buffer.full else ""))
+    arrays: dict[str, Any] = {"pos": np.array(buffer.pos), "full": np.array(buffer.full), "start": np.array(start)}
     for name in _BUFFER_ARRAYS:
-        rows = filled
+        end = filled
         if name == "observations" and buffer.optimize_memory_usage and not buffer.full:
-            rows = min(filled + 1, buffer.buffer_size)  # next_obs of the last row lives one row further
-        arrays[name] = getattr(buffer, name)[:rows]
+            end = min(filled + 1, buffer.buffer_size)  # next_obs of the last row lives one row further
+        arrays[name] = getattr(buffer, name)[start:end]
     if not buffer.optimize_memory_usage:
-        next_observations = buffer.next_observations[:filled]
-        differs = next_observations != _following_observations(buffer.observations[:filled])
-        rows = np.flatnonzero(differs.reshape(filled, -1).any(axis=1))
+        next_observations = buffer.next_observations[start:filled]
+        differs = next_observations != _following_observations(buffer.observations[start:filled])
+        rows = np.flatnonzero(differs.reshape(filled - start, -1).any(axis=1))
         arrays[_NEXT_ROWS], arrays[_NEXT_VALUES] = rows, next_observations[rows]
 
     def write(tmp: str) -> None:
@@ -910,33 +925,39 @@ def save_replay_buffer(buffer, path: str | Path) -> None:
             np.savez_compressed(handle, **arrays)
 
     atomic_write(path, write)
+    return filled
 
 
-def _restore(target: np.ndarray, rows: np.ndarray, name: str) -> None:
-    if rows.shape[1:] != target.shape[1:] or rows.shape[0] > target.shape[0]:
-        raise ValueError(f"replay buffer {name} of shape {rows.shape} does not fit {target.shape}")
-    target[: rows.shape[0]] = rows
+def _restore(target: np.ndarray, rows: np.ndarray, name: str, start: int) -> None:
+    if rows.shape[1:] != target.shape[1:] or start + rows.shape[0] > target.shape[0]:
+        raise ValueError(f"replay buffer {name} of shape {rows.shape} from row {start} does not fit {target.shape}")
+    target[start: start + rows.shape[0]] = rows
 
 
-def load_replay_buffer(buffer, path: str | Path) -> None:
-    """Restore rows written by :func:`save_replay_buffer` into a buffer of the same shape and kind.
+def load_replay_buffer(buffer, path: str | Path) -> tuple[int, int]:
+    """Restore rows written by :func:`save_replay_buffer` into a buffer of the same shape and kind; the
+    buffer's ``pos`` and ``full`` become the file's. Chunks of an incremental checkpoint load in order.
 
+    :returns: the file's rows, ``(start, end)``; files written without ``start`` start at row 0.
     :raises ValueError: if an array does not fit, or the file and the buffer disagree on whether next
         observations are stored apart (``optimize_memory_usage``).
     """
     with np.load(path) as data:
+        start = int(data["start"]) if "start" in data.files else 0
         for name in _BUFFER_ARRAYS:
-            _restore(getattr(buffer, name), data[name], name)
+            _restore(getattr(buffer, name), data[name], name, start)
         has_next = _NEXT_ROWS in data.files
         if has_next == buffer.optimize_memory_usage:
             raise ValueError(f"replay buffer file {str(path)!r} {'holds' if has_next else 'lacks'} next "
                              f"observations, the buffer has optimize_memory_usage={buffer.optimize_memory_usage}")
+        end = start + data["actions"].shape[0]
         if has_next:
-            observations = data["observations"]
-            _restore(buffer.next_observations, _following_observations(observations), "next_observations")
-            buffer.next_observations[data[_NEXT_ROWS]] = data[_NEXT_VALUES]
+            _restore(buffer.next_observations, _following_observations(data["observations"]), "next_observations",
+                     start)
+            buffer.next_observations[start + data[_NEXT_ROWS]] = data[_NEXT_VALUES]
         buffer.pos = int(data["pos"])
         buffer.full = bool(data["full"])
+    return start, end
 
 
 # ---------------------------------------------------------------------------------------------- CLI
