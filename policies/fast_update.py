@@ -376,6 +376,20 @@ def _polyak(params: list[th.Tensor], target_params: list[th.Tensor], tau: float)
         th._foreach_add_(target_params, params, alpha=tau)
 
 
+def clip_by_norm(grads: list[th.Tensor], max_norm: float) -> list[th.Tensor]:
+    """Each tensor scaled to an L2 norm of at most ``max_norm``: ``g * max_norm / max(|g|, max_norm)``, what
+    ``tf.clip_by_norm`` does to each variable's gradient in the original MADDPG code (``grad_clip_norm``)."""
+    norms = th._foreach_norm(grads)
+    return [grad * (max_norm / th.clamp(norm, min=max_norm)) for grad, norm in zip(grads, norms)]
+
+
+def _clip_grads(params: list[th.Tensor], max_norm: float) -> None:
+    """:func:`clip_by_norm` on the ``.grad`` of ``params`` (those that have one), in place of them."""
+    with_grads = [p for p in params if p.grad is not None]
+    for param, grad in zip(with_grads, clip_by_norm([p.grad for p in with_grads], max_norm)):
+        param.grad = grad
+
+
 def _td_target(actions: th.Tensor, next_observations: th.Tensor, rewards: th.Tensor, dones: th.Tensor,
                target_actions: Any, target_q_values: Any, noise_std: float, noise_clip: float,
                gamma: float) -> th.Tensor:
@@ -403,12 +417,21 @@ class FastUpdateMixin:
     fast_update: bool = True
     fast_collect: bool = True
     manual_backward: bool = True
+    grad_clip_norm: float | None = None
 
     def __init__(self, *args: Any, fast_update: bool = True, fast_collect: bool = True, manual_backward: bool = True,
-                 **kwargs: Any) -> None:
+                 grad_clip_norm: float | None = None, **kwargs: Any) -> None:
         self.fast_update = _check_bool("fast_update", fast_update)
         self.fast_collect = _check_bool("fast_collect", fast_collect)
         self.manual_backward = _check_bool("manual_backward", manual_backward)
+        if grad_clip_norm is not None:
+            if isinstance(grad_clip_norm, bool) or not isinstance(grad_clip_norm, (int, float)) or not (
+                    0.0 < grad_clip_norm < float("inf")):
+                raise ValueError(f"grad_clip_norm must be None or a finite number > 0, got {grad_clip_norm!r}")
+            if not fast_update:
+                raise ValueError("grad_clip_norm needs the fast gradient step (fast_update=True): SB3's "
+                                 "TD3.train does not clip gradients")
+        self.grad_clip_norm = grad_clip_norm
         super().__init__(*_lean_env_args(fast_collect, args, kwargs), **kwargs)
 
     def _fast_update_applies(self) -> bool:
@@ -488,6 +511,7 @@ class FastUpdateMixin:
         noise_std, noise_clip = self.target_policy_noise, self.target_noise_clip
         critic_optimizer, actor_optimizer = run.critic_optimizer, run.actor_optimizer
         sample = run.replay.sample
+        clip = self.grad_clip_norm
         with th.no_grad():
             for _ in range(gradient_steps):
                 self._n_updates += 1
@@ -497,11 +521,15 @@ class FastUpdateMixin:
 
                 critic_loss, critic_grads = manual.critic_loss_and_grads(observations, actions, target_q_values)
                 critic_losses.append(critic_loss)
+                if clip is not None:
+                    critic_grads = clip_by_norm(critic_grads, clip)
                 critic_optimizer.step_with(critic_grads)
 
                 if self._n_updates % policy_delay == 0:
                     actor_loss, actor_grads = manual.actor_loss_and_grads(observations)
                     actor_losses.append(actor_loss)
+                    if clip is not None:
+                        actor_grads = clip_by_norm(actor_grads, clip)
                     actor_optimizer.step_with(actor_grads)
                     _polyak(run.critic_params, run.critic_target_params, tau)
                     _polyak(run.actor_params, run.actor_target_params, tau)
@@ -512,6 +540,10 @@ class FastUpdateMixin:
         updates_before = self._n_updates
         if self._fast_update_applies():
             self._fast_train(gradient_steps, batch_size)
+        elif self.grad_clip_norm is not None:
+            raise ValueError("grad_clip_norm needs the fast gradient step, which does not apply to this model "
+                             "(fast_update, a plain ReplayBuffer of float32 arrays, no VecNormalize, this "
+                             "project's policy, no batch norm)")
         else:
             super().train(gradient_steps, batch_size)  # type: ignore[misc]
         if getattr(self.policy, "actor_average_tau", None) is not None:
@@ -549,6 +581,8 @@ class FastUpdateMixin:
 
             critic_optimizer.zero_grad()
             critic_loss.backward()
+            if self.grad_clip_norm is not None:
+                _clip_grads(run.critic_params, self.grad_clip_norm)
             critic_optimizer.step()
 
             if self._n_updates % policy_delay == 0:
@@ -556,6 +590,8 @@ class FastUpdateMixin:
                 actor_losses.append(actor_loss.detach())
                 actor_optimizer.zero_grad()
                 actor_loss.backward(inputs=run.actor_params)
+                if self.grad_clip_norm is not None:
+                    _clip_grads(run.actor_params, self.grad_clip_norm)
                 actor_optimizer.step()
                 _polyak(run.critic_params, run.critic_target_params, tau)
                 _polyak(run.actor_params, run.actor_target_params, tau)

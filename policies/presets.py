@@ -121,6 +121,9 @@ class AlgoPreset:
     """Train on the margin (own team reward minus the enemy's, ``TeamEnv(zero_sum=True)``); the league applies it."""
     potential_shaping: bool = True
     """Train on the potential-shaped team reward (``TeamEnv(shaping_gamma=gamma)``); the league applies it."""
+    grad_clip_norm: float | None = None
+    """None, or the largest L2 norm of each parameter tensor's gradient before Adam's step, as the original
+    MADDPG code clips each variable (``tf.clip_by_norm``, 0.5 there); needs the fast gradient step."""
     adam_fused: bool = False
     """Opt-in: Adam's fused kernel (``torch.optim.Adam(fused=True)``) instead of the multi-tensor one. A faster
     update, but not the same floating-point arithmetic (results differ in the last bits from step one)."""
@@ -151,6 +154,10 @@ class AlgoPreset:
                 isinstance(self.actor_average_tau, numbers.Real) and not isinstance(self.actor_average_tau, bool)
                 and 0.0 < self.actor_average_tau <= 1.0):
             raise ValueError(f"actor_average_tau must be None or in (0, 1], got {self.actor_average_tau!r}")
+        if self.grad_clip_norm is not None and not (
+                isinstance(self.grad_clip_norm, numbers.Real) and not isinstance(self.grad_clip_norm, bool)
+                and 0.0 < self.grad_clip_norm < float("inf")):
+            raise ValueError(f"grad_clip_norm must be None or a finite number > 0, got {self.grad_clip_norm!r}")
         if self.output_init_scale is not None and not (
                 isinstance(self.output_init_scale, numbers.Real) and self.output_init_scale >= 0.0):
             raise ValueError(f"output_init_scale must be None or >= 0, got {self.output_init_scale!r}")
@@ -320,6 +327,8 @@ def make_model(
         seed=seed,
         device=device,
     )
+    if spec.grad_clip_norm is not None:
+        algo_kwargs["grad_clip_norm"] = spec.grad_clip_norm
     if spec.algorithm == "TD3":
         algo_kwargs.update(
             policy_delay=spec.policy_delay,
