@@ -37,6 +37,7 @@ and velocity (3).
 
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 
 import numpy as np
@@ -205,18 +206,17 @@ def local_observations(*, positions, velocities, targets, blood_fraction, alive,
     gaps = np.where(valid, entity_distance - contact, np.inf)
     nearest = gaps.argmin(axis=-1)
     entity_velocities = np.concatenate((velocities, obstacle_velocities), axis=-1)
-    if batch:
-        gap = np.take_along_axis(gaps, nearest[..., None], axis=-1)[..., 0]
-        distance = np.take_along_axis(entity_distance[None], nearest[..., None], axis=-1)[..., 0]
-        delta = np.take_along_axis(entity_delta[:, None], nearest[None, ..., None], axis=-1)[..., 0]
-        velocity = np.take_along_axis(entity_velocities[:, None], nearest[None], axis=-1)
-    else:  # one arena: flat indices into the contiguous arrays are several times faster
-        width = entity_distance.shape[-1]
-        flat = _row_starts(n, width) + nearest  # into the flattened (N, N + K) pair arrays
-        gap = gaps.ravel()[_row_starts(kinds, n * width)[:, None] + flat]
-        distance = entity_distance.ravel()[flat]
-        delta = np.take(entity_delta.reshape(3, -1), flat, axis=1)
-        velocity = np.take(entity_velocities, nearest, axis=1)
+    # gathers by flat indices into the C-contiguous arrays (several times faster than take_along_axis)
+    arena_shape = entity_distance.shape[:-2]
+    arenas = math.prod(arena_shape)
+    width = entity_distance.shape[-1]
+    flat = _row_starts(arenas * n, width).reshape(arena_shape + (n,)) + nearest  # into the (..., N, N + K) pairs
+    kind_starts = _row_starts(kinds, arenas * n * width).reshape((kinds,) + (1,) * (batch + 1))
+    gap = gaps.ravel()[kind_starts + flat]
+    distance = entity_distance.ravel()[flat]
+    delta = np.take(entity_delta.reshape(3, -1), flat, axis=1)
+    velocity = np.take(entity_velocities.reshape(3, -1),
+                       _row_starts(arenas, n + k).reshape(arena_shape + (1,)) + nearest, axis=1)
     exists = gap < np.inf  # the nearest gap is inf only where no candidate exists
 
     out[0:3] = targets - positions

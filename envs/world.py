@@ -270,7 +270,9 @@ class World:
             cfg.detect_radius, self.cos_half_angle)
         # drawn every step: one stream for any play; each arena draws from its own generator
         if self.batch_shape:
-            uniforms = np.stack([g.random((self.n_agents, self.n_agents)) for g in rng])
+            uniforms = np.empty(self.batch_shape + (self.n_agents, self.n_agents))
+            for generator, arena_uniforms in zip(rng, uniforms):  # the draws of random((N, N)), in place
+                generator.random(out=arena_uniforms)
         else:
             uniforms = rng.random((self.n_agents, self.n_agents))
         if np.count_nonzero(detections):

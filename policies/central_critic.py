@@ -413,6 +413,10 @@ class DecentralizedActor(BasePolicy):
                 pre_tanh.register_hook(lambda grad, pre=pre_tanh.detach(): grad + scale * pre)
             per_drone = th.tanh(pre_tanh)
         else:
+            if not th.is_grad_enabled():
+                # inference: a contiguous copy of the drones' slices makes the first layer one plain matrix
+                # product (about twice as fast for many rows; the same values here, tests/test_policies.py)
+                local = local.contiguous()
             per_drone = run_layers(self.mu, local)  # (batch, n, A)
         return per_drone.reshape(per_drone.shape[0], self.layout.action_dim)
 

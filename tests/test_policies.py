@@ -471,3 +471,22 @@ def test_make_model_bad_override_names_field() -> None:
     with pytest.raises(ValueError, match="local_obs_dim"):
         make_model("matd3", TeamEnv(), n_agents=N, local_obs_dim=L * N + S + 1)
 
+
+
+@pytest.mark.parametrize("share_actor_weights", [True, False])
+def test_inference_forward_equals_the_training_forward_bit_for_bit(share_actor_weights: bool) -> None:
+    """Without autograd the actor runs its first layer on a contiguous copy of the drones' slices (faster
+    for many rows); the actions are the same bits as the forward that training runs."""
+    from selfplay.teamview.team_env import TeamEnv, team_layout
+
+    env = TeamEnv("red", "idle")
+    n, local, _ = team_layout(env.config)
+    model = make_model("maddpg", env, n_agents=n, local_obs_dim=local, seed=0, overrides={"output_init_scale": None},
+                       share_actor_weights=share_actor_weights)
+    actor = model.policy.actor
+    for batch in (1, 7, 64, 256):
+        obs = th.as_tensor(np.random.default_rng(batch).normal(size=(batch, env.observation_space.shape[0])).astype(np.float32))
+        with th.inference_mode():
+            fast = actor(obs)
+        trained = actor(obs).detach()
+        assert th.equal(fast.view(th.int32), trained.view(th.int32)), batch

@@ -193,7 +193,7 @@ class TeamVecEnv(VecEnv):
             self.enemy_index, self.shaping_gamma, self.zero_sum)
         self._episode_reward = self._episode_reward + paper
         obs, self._opponent_obs = self._observations()
-        infos = [{"paper_reward": float(r)} for r in paper]
+        infos = [{"paper_reward": r, "TimeLimit.truncated": False} for r in paper.tolist()]  # ended: set below
         if self.drone_facts:
             self._add_drone_facts(infos, facts)
         ended = terminated | truncated
@@ -212,8 +212,6 @@ class TeamVecEnv(VecEnv):
             self._episode_reward = np.where(ended, 0.0, self._episode_reward)
             self._start_potential(ended)
             obs, self._opponent_obs = self._observations()
-        for b in np.flatnonzero(~ended):
-            infos[b]["TimeLimit.truncated"] = False
         return obs, reward.astype(np.float32), ended.copy(), infos
 
     def _add_drone_facts(self, infos: list[dict], facts) -> None:
