@@ -103,3 +103,32 @@ def test_bad_gate_values_are_refused(capsys):
             tiny(gate_episodes=bad)
     assert main(["--gate-episodes", "-2", "--rounds", "1", "--quiet"]) == 2
     assert "gate-episodes" in capsys.readouterr().err
+
+
+def test_the_gate_can_play_a_scripted_yardstick_instead_of_the_opponent(tmp_path, monkeypatch):
+    """``gate_opponent="idle"``: both gate players meet the zero-action team, not the frozen opponent, and the
+    run records the choice; the default keeps the trained-against opponent."""
+    met = []
+    real = League._gate_margin
+
+    def spy(self, team, player, opponent, round_index):
+        met.append(opponent)
+        return real(self, team, player, opponent, round_index)
+
+    monkeypatch.setattr(League, "_gate_margin", spy)
+    rows = run_league(tiny(gate_episodes=1, gate_opponent="idle"), tmp_path / "idle")
+    assert met and all(type(o).__name__ == "IdleTeam" for o in met), {type(o).__name__ for o in met}
+    assert all(row[f"{team}_gate"] in ("kept", "reverted") for row in rows for team in ("red", "blue"))
+    assert '"gate_opponent": "idle"' in (tmp_path / "idle" / "config.json").read_text()
+    met.clear()
+    run_league(tiny(gate_episodes=1, rounds=1), tmp_path / "latest")
+    assert met and all(isinstance(o, FrozenPolicy) for o in met)
+
+
+def test_bad_gate_opponents_are_refused(capsys):
+    with pytest.raises(LeagueError, match="unknown gate-opponent 'nobody'"):
+        tiny(gate_episodes=1, gate_opponent="nobody")
+    with pytest.raises(LeagueError, match="needs gate episodes"):
+        tiny(gate_opponent="idle")
+    assert main(["--gate-opponent", "idle", "--rounds", "1", "--quiet"]) == 2
+    assert "--gate-episodes" in capsys.readouterr().err

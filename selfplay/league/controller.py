@@ -77,7 +77,15 @@ from envs.config import UAVConfig, parse_env_overrides
 from policies.presets import PRESETS, AlgoPreset, make_model
 from selfplay import scenarios
 from selfplay.league.metrics import summarize
-from selfplay.teamview.opponents import ACTOR_MODULES, FROZEN_ACTORS, FrozenPolicy, NoisyTeam
+from selfplay.teamview.opponents import (
+    ACTOR_MODULES,
+    FROZEN_ACTORS,
+    SCRIPTED_TEAMS,
+    UAV_SCRIPTED_TEAMS,
+    FrozenPolicy,
+    NoisyTeam,
+    make_opponent,
+)
 from selfplay.teamview.snapshots import (
     atomic_write,
     load_replay_buffer,
@@ -105,11 +113,12 @@ ROUND_FIELDS = round_fields(scenarios.get(UAV_SCENARIO))
 RESUMABLE_CHANGES = ("rounds", "quiet", "device", "out")
 # keys added after runs were written, with the value such a run had (its config.json lacks them)
 ADDED_KEYS = {"n_envs": 1, "scenario": UAV_SCENARIO, "opponents": "latest", "window": 10, "latest_ratio": 0.5,
-              "snapshot_actor": "online", "gate_episodes": 0}
+              "snapshot_actor": "online", "gate_episodes": 0, "gate_opponent": "latest"}
 # AlgoPreset fields added after runs were written, with the value such runs had
 ADDED_PRESET_FIELDS = {"adam_fused": False, "actor_average_tau": None, "grad_clip_norm": None}
-_PURPOSE = {"model": 0, "train": 1, "eval": 2, "noise": 3, "opponents": 4, "gate": 5}
+_PURPOSE = {"model": 0, "train": 1, "eval": 2, "noise": 3, "opponents": 4, "gate": 5, "gate_opponent": 6}
 OPPONENT_MODES = ("latest", "pool")
+GATE_OPPONENTS = ("latest", *SCRIPTED_TEAMS)
 BUFFER_FOLDER = "buffers"  # inside checkpoint/: the replay buffers' incremental files
 
 
@@ -203,6 +212,11 @@ class LeagueConfig:
     and noise); if the new one's mean margin is below the old one's, the team's actors go back to their
     round-start weights (critic, replay buffer and optimizer keep what they learned). rounds.csv gains
     ``<team>_gate`` (kept / reverted) and ``<team>_gate_gain`` (new minus old mean margin)."""
+    gate_opponent: str = "latest"
+    """Whom the gate episodes are played against: ``latest`` (the opponent the team trained against) or a
+    scripted yardstick team of :data:`~selfplay.teamview.opponents.SCRIPTED_TEAMS` (e.g. ``idle``, the pure flow
+    field): then a team keeps a round's training only if it does not play the yardstick worse. Needs
+    ``gate_episodes`` > 0."""
     device: str = "cpu"
     """Torch device for both teams' models."""
     quiet: bool = False
@@ -232,6 +246,10 @@ class LeagueConfig:
             raise LeagueError(f"unknown snapshot-actor {self.snapshot_actor!r}: use one of {', '.join(FROZEN_ACTORS)}")
         if not isinstance(self.gate_episodes, int) or isinstance(self.gate_episodes, bool) or self.gate_episodes < 0:
             raise LeagueError(f"gate-episodes must be an integer >= 0, got {self.gate_episodes!r}")
+        if self.gate_opponent not in GATE_OPPONENTS:
+            raise LeagueError(f"unknown gate-opponent {self.gate_opponent!r}: use one of {', '.join(GATE_OPPONENTS)}")
+        if self.gate_opponent != "latest" and self.gate_episodes == 0:
+            raise LeagueError(f"--gate-opponent {self.gate_opponent} needs gate episodes: add --gate-episodes G (G > 0)")
         if self.opponents == "pool" and self.n_envs != 1:
             raise LeagueError("--opponents pool needs --n-envs 1 (one opponent per training episode)")
         if not isinstance(self.seed, int) or self.seed < 0:
@@ -251,6 +269,9 @@ class LeagueConfig:
         if self.snapshot_actor == "average" and preset.actor_average_tau is None:
             raise LeagueError("--snapshot-actor average needs an actor average: add --preset actor_average_tau=T "
                               "(e.g. 0.001)")
+        if not self.is_uav and self.gate_opponent in UAV_SCRIPTED_TEAMS:
+            raise LeagueError(f"--gate-opponent {self.gate_opponent} flies drones: it needs {UAV_SCENARIO!r}, not "
+                              f"{self.scenario!r}")
         if not self.is_uav and self.n_envs != 1:
             raise LeagueError(f"--n-envs > 1 needs the batched env, which only {UAV_SCENARIO!r} has; "
                               f"use --n-envs 1 with {self.scenario!r}")
@@ -540,7 +561,7 @@ class League:
         return {name: {k: v.detach().clone() for k, v in getattr(policy, name).state_dict().items()}
                 for name in ACTOR_MODULES.values() if hasattr(policy, name)}
 
-    def _gate_margin(self, team: str, player: FrozenPolicy, opponent: FrozenPolicy, round_index: int) -> float:
+    def _gate_margin(self, team: str, player: FrozenPolicy, opponent: Any, round_index: int) -> float:
         """Mean own - enemy team reward of ``player`` flying ``team`` against ``opponent`` over the gate
         episodes (paper reward, evaluation noise; the same seeds for every player of this round and team)."""
         cfg = self.config
@@ -557,8 +578,18 @@ class League:
                 total += reward - other_reward
         return total / cfg.gate_episodes
 
+    def _gate_opponent(self, team: str, round_index: int, trained_against: FrozenPolicy) -> Any:
+        """The gate's opponent: the one the team trained against, or the scripted yardstick
+        (``gate_opponent``), built afresh each round so its own draws (``random``) replay on resume."""
+        name = self.config.gate_opponent
+        if name == "latest":
+            return trained_against
+        env = self.eval_env if team == self.teams[0] else self.gate_env
+        seed = derive_seed(self.config.seed, _PURPOSE["gate_opponent"], round_index, self.teams.index(team))
+        return make_opponent(name, env.enemy_action_dim, seed=seed, config=env.config)
+
     def gate(self, team: str, round_index: int, at_start: dict[str, dict[str, th.Tensor]],
-             opponent: FrozenPolicy) -> dict[str, Any]:
+             opponent: Any) -> dict[str, Any]:
         """Keep the team's freshly trained actors only if they play the opponent at least as well as the
         round-start ones did (``gate_episodes``); otherwise load the round-start weights back in place."""
         policy = self.models[team].policy
@@ -595,7 +626,8 @@ class League:
             env_steps += steps
             gradient_steps += updates
             if at_start is not None:
-                gates[team] = self.gate(team, round_index, at_start, frozen_at_start[team])
+                gates[team] = self.gate(team, round_index, at_start, self._gate_opponent(team, round_index,
+                                                                                         frozen_at_start[team]))
         train_seconds = time.perf_counter() - start
         start = time.perf_counter()
         result = self.evaluate(round_index)
@@ -854,6 +886,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--gate-episodes", type=int, default=0,
                         help="0: off (the paper's protocol); G: a team keeps what it learned in a round only if its "
                              "new actor plays the opponent at least as well as its round-start actor over G episodes")
+    parser.add_argument("--gate-opponent", default="latest",
+                        help="whom the gate episodes play: latest (the opponent the team trained against) or a "
+                             f"scripted yardstick ({', '.join(SCRIPTED_TEAMS)}); needs --gate-episodes")
     parser.add_argument("--device", default="cpu", help="torch device")
     parser.add_argument("--threads", type=int, default=1,
                         help="torch CPU threads of this process (recorded in config.json as torch_threads; not part of "
@@ -874,7 +909,7 @@ def config_from_args(args: argparse.Namespace) -> LeagueConfig:
                         eval_episodes=args.eval_episodes, eval_noise=args.eval_noise, env=env,
                         preset_overrides=_parse_overrides(args.preset, "--preset"), opponents=args.opponents,
                         window=args.window, latest_ratio=args.latest_ratio, snapshot_actor=args.snapshot_actor,
-                        gate_episodes=args.gate_episodes, device=args.device, quiet=args.quiet,
+                        gate_episodes=args.gate_episodes, gate_opponent=args.gate_opponent, device=args.device, quiet=args.quiet,
                         scenario=args.scenario)
 
 
