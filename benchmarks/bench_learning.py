@@ -31,6 +31,13 @@ win rate, then margin), and evaluates the kept actor on the evaluation seeds: pr
 step and actor it keeps, and its validation figures). The validation episodes are env steps that train
 nothing; the run prints how many.
 
+With ``--gate-every N --gate-episodes G`` (a gate, off by default; the league's ``--gate-episodes G
+--gate-opponent idle`` in small) every N env steps the online actor plays G validation episodes against idle
+(the validation seeds above) and its mean margin is compared with the one the actor kept at the last gate
+had on the same seeds (step 0: the flow field); a lower margin loads the kept weights back into the actor
+and its target actor in place, and training goes on from them (critic, replay buffer and optimizers keep
+what they learned). The run prints how many gates reverted and their validation env steps.
+
 It writes ``curve.csv``, ``curve.json`` (with the run's arguments and preset) and ``curve.png`` into
 ``--out`` (default ``runs/bench_learning/<algo>_seed<seed>``). Nothing is asserted: the figures are measured.
 """
@@ -110,6 +117,42 @@ class CheckpointSelection:
                                   "validation_margin": point["margin"]}
 
 
+class ActorGate:
+    """Reverts the model's actors to the last kept weights when the trained actor validates worse (margin)."""
+
+    ACTORS = ("actor", "actor_target")
+
+    def __init__(self, config: UAVConfig, episodes: int, noise: float, team: str, model) -> None:
+        self.config, self.episodes, self.noise, self.team = config, episodes, noise, team
+        self.validation_env_steps = 0
+        self.gates = self.reverted = 0
+        self.kept_margin = self._margin(model)
+        self.kept = self._weights(model)
+
+    def _weights(self, model) -> dict[str, dict[str, torch.Tensor]]:
+        return {name: {k: v.detach().clone() for k, v in getattr(model.policy, name).state_dict().items()}
+                for name in self.ACTORS}
+
+    def _margin(self, model) -> float:
+        point = evaluate(FrozenPolicy.from_model(model), self.config, self.episodes, self.noise, 0, 0.0, self.team,
+                         seed_base=VALIDATION_SEED_BASE)
+        self.validation_env_steps += point["env_steps"]
+        return point["margin"]
+
+    def check(self, model) -> bool:
+        """Validate the trained actor; keep it (True) or load the kept weights back (False)."""
+        self.gates += 1
+        margin = self._margin(model)
+        if margin >= self.kept_margin:
+            self.kept_margin, self.kept = margin, self._weights(model)
+            return True
+        self.reverted += 1
+        with torch.no_grad():  # in place: the optimizers and the fast step keep their parameter references
+            for name, state in self.kept.items():
+                getattr(model.policy, name).load_state_dict(state)
+        return False
+
+
 def print_point(point: dict, label: str) -> None:
     print(f"{label:>12}  margin {point['margin']:+8.1f} [{point['margin_low']:+7.1f}, {point['margin_high']:+7.1f}]"
           f"  win {100 * point['win_rate']:5.1f} % [{100 * point['win_rate_low']:4.1f}, "
@@ -168,6 +211,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--select-every", type=int, default=None,
                         help="env steps between validations of checkpoint selection (default: --eval-every; must "
                              "divide it)")
+    parser.add_argument("--gate-every", type=int, default=None,
+                        help="gate: env steps between validations of the trained actor (must divide --eval-every)")
+    parser.add_argument("--gate-episodes", type=int, default=0,
+                        help="gate: validation episodes against idle per gate (0: off)")
     parser.add_argument("--also-average", action="store_true",
                         help="also evaluate the actor average kept for play (needs --preset actor_average_tau=T)")
     args = parser.parse_args(argv)
@@ -188,6 +235,14 @@ def main(argv: list[str] | None = None) -> int:
         if args.select_every < 1 or args.eval_every % args.select_every:
             raise ValueError(f"--select-every must be >= 1 and divide --eval-every ({args.eval_every}), "
                              f"got {args.select_every}")
+        if args.gate_episodes < 0:
+            raise ValueError(f"--gate-episodes must be >= 0, got {args.gate_episodes}")
+        if args.gate_episodes and (args.gate_every is None or args.gate_every < 1
+                                   or args.eval_every % args.gate_every):
+            raise ValueError(f"--gate-episodes needs --gate-every N, N >= 1 dividing --eval-every ({args.eval_every}),"
+                             f" got {args.gate_every}")
+        if args.gate_episodes and args.select_episodes:
+            raise ValueError("--gate-episodes and --select-episodes are two different protocols: use one")
         preset = build_preset(args.algo, args.preset)
         if args.also_average and preset.actor_average_tau is None:
             raise ValueError("--also-average needs an actor average: add --preset actor_average_tau=T")
@@ -219,12 +274,16 @@ def main(argv: list[str] | None = None) -> int:
     extra_points: dict[str, list[dict]] = {actor: [] for actor in extra_actors}
     selection = (CheckpointSelection(config, args.select_episodes, args.eval_noise, args.team)
                  if args.select_episodes else None)
+    gate = (ActorGate(config, args.gate_episodes, args.eval_noise, args.team, model)
+            if args.gate_episodes else None)
     selected_points: list[dict] = []
     kept_changed = False  # the kept actor changed since its last evaluation
     while trained < args.steps:
         chunk = min(args.eval_every - trained % args.eval_every, args.steps - trained)
         if selection is not None:
             chunk = min(chunk, args.select_every - trained % args.select_every)
+        if gate is not None:
+            chunk = min(chunk, args.gate_every - trained % args.gate_every)
         start = time.perf_counter()
         model.learn(chunk, reset_num_timesteps=False, progress_bar=False)
         seconds += time.perf_counter() - start
@@ -232,6 +291,8 @@ def main(argv: list[str] | None = None) -> int:
         if selection is not None and (trained % args.select_every == 0 or trained == args.steps):
             selection.offer(model, trained, seconds)
             kept_changed = kept_changed or selection.changed
+        if gate is not None and (trained % args.gate_every == 0 or trained == args.steps):
+            gate.check(model)
         if trained % args.eval_every and trained != args.steps:
             continue
         points.append(evaluate(FrozenPolicy.from_model(model), config, args.eval_episodes, args.eval_noise,
@@ -256,6 +317,9 @@ def main(argv: list[str] | None = None) -> int:
     if selection is not None:
         print(f"checkpoint selection: {selection.validation_env_steps} validation env steps (no training), "
               f"{args.select_episodes} episodes x 2 actors x {selection.offers} validations")
+    if gate is not None:
+        print(f"gate: {gate.reverted} of {gate.gates} gates reverted the actor; {gate.validation_env_steps} "
+              f"validation env steps (no training), {args.gate_episodes} episodes a gate")
 
     with open(out / "curve.csv", "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=FIELDS)
@@ -268,6 +332,9 @@ def main(argv: list[str] | None = None) -> int:
     if selection is not None:
         record["selected_curve"] = selected_points
         record["validation_env_steps"] = selection.validation_env_steps
+    if gate is not None:
+        record["gate"] = {"gates": gate.gates, "reverted": gate.reverted,
+                          "validation_env_steps": gate.validation_env_steps}
     (out / "curve.json").write_text(json.dumps(record, indent=2))
     plot(points, baseline, out / "curve.png", f"{args.algo} {' '.join(args.preset)} {' '.join(args.env)}")
     print(f"wrote {out}/curve.csv, curve.json, curve.png")

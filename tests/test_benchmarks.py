@@ -105,6 +105,45 @@ def test_bench_learning_selects_checkpoints_on_validation_seeds(tmp_path, capsys
     assert {p["kept_step"] for p in record["selected_curve"]} <= {30, 60, 90, 120}
 
 
+def test_bench_learning_gate_reverts_a_worse_actor_in_place(tmp_path, capsys):
+    import json
+
+    import torch as th
+
+    from envs.config import UAVConfig
+    from policies import make_model
+    from selfplay.teamview.team_env import TeamEnv
+
+    module = _load_learning()
+    argv = ["--steps", "120", "--eval-every", "60", "--eval-episodes", "2", "--env", "max_steps=30",
+            "--preset", "learning_starts=20", "--preset", "actor_hidden=[8]", "--preset", "critic_hidden=[8]",
+            "--preset", "buffer_size=500", "--out", str(tmp_path), "--gate-episodes", "2", "--gate-every", "30"]
+    assert module.main(argv) == 0
+    out = capsys.readouterr().out
+    record = json.loads((tmp_path / "curve.json").read_text())
+    assert record["gate"]["gates"] == 4 and 0 <= record["gate"]["reverted"] <= 4
+    assert record["gate"]["validation_env_steps"] == 5 * 2 * 30  # step 0 and 4 gates x 2 episodes of 30 steps
+    assert f"{record['gate']['reverted']} of 4 gates reverted" in out
+    # a worse actor goes back to the kept weights, in the same tensors; a better one is kept
+    model = make_model("maddpg", TeamEnv("red", "idle", max_steps=30), overrides={"buffer_size": 100})
+    gate = module.ActorGate(UAVConfig(max_steps=30), 2, 0.1, "red", model)
+    params = list(model.policy.actor.parameters())
+    kept = [p.detach().clone() for p in params]
+    with th.no_grad():
+        for p in params:
+            p.add_(1.0)
+    gate.kept_margin = float("inf")  # whatever it plays now is worse
+    assert gate.check(model) is False and gate.reverted == 1
+    assert all(a is b for a, b in zip(params, model.policy.actor.parameters()))
+    assert all(th.equal(p, k) for p, k in zip(params, kept))
+    gate.kept_margin = float("-inf")
+    assert gate.check(model) is True and gate.reverted == 1
+    assert module.main([*argv, "--select-episodes", "2"]) == 2  # one protocol at a time
+    assert module.main([*argv[:-2], "--gate-every", "40"]) == 2  # must divide --eval-every
+    assert module.main(argv[:-2]) == 2  # --gate-episodes without --gate-every
+    assert "--gate-every" in capsys.readouterr().err
+
+
 def test_bench_learning_trains_the_blue_team_from_its_side(tmp_path, capsys):
     import json
 
