@@ -33,9 +33,9 @@ nothing; the run prints how many.
 
 With ``--gate-every N --gate-episodes G`` (a gate, off by default; the league's ``--gate-episodes G
 --gate-opponent idle`` in small) every N env steps the online actor plays G validation episodes against idle
-(the validation seeds above) and its mean margin is compared with the one the actor kept at the last gate
-had on the same seeds (step 0: the flow field); a lower margin loads the kept weights back into the actor
-and its target actor in place, and training goes on from them (critic, replay buffer and optimizers keep
+(validation seeds, fresh at every gate: 20_000 + g G + k at gate g) and so does the actor kept at the last
+gate (step 0: the flow field), on the same seeds; a lower mean margin loads the kept weights back into the
+actor and its target actor in place, and training goes on from them (critic, replay buffer and optimizers keep
 what they learned). The run prints how many gates reverted and their validation env steps.
 
 It writes ``curve.csv``, ``curve.json`` (with the run's arguments and preset) and ``curve.png`` into
@@ -118,7 +118,11 @@ class CheckpointSelection:
 
 
 class ActorGate:
-    """Reverts the model's actors to the last kept weights when the trained actor validates worse (margin)."""
+    """Reverts the model's actors to the weights kept at the last gate when the trained actor plays idle worse.
+
+    As the league's gate, both actors play the same fresh validation seeds at every gate (gate g: seeds
+    ``20_000 + g * episodes + k``), so the kept actor's figure is measured anew, never the best of many draws.
+    """
 
     ACTORS = ("actor", "actor_target")
 
@@ -126,25 +130,25 @@ class ActorGate:
         self.config, self.episodes, self.noise, self.team = config, episodes, noise, team
         self.validation_env_steps = 0
         self.gates = self.reverted = 0
-        self.kept_margin = self._margin(model)
         self.kept = self._weights(model)
 
     def _weights(self, model) -> dict[str, dict[str, torch.Tensor]]:
         return {name: {k: v.detach().clone() for k, v in getattr(model.policy, name).state_dict().items()}
                 for name in self.ACTORS}
 
-    def _margin(self, model) -> float:
-        point = evaluate(FrozenPolicy.from_model(model), self.config, self.episodes, self.noise, 0, 0.0, self.team,
-                         seed_base=VALIDATION_SEED_BASE)
+    def _margin(self, player: FrozenPolicy, seed_base: int) -> float:
+        point = evaluate(player, self.config, self.episodes, self.noise, 0, 0.0, self.team, seed_base=seed_base)
         self.validation_env_steps += point["env_steps"]
         return point["margin"]
 
     def check(self, model) -> bool:
-        """Validate the trained actor; keep it (True) or load the kept weights back (False)."""
+        """Validate the trained and the kept actor; keep the trained one (True) or load the kept weights back."""
+        seed_base = VALIDATION_SEED_BASE + self.gates * self.episodes
         self.gates += 1
-        margin = self._margin(model)
-        if margin >= self.kept_margin:
-            self.kept_margin, self.kept = margin, self._weights(model)
+        kept = FrozenPolicy(model.policy)
+        kept.actor.load_state_dict(self.kept["actor"])
+        if self._margin(FrozenPolicy.from_model(model), seed_base) >= self._margin(kept, seed_base):
+            self.kept = self._weights(model)
             return True
         self.reverted += 1
         with torch.no_grad():  # in place: the optimizers and the fast step keep their parameter references

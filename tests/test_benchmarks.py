@@ -122,7 +122,7 @@ def test_bench_learning_gate_reverts_a_worse_actor_in_place(tmp_path, capsys):
     out = capsys.readouterr().out
     record = json.loads((tmp_path / "curve.json").read_text())
     assert record["gate"]["gates"] == 4 and 0 <= record["gate"]["reverted"] <= 4
-    assert record["gate"]["validation_env_steps"] == 5 * 2 * 30  # step 0 and 4 gates x 2 episodes of 30 steps
+    assert record["gate"]["validation_env_steps"] == 4 * 2 * 2 * 30  # 4 gates x 2 actors x 2 episodes of 30 steps
     assert f"{record['gate']['reverted']} of 4 gates reverted" in out
     # a worse actor goes back to the kept weights, in the same tensors; a better one is kept
     model = make_model("maddpg", TeamEnv("red", "idle", max_steps=30), overrides={"buffer_size": 100})
@@ -132,12 +132,14 @@ def test_bench_learning_gate_reverts_a_worse_actor_in_place(tmp_path, capsys):
     with th.no_grad():
         for p in params:
             p.add_(1.0)
-    gate.kept_margin = float("inf")  # whatever it plays now is worse
+    margins = iter([-1.0, 0.0, 1.0, 0.0])  # (trained, kept) per gate: worse, then better
+    seeds = []
+    gate._margin = lambda player, seed_base: (seeds.append(seed_base), next(margins))[1]
     assert gate.check(model) is False and gate.reverted == 1
     assert all(a is b for a, b in zip(params, model.policy.actor.parameters()))
     assert all(th.equal(p, k) for p, k in zip(params, kept))
-    gate.kept_margin = float("-inf")
     assert gate.check(model) is True and gate.reverted == 1
+    assert seeds == [20_000, 20_000, 20_002, 20_002]  # both actors on the same seeds, fresh ones at each gate
     assert module.main([*argv, "--select-episodes", "2"]) == 2  # one protocol at a time
     assert module.main([*argv[:-2], "--gate-every", "40"]) == 2  # must divide --eval-every
     assert module.main(argv[:-2]) == 2  # --gate-episodes without --gate-every
