@@ -208,9 +208,9 @@ class LeagueConfig:
     the player of the evaluation and what the round's snapshot stores."""
     gate_episodes: int = 0
     """0 (default, the paper's protocol) or G > 0: after a team trains in a round, its new actor and the actor it
-    started the round with each play G gate episodes against the opponent it trained against (the same seeds
-    and noise); if the new one's mean margin is below the old one's, the team's actors go back to their
-    round-start weights (critic, replay buffer and optimizer keep what they learned). rounds.csv gains
+    started the round with each play G gate episodes against the opponent it trained against, or against
+    ``gate_opponent`` (the same seeds and noise); if the new one's mean margin is below the old one's, the
+    team's actors go back to their round-start weights (critic, replay buffer and optimizer keep what they learned). rounds.csv gains
     ``<team>_gate`` (kept / reverted) and ``<team>_gate_gain`` (new minus old mean margin)."""
     gate_opponent: str = "latest"
     """Whom the gate episodes are played against: ``latest`` (the opponent the team trained against) or a
