@@ -64,6 +64,7 @@ by either class load with either.
 
 from __future__ import annotations
 
+import numbers
 from copy import deepcopy
 from typing import Any
 
@@ -376,6 +377,13 @@ def _polyak(params: list[th.Tensor], target_params: list[th.Tensor], tau: float)
         th._foreach_add_(target_params, params, alpha=tau)
 
 
+def check_grad_clip_norm(value: Any) -> None:
+    """:raises ValueError: unless ``value`` is None or a finite real number > 0 (``grad_clip_norm``)."""
+    if value is not None and not (isinstance(value, numbers.Real) and not isinstance(value, bool)
+                                  and 0.0 < value < float("inf")):
+        raise ValueError(f"grad_clip_norm must be None or a finite number > 0, got {value!r}")
+
+
 def clip_by_norm(grads: list[th.Tensor], max_norm: float) -> list[th.Tensor]:
     """Each tensor scaled to an L2 norm of at most ``max_norm``: ``g * max_norm / max(|g|, max_norm)``, what
     ``tf.clip_by_norm`` does to each variable's gradient in the original MADDPG code (``grad_clip_norm``)."""
@@ -424,10 +432,8 @@ class FastUpdateMixin:
         self.fast_update = _check_bool("fast_update", fast_update)
         self.fast_collect = _check_bool("fast_collect", fast_collect)
         self.manual_backward = _check_bool("manual_backward", manual_backward)
+        check_grad_clip_norm(grad_clip_norm)
         if grad_clip_norm is not None:
-            if isinstance(grad_clip_norm, bool) or not isinstance(grad_clip_norm, (int, float)) or not (
-                    0.0 < grad_clip_norm < float("inf")):
-                raise ValueError(f"grad_clip_norm must be None or a finite number > 0, got {grad_clip_norm!r}")
             if not fast_update:
                 raise ValueError("grad_clip_norm needs the fast gradient step (fast_update=True): SB3's "
                                  "TD3.train does not clip gradients")

@@ -34,7 +34,7 @@ from stable_baselines3.common.noise import ActionNoise, NormalActionNoise, Ornst
 from stable_baselines3.common.type_aliases import GymEnv
 
 from policies.central_critic import CentralCriticTD3Policy
-from policies.fast_update import CentralCriticDDPG, CentralCriticTD3
+from policies.fast_update import CentralCriticDDPG, CentralCriticTD3, check_grad_clip_norm
 
 __all__ = ["PRESETS", "AlgoPreset", "make_action_noise", "make_model"]
 
@@ -154,10 +154,7 @@ class AlgoPreset:
                 isinstance(self.actor_average_tau, numbers.Real) and not isinstance(self.actor_average_tau, bool)
                 and 0.0 < self.actor_average_tau <= 1.0):
             raise ValueError(f"actor_average_tau must be None or in (0, 1], got {self.actor_average_tau!r}")
-        if self.grad_clip_norm is not None and not (
-                isinstance(self.grad_clip_norm, numbers.Real) and not isinstance(self.grad_clip_norm, bool)
-                and 0.0 < self.grad_clip_norm < float("inf")):
-            raise ValueError(f"grad_clip_norm must be None or a finite number > 0, got {self.grad_clip_norm!r}")
+        check_grad_clip_norm(self.grad_clip_norm)
         if self.output_init_scale is not None and not (
                 isinstance(self.output_init_scale, numbers.Real) and self.output_init_scale >= 0.0):
             raise ValueError(f"output_init_scale must be None or >= 0, got {self.output_init_scale!r}")

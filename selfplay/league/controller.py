@@ -88,6 +88,7 @@ from selfplay.teamview.opponents import (
 )
 from selfplay.teamview.snapshots import (
     atomic_write,
+    filled_rows,
     load_replay_buffer,
     save_replay_buffer,
     save_snapshot,
@@ -698,7 +699,7 @@ class League:
         buffer = self.models[team].replay_buffer
         files = list(self._buffer_files[team])
         written = files[-1]["end"] if files else 0
-        filled = buffer.buffer_size if buffer.full else buffer.pos
+        filled = filled_rows(buffer)
         if buffer.full or filled < written:  # wrapped round: older rows were overwritten in place
             files, written = [], 0
         if files and filled == written:

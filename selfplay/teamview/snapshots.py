@@ -882,7 +882,8 @@ def _following_observations(observations: np.ndarray) -> np.ndarray:
     return np.roll(observations, -1, axis=0)
 
 
-def _filled_rows(buffer) -> int:
+def filled_rows(buffer) -> int:
+    """How many rows of an SB3 replay buffer hold transitions (all of them once it has wrapped round)."""
     return buffer.buffer_size if buffer.full else buffer.pos
 
 
@@ -904,7 +905,7 @@ def save_replay_buffer(buffer, path: str | Path, start: int = 0) -> int:
     :raises ValueError: if ``start`` is not within the filled rows, or is > 0 for a buffer that has wrapped
         round (its older rows are overwritten in place, so it is written whole).
     """
-    filled = _filled_rows(buffer)
+    filled = filled_rows(buffer)
     if not 0 <= start <= filled or (start > 0 and buffer.full):
         raise ValueError(f"cannot write a replay buffer chunk from row {start}: the buffer holds {filled} rows"
                          + (" and has wrapped round (write it whole, start=0)" if buffer.full else ""))
