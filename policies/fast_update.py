@@ -76,6 +76,7 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.env_util import is_wrapped
+from stable_baselines3.common.utils import update_learning_rate
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 from stable_baselines3.common.vec_env.patch_gym import _patch_env
 from torch.nn import functional as F
@@ -384,6 +385,13 @@ def check_grad_clip_norm(value: Any) -> None:
         raise ValueError(f"grad_clip_norm must be None or a finite number > 0, got {value!r}")
 
 
+def check_actor_learning_rate(value: Any) -> None:
+    """:raises ValueError: unless ``value`` is None or a finite real number > 0 (``actor_learning_rate``)."""
+    if value is not None and not (isinstance(value, numbers.Real) and not isinstance(value, bool)
+                                  and 0.0 < value < float("inf")):
+        raise ValueError(f"actor_learning_rate must be None or a finite number > 0, got {value!r}")
+
+
 def clip_by_norm(grads: list[th.Tensor], max_norm: float) -> list[th.Tensor]:
     """Each tensor scaled to an L2 norm of at most ``max_norm``: ``g * max_norm / max(|g|, max_norm)``, what
     ``tf.clip_by_norm`` does to each variable's gradient in the original MADDPG code (``grad_clip_norm``)."""
@@ -419,19 +427,27 @@ class FastUpdateMixin:
     :param fast_collect: the lean collection (default); ``False``: SB3's own methods and ``DummyVecEnv``.
     :param manual_backward: the fast step's hand-written backward pass (default) or autograd's (``False``);
         the same numbers either way.
-    :raises ValueError: when ``fast_update``, ``fast_collect`` or ``manual_backward`` is not a bool.
+    :param grad_clip_norm: None, or the largest L2 norm of each parameter tensor's gradient (fast step only).
+    :param actor_learning_rate: None (the actor follows ``learning_rate`` as in SB3), or the actor's own constant
+        learning rate while the critic keeps ``learning_rate`` (two time scales, as the original DDPG's 1e-4 / 1e-3).
+    :raises ValueError: when ``fast_update``, ``fast_collect`` or ``manual_backward`` is not a bool, or on a bad
+        ``grad_clip_norm`` / ``actor_learning_rate``.
     """
 
     fast_update: bool = True
     fast_collect: bool = True
     manual_backward: bool = True
     grad_clip_norm: float | None = None
+    actor_learning_rate: float | None = None
 
     def __init__(self, *args: Any, fast_update: bool = True, fast_collect: bool = True, manual_backward: bool = True,
-                 grad_clip_norm: float | None = None, **kwargs: Any) -> None:
+                 grad_clip_norm: float | None = None, actor_learning_rate: float | None = None,
+                 **kwargs: Any) -> None:
         self.fast_update = _check_bool("fast_update", fast_update)
         self.fast_collect = _check_bool("fast_collect", fast_collect)
         self.manual_backward = _check_bool("manual_backward", manual_backward)
+        check_actor_learning_rate(actor_learning_rate)
+        self.actor_learning_rate = actor_learning_rate
         check_grad_clip_norm(grad_clip_norm)
         if grad_clip_norm is not None:
             if not fast_update:
@@ -439,6 +455,18 @@ class FastUpdateMixin:
                                  "TD3.train does not clip gradients")
         self.grad_clip_norm = grad_clip_norm
         super().__init__(*_lean_env_args(fast_collect, args, kwargs), **kwargs)
+
+    def _update_learning_rate(self, optimizers: list[th.optim.Optimizer] | th.optim.Optimizer) -> None:
+        """SB3's schedule for every optimizer, then the actor's own ``actor_learning_rate`` where one is set."""
+        super()._update_learning_rate(optimizers)  # type: ignore[misc]
+        if self.actor_learning_rate is not None:
+            update_learning_rate(self.actor.optimizer, self.actor_learning_rate)
+            self.logger.record("train/actor_learning_rate", self.actor_learning_rate)
+
+    def _setup_model(self) -> None:
+        super()._setup_model()  # type: ignore[misc]
+        if self.actor_learning_rate is not None:  # the actor's Adam starts at its own rate, before the first step
+            update_learning_rate(self.actor.optimizer, self.actor_learning_rate)
 
     def _fast_update_applies(self) -> bool:
         buffer = getattr(self, "replay_buffer", None)

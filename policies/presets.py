@@ -34,7 +34,8 @@ from stable_baselines3.common.noise import ActionNoise, NormalActionNoise, Ornst
 from stable_baselines3.common.type_aliases import GymEnv
 
 from policies.central_critic import CentralCriticTD3Policy
-from policies.fast_update import CentralCriticDDPG, CentralCriticTD3, check_grad_clip_norm
+from policies.fast_update import (CentralCriticDDPG, CentralCriticTD3, check_actor_learning_rate,
+                                  check_grad_clip_norm)
 
 __all__ = ["PRESETS", "AlgoPreset", "make_action_noise", "make_model"]
 
@@ -77,7 +78,9 @@ class AlgoPreset:
     critic_hidden: tuple[int, ...] = (512,)
     """Hidden layer sizes of each centralized Q-network."""
     learning_rate: float = 1e-3
-    """Adam learning rate of actor and critic."""
+    """Adam learning rate of the critic, and of the actor unless ``actor_learning_rate`` is set."""
+    actor_learning_rate: float | None = None
+    """None (the actor's rate is ``learning_rate``, Table 2), or the actor's own Adam rate (two time scales)."""
     batch_size: int = 32
     """Minibatch size of each gradient step."""
     train_freq: int = 5
@@ -155,6 +158,7 @@ class AlgoPreset:
                 and 0.0 < self.actor_average_tau <= 1.0):
             raise ValueError(f"actor_average_tau must be None or in (0, 1], got {self.actor_average_tau!r}")
         check_grad_clip_norm(self.grad_clip_norm)
+        check_actor_learning_rate(self.actor_learning_rate)
         if self.output_init_scale is not None and not (
                 isinstance(self.output_init_scale, numbers.Real) and self.output_init_scale >= 0.0):
             raise ValueError(f"output_init_scale must be None or >= 0, got {self.output_init_scale!r}")
@@ -326,6 +330,8 @@ def make_model(
     )
     if spec.grad_clip_norm is not None:
         algo_kwargs["grad_clip_norm"] = spec.grad_clip_norm
+    if spec.actor_learning_rate is not None:
+        algo_kwargs["actor_learning_rate"] = spec.actor_learning_rate
     if spec.algorithm == "TD3":
         algo_kwargs.update(
             policy_delay=spec.policy_delay,

@@ -116,7 +116,8 @@ RESUMABLE_CHANGES = ("rounds", "quiet", "device", "out")
 ADDED_KEYS = {"n_envs": 1, "scenario": UAV_SCENARIO, "opponents": "latest", "window": 10, "latest_ratio": 0.5,
               "snapshot_actor": "online", "gate_episodes": 0, "gate_opponent": "latest"}
 # AlgoPreset fields added after runs were written, with the value such runs had
-ADDED_PRESET_FIELDS = {"adam_fused": False, "actor_average_tau": None, "grad_clip_norm": None}
+ADDED_PRESET_FIELDS = {"adam_fused": False, "actor_average_tau": None, "grad_clip_norm": None,
+                       "actor_learning_rate": None}
 _PURPOSE = {"model": 0, "train": 1, "eval": 2, "noise": 3, "opponents": 4, "gate": 5, "gate_opponent": 6}
 OPPONENT_MODES = ("latest", "pool")
 GATE_OPPONENTS = ("latest", *SCRIPTED_TEAMS)
