@@ -425,6 +425,17 @@ class DecentralizedActor(BasePolicy):
         return self(observation)
 
 
+def _with_layer_norms(layers: list[nn.Module]) -> list[nn.Module]:
+    """``layers`` with an ``nn.LayerNorm`` after every linear layer but the last (the same module objects)."""
+    last = max(i for i, layer in enumerate(layers) if isinstance(layer, nn.Linear))
+    out: list[nn.Module] = []
+    for i, layer in enumerate(layers):
+        out.append(layer)
+        if isinstance(layer, nn.Linear) and i < last:
+            out.append(nn.LayerNorm(layer.out_features))
+    return out
+
+
 class CentralizedCritic(ContinuousCritic):
     """Centralized Q-networks ``Q(global_state [+ all local obs], joint action)``.
 
@@ -445,6 +456,9 @@ class CentralizedCritic(ContinuousCritic):
     :param normalize_images: kept for SB3 API compatibility.
     :param n_critics: number of independent Q-networks (2 for TD3, 1 for DDPG).
     :param share_features_extractor: whether the features extractor is shared with the actor.
+    :param layer_norm: a ``LayerNorm`` after each hidden linear layer, before its activation (Ba et al. 2016;
+        the variance-reducing critic normalisation of Bjorck et al. 2022). The linear layers keep the weights
+        they were drawn with; the norms start at gain 1, bias 0 and draw no random numbers.
     """
 
     def __init__(
@@ -461,8 +475,11 @@ class CentralizedCritic(ContinuousCritic):
         normalize_images: bool = True,
         n_critics: int = 2,
         share_features_extractor: bool = True,
+        layer_norm: bool = False,
     ) -> None:
         layout = validate_team_layout(observation_space, action_space, n_agents, local_obs_dim)
+        if not isinstance(layer_norm, bool):
+            raise ValueError(f"critic_layer_norm must be a bool, got {layer_norm!r}")
         if features_dim != layout.obs_dim:
             raise ValueError(
                 f"features_dim={features_dim} must equal the observation length {layout.obs_dim}: "
@@ -491,6 +508,12 @@ class CentralizedCritic(ContinuousCritic):
         self.local_obs_dim = layout.local_obs_dim
         self.critic_uses_local_obs = bool(critic_uses_local_obs)
         self.critic_obs_dim = critic_obs_dim
+        self.layer_norm = layer_norm
+        if layer_norm:
+            for index, q_net in enumerate(self.q_networks):
+                normed = nn.Sequential(*_with_layer_norms(list(q_net)))
+                self.add_module(f"qf{index}", normed)
+                self.q_networks[index] = normed
 
     def critic_observation(self, features: th.Tensor) -> th.Tensor:
         """Select the critic's observation input from the flat team observation features."""
@@ -565,6 +588,8 @@ class CentralCriticTD3Policy(TD3Policy):
         average of the actor kept beside the target actor, for play only (no loss reads it): after every
         actor update ``avg <- (1 - tau) avg + tau actor`` (:meth:`update_actor_average`). It starts as a
         copy of the actor and draws no random numbers, so the other networks are built as without it.
+    :param critic_layer_norm: a ``LayerNorm`` after each hidden layer of every Q-network (see
+        :class:`CentralizedCritic`'s ``layer_norm``); the fast step then runs autograd's backward.
     :raises ValueError: naming the offending keyword argument when the layout does not fit the spaces.
     """
 
@@ -594,6 +619,7 @@ class CentralCriticTD3Policy(TD3Policy):
         output_init_scale: float | None = None,
         preactivation_penalty: float = 0.0,
         actor_average_tau: float | None = None,
+        critic_layer_norm: bool = False,
     ) -> None:
         carried = layout_of_space(observation_space)
         if carried is not None:
@@ -639,6 +665,9 @@ class CentralCriticTD3Policy(TD3Policy):
         self.preactivation_penalty = float(preactivation_penalty)
         _check_actor_average_tau(actor_average_tau)
         self.actor_average_tau = None if actor_average_tau is None else float(actor_average_tau)
+        if not isinstance(critic_layer_norm, bool):
+            raise ValueError(f"critic_layer_norm must be a bool, got {critic_layer_norm!r}")
+        self.critic_layer_norm = critic_layer_norm
 
         super().__init__(
             observation_space,
@@ -666,6 +695,7 @@ class CentralCriticTD3Policy(TD3Policy):
                 output_init_scale=self.output_init_scale,
                 preactivation_penalty=self.preactivation_penalty,
                 actor_average_tau=self.actor_average_tau,
+                critic_layer_norm=self.critic_layer_norm,
             )
         )
         return data
@@ -717,6 +747,7 @@ class CentralCriticTD3Policy(TD3Policy):
             n_agents=self.n_agents,
             local_obs_dim=self.local_obs_dim,
             critic_uses_local_obs=self.critic_uses_local_obs,
+            layer_norm=self.critic_layer_norm,
             **critic_kwargs,
         ).to(self.device)
 

@@ -45,7 +45,7 @@ _NOISE_KINDS = ("normal", "ornstein_uhlenbeck")
 
 # Keys of ``policy_kwargs`` that make_model sets itself; they cannot come through ``**policy_overrides``.
 _RESERVED_POLICY_KWARGS = ("net_arch", "n_critics", "n_agents", "local_obs_dim", "output_init_scale",
-                           "preactivation_penalty", "actor_average_tau")
+                           "preactivation_penalty", "actor_average_tau", "critic_layer_norm")
 
 
 def _check_pos_int(name: str, value: Any) -> None:
@@ -77,6 +77,8 @@ class AlgoPreset:
     """Hidden layer sizes of the drone-level actor MLP."""
     critic_hidden: tuple[int, ...] = (512,)
     """Hidden layer sizes of each centralized Q-network."""
+    critic_layer_norm: bool = False
+    """A LayerNorm after each hidden layer of every Q-network (before its activation); off: Table 2's plain MLP."""
     learning_rate: float = 1e-3
     """Adam learning rate of the critic, and of the actor unless ``actor_learning_rate`` is set."""
     actor_learning_rate: float | None = None
@@ -148,7 +150,7 @@ class AlgoPreset:
             raise ValueError(f"gamma must be in [0, 1], got {self.gamma!r}")
         if not (isinstance(self.tau, numbers.Real) and 0.0 < self.tau <= 1.0):
             raise ValueError(f"tau must be in (0, 1], got {self.tau!r}")
-        for field_name in ("potential_shaping", "zero_sum", "adam_fused"):
+        for field_name in ("potential_shaping", "zero_sum", "adam_fused", "critic_layer_norm"):
             if not isinstance(getattr(self, field_name), bool):
                 raise ValueError(f"{field_name} must be a bool, got {getattr(self, field_name)!r}")
         if self.potential_shaping and self.gamma >= 1.0:
@@ -310,6 +312,8 @@ def make_model(
         policy_kwargs["preactivation_penalty"] = spec.preactivation_penalty
     if spec.actor_average_tau is not None:
         policy_kwargs["actor_average_tau"] = spec.actor_average_tau
+    if spec.critic_layer_norm:
+        policy_kwargs["critic_layer_norm"] = True
     policy_kwargs.update(policy_overrides)
 
     algo_kwargs: dict[str, Any] = dict(
