@@ -378,18 +378,21 @@ def _polyak(params: list[th.Tensor], target_params: list[th.Tensor], tau: float)
         th._foreach_add_(target_params, params, alpha=tau)
 
 
-def check_grad_clip_norm(value: Any) -> None:
-    """:raises ValueError: unless ``value`` is None or a finite real number > 0 (``grad_clip_norm``)."""
+def _check_optional_positive(name: str, value: Any) -> None:
+    """:raises ValueError: naming ``name`` unless ``value`` is None or a finite real number > 0."""
     if value is not None and not (isinstance(value, numbers.Real) and not isinstance(value, bool)
                                   and 0.0 < value < float("inf")):
-        raise ValueError(f"grad_clip_norm must be None or a finite number > 0, got {value!r}")
+        raise ValueError(f"{name} must be None or a finite number > 0, got {value!r}")
+
+
+def check_grad_clip_norm(value: Any) -> None:
+    """:raises ValueError: unless ``value`` is None or a finite real number > 0 (``grad_clip_norm``)."""
+    _check_optional_positive("grad_clip_norm", value)
 
 
 def check_actor_learning_rate(value: Any) -> None:
     """:raises ValueError: unless ``value`` is None or a finite real number > 0 (``actor_learning_rate``)."""
-    if value is not None and not (isinstance(value, numbers.Real) and not isinstance(value, bool)
-                                  and 0.0 < value < float("inf")):
-        raise ValueError(f"actor_learning_rate must be None or a finite number > 0, got {value!r}")
+    _check_optional_positive("actor_learning_rate", value)
 
 
 def clip_by_norm(grads: list[th.Tensor], max_norm: float) -> list[th.Tensor]:
