@@ -8,8 +8,9 @@ so a new team flies the pure flow field (action 0); the actor loss carries the p
 ``0.1 * mean(pre_tanh^2)``, which keeps the actions out of tanh's saturated ends; 2,000 warm-up steps of
 random actions fill the buffer before the first update; the team view trains on the potential-shaped
 team reward (``potential_shaping``: the distance term becomes progress, the optimal policy unchanged).
-Zero-sum training (``zero_sum``) and Ornstein-Uhlenbeck exploration (``action_noise_kind``) are options,
-off by default.
+Zero-sum training (``zero_sum``), Ornstein-Uhlenbeck exploration (``action_noise_kind``), per-tensor gradient
+clipping (``grad_clip_norm``), the actor's own learning rate (``actor_learning_rate``) and the critic's LayerNorm
+(``critic_layer_norm``) are options, off by default (README, "Learning", has what each did).
 
 * ``maddpg``: SB3 :class:`~stable_baselines3.DDPG` (one critic, no delay, no target smoothing).
 * ``matd3``: SB3 :class:`~stable_baselines3.TD3` (twin critics, policy delay 2, target smoothing 0.2 / 0.5).
