@@ -479,7 +479,7 @@ class CentralizedCritic(ContinuousCritic):
     ) -> None:
         layout = validate_team_layout(observation_space, action_space, n_agents, local_obs_dim)
         if not isinstance(layer_norm, bool):
-            raise ValueError(f"critic_layer_norm must be a bool, got {layer_norm!r}")
+            raise ValueError(f"layer_norm must be a bool, got {layer_norm!r}")
         if features_dim != layout.obs_dim:
             raise ValueError(
                 f"features_dim={features_dim} must equal the observation length {layout.obs_dim}: "
