@@ -60,7 +60,8 @@ from policies.presets import AlgoPreset, make_model
 from selfplay.analysis.evaluation import ActionRecorder, evaluate_matchup, summarize_matches
 from selfplay.league import LeagueConfig, LeagueError
 from selfplay.league.controller import _parse_overrides
-from selfplay.teamview.opponents import FrozenPolicy, IdleTeam, NoisyTeam
+from selfplay.teamview.opponents import (FrozenPolicy, IdleTeam, NoisyTeam, copy_actor_weights,
+                                         restore_actor_weights)
 from selfplay.teamview.team_env import TeamEnv, team_layout
 
 EVAL_SEED_BASE = 10_000
@@ -130,11 +131,7 @@ class ActorGate:
         self.config, self.episodes, self.noise, self.team = config, episodes, noise, team
         self.validation_env_steps = 0
         self.gates = self.reverted = 0
-        self.kept = self._weights(model)
-
-    def _weights(self, model) -> dict[str, dict[str, torch.Tensor]]:
-        return {name: {k: v.detach().clone() for k, v in getattr(model.policy, name).state_dict().items()}
-                for name in self.ACTORS}
+        self.kept = copy_actor_weights(model.policy, self.ACTORS)
 
     def _margin(self, player: FrozenPolicy, seed_base: int) -> float:
         point = evaluate(player, self.config, self.episodes, self.noise, 0, 0.0, self.team, seed_base=seed_base)
@@ -148,12 +145,10 @@ class ActorGate:
         kept = FrozenPolicy(model.policy)
         kept.actor.load_state_dict(self.kept["actor"])
         if self._margin(FrozenPolicy.from_model(model), seed_base) >= self._margin(kept, seed_base):
-            self.kept = self._weights(model)
+            self.kept = copy_actor_weights(model.policy, self.ACTORS)
             return True
         self.reverted += 1
-        with torch.no_grad():  # in place: the optimizers and the fast step keep their parameter references
-            for name, state in self.kept.items():
-                getattr(model.policy, name).load_state_dict(state)
+        restore_actor_weights(model.policy, self.kept)
         return False
 
 

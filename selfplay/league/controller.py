@@ -84,7 +84,9 @@ from selfplay.teamview.opponents import (
     UAV_SCRIPTED_TEAMS,
     FrozenPolicy,
     NoisyTeam,
+    copy_actor_weights,
     make_opponent,
+    restore_actor_weights,
 )
 from selfplay.teamview.snapshots import (
     atomic_write,
@@ -557,12 +559,6 @@ class League:
         winner = "tie" if totals[first] == totals[second] else max(totals, key=totals.get)
         return {f"{first}_reward": totals[first], f"{second}_reward": totals[second], "winner": winner, **facts}
 
-    def _actor_states(self, team: str) -> dict[str, dict[str, th.Tensor]]:
-        """Copies of the team's actor modules' weights (the ones its policy has)."""
-        policy = self.models[team].policy
-        return {name: {k: v.detach().clone() for k, v in getattr(policy, name).state_dict().items()}
-                for name in ACTOR_MODULES.values() if hasattr(policy, name)}
-
     def _gate_margin(self, team: str, player: FrozenPolicy, opponent: Any, round_index: int) -> float:
         """Mean own - enemy team reward of ``player`` flying ``team`` against ``opponent`` over the gate
         episodes (paper reward, evaluation noise; the same seeds for every player of this round and team)."""
@@ -603,9 +599,7 @@ class League:
         if not math.isfinite(gain):
             raise DivergenceError(f"the gate of round {round_index} produced a non-finite reward")
         if gain < 0.0:
-            with th.no_grad():  # in place: the optimizer and the fast step keep their references
-                for name, state in at_start.items():
-                    getattr(policy, name).load_state_dict(state)
+            restore_actor_weights(policy, at_start)
         return {"gate": "kept" if gain >= 0.0 else "reverted", "gate_gain": gain}
 
     def play_round(self, round_index: int) -> dict[str, Any]:
@@ -623,7 +617,7 @@ class League:
             if self.config.opponents == "pool":
                 opponent, rounds = self.opponent_schedule(team, round_index, frozen_at_start[team])
                 met[team] = " ".join(str(r) for r in rounds)
-            at_start = self._actor_states(team) if self.config.gate_episodes else None
+            at_start = copy_actor_weights(self.models[team].policy) if self.config.gate_episodes else None
             steps, updates = self.train_team(team, round_index, opponent)
             env_steps += steps
             gradient_steps += updates

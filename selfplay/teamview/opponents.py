@@ -177,6 +177,22 @@ def actor_of(policy: th.nn.Module, actor: str) -> th.nn.Module:
     return getattr(policy, ACTOR_MODULES[actor])
 
 
+def copy_actor_weights(policy: th.nn.Module, modules: tuple[str, ...] | None = None) -> dict[str, dict[str, th.Tensor]]:
+    """Detached copies of the weights of ``policy``'s actor modules ``modules`` (module names, e.g.
+    ``("actor", "actor_target")``; ``None``: every :data:`ACTOR_MODULES` module the policy has), for
+    :func:`restore_actor_weights`."""
+    names = tuple(name for name in ACTOR_MODULES.values() if hasattr(policy, name)) if modules is None else modules
+    return {name: {k: v.detach().clone() for k, v in getattr(policy, name).state_dict().items()} for name in names}
+
+
+def restore_actor_weights(policy: th.nn.Module, weights: dict[str, dict[str, th.Tensor]]) -> None:
+    """Load :func:`copy_actor_weights`' copies back into ``policy``'s modules in place (the same parameter
+    tensors: the optimizers and the fast gradient step keep their references)."""
+    with th.no_grad():
+        for name, state in weights.items():
+            getattr(policy, name).load_state_dict(state)
+
+
 class FrozenPolicy:
     """A private copy of an SB3 TD3/DDPG policy's actor, in eval mode, with gradients off: later training
     of the source model does not change it, and it cannot be trained. Its actions equal the source
