@@ -36,15 +36,17 @@ def same(a, b):
     return all(th.equal(a[name][k], b[name][k]) for name in a for k in a[name])
 
 
-def scripted_margins(monkeypatch, new: float, old: float):
-    """Make the gate see ``new`` for the freshly trained actor and ``old`` for the round-start one."""
+def scripted_margins(monkeypatch, new, old):
+    """Make the gate see the mean margin and wins ``new`` for the freshly trained actor and ``old`` for the
+    round-start one (a number: that mean margin and no win)."""
     calls = []
 
     def fake(self, team, player, opponent, round_index):
         calls.append(team)
-        return new if len(calls) % 2 == 1 else old  # gate() asks for the new actor first
+        played = new if len(calls) % 2 == 1 else old  # gate() asks for the new actor first
+        return played if isinstance(played, tuple) else (played, 0)
 
-    monkeypatch.setattr(League, "_gate_margin", fake)
+    monkeypatch.setattr(League, "_gate_play", fake)
     return calls
 
 
@@ -64,6 +66,35 @@ def test_the_gate_reverts_a_worse_actor_in_place_and_keeps_a_better_one(tmp_path
         assert same(before[team], after) == (verdict == "reverted")
         # the optimizer still holds the policy's own parameter tensors (the revert copied in place)
         assert all(a is b for a, b in zip(optimizer_params[team], league.models[team].actor.parameters()))
+
+
+@pytest.mark.parametrize("new, old, verdict, gain", [
+    # (mean margin, wins): more wins is kept even with a lower mean margin, fewer reverted even with a higher one
+    ((-28.0 / 3, 2), (6.0, 1), "kept", 1.0),
+    ((6.0, 1), (-28.0 / 3, 2), "reverted", -1.0),
+    # as many wins: the margin decides
+    ((-1.0, 1), (-1.0, 1), "kept", 0.0),
+    ((-0.5, 1), (-1.0, 1), "kept", 0.0),
+    ((-2.0, 1), (-1.0, 1), "reverted", 0.0),
+])
+def test_the_wins_gate_counts_the_episodes_won_and_breaks_ties_by_margin(tmp_path, monkeypatch, new, old,
+                                                                         verdict, gain):
+    league = League(tiny(gate_episodes=3, gate_criterion="wins"), tmp_path)
+    league.write_round_files(league.play_round(1))
+    before = actors(league, "red")
+    scripted_margins(monkeypatch, new, old)
+    row = league.play_round(2)
+    assert row["red_gate"] == verdict and row["red_gate_gain"] == gain
+    assert same(before, actors(league, "red")) == (verdict == "reverted")
+
+
+def test_the_margin_gate_is_the_default_and_compares_mean_margins(tmp_path, monkeypatch):
+    league = League(tiny(gate_episodes=3), tmp_path)
+    assert league.config.gate_criterion == "margin"
+    league.write_round_files(league.play_round(1))
+    scripted_margins(monkeypatch, (-28.0 / 3, 2), (6.0, 1))  # more wins, a lower mean margin
+    row = league.play_round(2)
+    assert row["red_gate"] == "reverted" and row["red_gate_gain"] == -28.0 / 3 - 6.0
 
 
 def test_gated_runs_record_the_gate_and_are_reproducible(tmp_path):
@@ -109,13 +140,13 @@ def test_the_gate_can_play_a_scripted_yardstick_instead_of_the_opponent(tmp_path
     """``gate_opponent="idle"``: both gate players meet the zero-action team, not the frozen opponent, and the
     run records the choice; the default keeps the trained-against opponent."""
     met = []
-    real = League._gate_margin
+    real = League._gate_play
 
     def spy(self, team, player, opponent, round_index):
         met.append(opponent)
         return real(self, team, player, opponent, round_index)
 
-    monkeypatch.setattr(League, "_gate_margin", spy)
+    monkeypatch.setattr(League, "_gate_play", spy)
     rows = run_league(tiny(gate_episodes=1, gate_opponent="idle"), tmp_path / "idle")
     assert met and all(type(o).__name__ == "IdleTeam" for o in met), {type(o).__name__ for o in met}
     assert all(row[f"{team}_gate"] in ("kept", "reverted") for row in rows for team in ("red", "blue"))
@@ -132,3 +163,47 @@ def test_bad_gate_opponents_are_refused(capsys):
         tiny(gate_opponent="idle")
     assert main(["--gate-opponent", "idle", "--rounds", "1", "--quiet"]) == 2
     assert "--gate-episodes" in capsys.readouterr().err
+
+
+def test_bad_gate_criteria_are_refused(capsys):
+    with pytest.raises(LeagueError, match="unknown gate-criterion 'draws'"):
+        tiny(gate_episodes=1, gate_criterion="draws")
+    with pytest.raises(LeagueError, match="needs gate episodes"):
+        tiny(gate_criterion="wins")
+    assert main(["--gate-criterion", "wins", "--rounds", "1", "--quiet"]) == 2
+    assert "--gate-episodes" in capsys.readouterr().err
+    assert main(["--gate-criterion", "best", "--gate-episodes", "1", "--rounds", "1", "--quiet"]) == 2
+    assert "gate-criterion" in capsys.readouterr().err
+
+
+def test_a_wins_gated_run_records_the_criterion_and_is_reproducible(tmp_path):
+    run_league(tiny(gate_episodes=2, gate_criterion="wins", gate_opponent="idle", rounds=2), tmp_path / "a")
+    run_league(tiny(gate_episodes=2, gate_criterion="wins", gate_opponent="idle", rounds=2), tmp_path / "b")
+    timing = ("train_seconds", "eval_seconds")
+    first, second = rows_of(tmp_path / "a"), rows_of(tmp_path / "b")
+    assert [{k: v for k, v in r.items() if k not in timing} for r in first] == \
+        [{k: v for k, v in r.items() if k not in timing} for r in second]
+    assert all(float(row["red_gate_gain"]).is_integer() for row in first)
+    assert '"gate_criterion": "wins"' in (tmp_path / "a" / "config.json").read_text()
+
+
+def test_the_gate_counts_an_episode_won_when_the_team_reward_is_higher(tmp_path):
+    """``_gate_play`` on real episodes: its mean margin is the mean of the episodes' own - enemy cumulative team
+    rewards, and its wins the episodes where the own one is higher (replayed here with the same seeds)."""
+    from selfplay.league.controller import _PURPOSE, _episode_rewards, derive_seed
+    from selfplay.teamview.opponents import NoisyTeam, make_opponent
+
+    league = League(tiny(gate_episodes=3, gate_criterion="wins", gate_opponent="idle"), tmp_path)
+    player = FrozenPolicy.from_model(league.models["red"])
+    idle = make_opponent("idle", league.eval_env.enemy_action_dim)
+    margin, wins = league._gate_play("red", player, idle, 4)
+    sigma, cfg, margins = league.config.resolved_eval_noise, league.config, []
+    for episode in range(3):
+        key = (4, 0, episode)
+        steps = list(_episode_rewards(
+            league.eval_env, "blue", NoisyTeam(player, sigma, seed=derive_seed(cfg.seed, _PURPOSE["gate"], *key, 0)),
+            NoisyTeam(idle, sigma, seed=derive_seed(cfg.seed, _PURPOSE["gate"], *key, 1)),
+            derive_seed(cfg.seed, _PURPOSE["gate"], *key)))
+        margins.append((sum(r for r, _ in steps), sum(o for _, o in steps)))
+    assert wins == sum(own > enemy for own, enemy in margins)
+    assert margin == pytest.approx(sum(own - enemy for own, enemy in margins) / 3)

@@ -28,8 +28,9 @@ snapshot each training episode of that team met, space-separated (0: the untrain
 Gating (``gate_episodes`` = G > 0; default 0, off): after a team trains in a round, its new actor and its
 round-start actor play G episodes each against the opponent it trained against, on the same seeds and noise
 (``derive_seed(seed, 5, round, team, episode)``); a new actor with a lower mean margin is reverted to the
-round-start weights (all its actors, in place; critic, buffer and optimizer keep their updates). rounds.csv
-gains ``<team>_gate`` and ``<team>_gate_gain``.
+round-start weights (all its actors, in place; critic, buffer and optimizer keep their updates). With
+``gate_criterion`` = ``wins`` the new actor must win at least as many gate episodes instead (equal counts: the
+margin decides). rounds.csv gains ``<team>_gate`` and ``<team>_gate_gain``.
 
 Repeated ``learn()`` calls behave like one long run: the timestep counter, the replay buffer, the
 action noise and ``learning_starts`` (applied once) carry over (``reset_num_timesteps=False``; see SB3
@@ -116,13 +117,15 @@ ROUND_FIELDS = round_fields(scenarios.get(UAV_SCENARIO))
 RESUMABLE_CHANGES = ("rounds", "quiet", "device", "out")
 # keys added after runs were written, with the value such a run had (its config.json lacks them)
 ADDED_KEYS = {"n_envs": 1, "scenario": UAV_SCENARIO, "opponents": "latest", "window": 10, "latest_ratio": 0.5,
-              "snapshot_actor": "online", "gate_episodes": 0, "gate_opponent": "latest"}
+              "snapshot_actor": "online", "gate_episodes": 0, "gate_opponent": "latest",
+              "gate_criterion": "margin"}
 # AlgoPreset fields added after runs were written, with the value such runs had
 ADDED_PRESET_FIELDS = {"adam_fused": False, "actor_average_tau": None, "grad_clip_norm": None,
                        "actor_learning_rate": None, "critic_layer_norm": False}
 _PURPOSE = {"model": 0, "train": 1, "eval": 2, "noise": 3, "opponents": 4, "gate": 5, "gate_opponent": 6}
 OPPONENT_MODES = ("latest", "pool")
 GATE_OPPONENTS = ("latest", *SCRIPTED_TEAMS)
+GATE_CRITERIA = ("margin", "wins")
 BUFFER_FOLDER = "buffers"  # inside checkpoint/: the replay buffers' incremental files
 
 
@@ -221,6 +224,11 @@ class LeagueConfig:
     scripted yardstick team of :data:`~selfplay.teamview.opponents.SCRIPTED_TEAMS` (e.g. ``idle``, the pure flow
     field): then a team keeps a round's training only if it does not play the yardstick worse. Needs
     ``gate_episodes`` > 0."""
+    gate_criterion: str = "margin"
+    """What the gate compares: ``margin`` (the mean own − enemy team reward over the gate episodes; ``gate_gain``
+    is new minus old) or ``wins`` (the gate episodes won, a higher team reward than the enemy's, as the
+    evaluation judges: the new actor is kept if it wins more, or as many with a margin no lower; ``gate_gain``
+    is new minus old wins). Needs ``gate_episodes`` > 0."""
     device: str = "cpu"
     """Torch device for both teams' models."""
     quiet: bool = False
@@ -254,6 +262,11 @@ class LeagueConfig:
             raise LeagueError(f"unknown gate-opponent {self.gate_opponent!r}: use one of {', '.join(GATE_OPPONENTS)}")
         if self.gate_opponent != "latest" and self.gate_episodes == 0:
             raise LeagueError(f"--gate-opponent {self.gate_opponent} needs gate episodes: add --gate-episodes G (G > 0)")
+        if self.gate_criterion not in GATE_CRITERIA:
+            raise LeagueError(f"unknown gate-criterion {self.gate_criterion!r}: use one of {', '.join(GATE_CRITERIA)}")
+        if self.gate_criterion != "margin" and self.gate_episodes == 0:
+            raise LeagueError(f"--gate-criterion {self.gate_criterion} needs gate episodes: add --gate-episodes G "
+                              "(G > 0)")
         if self.opponents == "pool" and self.n_envs != 1:
             raise LeagueError("--opponents pool needs --n-envs 1 (one opponent per training episode)")
         if not isinstance(self.seed, int) or self.seed < 0:
@@ -559,22 +572,28 @@ class League:
         winner = "tie" if totals[first] == totals[second] else max(totals, key=totals.get)
         return {f"{first}_reward": totals[first], f"{second}_reward": totals[second], "winner": winner, **facts}
 
-    def _gate_margin(self, team: str, player: FrozenPolicy, opponent: Any, round_index: int) -> float:
-        """Mean own - enemy team reward of ``player`` flying ``team`` against ``opponent`` over the gate
-        episodes (paper reward, evaluation noise; the same seeds for every player of this round and team)."""
+    def _gate_play(self, team: str, player: FrozenPolicy, opponent: Any, round_index: int) -> tuple[float, int]:
+        """The mean own - enemy team reward of ``player`` flying ``team`` against ``opponent`` over the gate
+        episodes, and how many of them it won (a higher cumulative team reward than the enemy's, as the evaluation
+        judges); paper reward, evaluation noise, the same seeds for every player of this round and team."""
         cfg = self.config
         sigma = cfg.resolved_eval_noise
         env = self.eval_env if team == self.teams[0] else self.gate_env
         other = self.teams[1 - self.teams.index(team)]
         total = 0.0
+        wins = 0
         for episode in range(cfg.gate_episodes):
             key = (round_index, self.teams.index(team), episode)
+            own = enemy = 0.0
             for reward, other_reward in _episode_rewards(
                     env, other, NoisyTeam(player, sigma, seed=derive_seed(cfg.seed, _PURPOSE["gate"], *key, 0)),
                     NoisyTeam(opponent, sigma, seed=derive_seed(cfg.seed, _PURPOSE["gate"], *key, 1)),
                     derive_seed(cfg.seed, _PURPOSE["gate"], *key)):
                 total += reward - other_reward
-        return total / cfg.gate_episodes
+                own += reward
+                enemy += other_reward
+            wins += own > enemy
+        return total / cfg.gate_episodes, wins
 
     def _gate_opponent(self, team: str, round_index: int, trained_against: FrozenPolicy) -> Any:
         """The gate's opponent: the one the team trained against, or the scripted yardstick
@@ -589,18 +608,25 @@ class League:
     def gate(self, team: str, round_index: int, at_start: dict[str, dict[str, th.Tensor]],
              opponent: Any) -> dict[str, Any]:
         """Keep the team's freshly trained actors only if they play the opponent at least as well as the
-        round-start ones did (``gate_episodes``); otherwise load the round-start weights back in place."""
+        round-start ones did (``gate_episodes``, ``gate_criterion``); otherwise load the round-start weights back in
+        place."""
         policy = self.models[team].policy
         new = FrozenPolicy.from_model(self.models[team], actor=self.config.snapshot_actor)
         old = FrozenPolicy(policy, actor="online")
         old.actor.load_state_dict(at_start[ACTOR_MODULES[self.config.snapshot_actor]])
-        gain = (self._gate_margin(team, new, opponent, round_index)
-                - self._gate_margin(team, old, opponent, round_index))
-        if not math.isfinite(gain):
+        new_margin, new_wins = self._gate_play(team, new, opponent, round_index)
+        old_margin, old_wins = self._gate_play(team, old, opponent, round_index)
+        margin_gain = new_margin - old_margin
+        if not math.isfinite(margin_gain):
             raise DivergenceError(f"the gate of round {round_index} produced a non-finite reward")
-        if gain < 0.0:
+        if self.config.gate_criterion == "wins":
+            gain = float(new_wins - old_wins)
+            keep = gain > 0.0 or (gain == 0.0 and margin_gain >= 0.0)
+        else:
+            gain, keep = margin_gain, margin_gain >= 0.0
+        if not keep:
             restore_actor_weights(policy, at_start)
-        return {"gate": "kept" if gain >= 0.0 else "reverted", "gate_gain": gain}
+        return {"gate": "kept" if keep else "reverted", "gate_gain": gain}
 
     def play_round(self, round_index: int) -> dict[str, Any]:
         trainers = self.trainers(round_index)
@@ -885,6 +911,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--gate-opponent", default="latest",
                         help="whom the gate episodes play: latest (the opponent the team trained against) or a "
                              f"scripted yardstick ({', '.join(SCRIPTED_TEAMS)}); needs --gate-episodes")
+    parser.add_argument("--gate-criterion", default="margin",
+                        help="what the gate compares: margin (the mean own - enemy team reward) or wins (the gate "
+                             "episodes won; equal counts: the margin decides); needs --gate-episodes")
     parser.add_argument("--device", default="cpu", help="torch device")
     parser.add_argument("--threads", type=int, default=1,
                         help="torch CPU threads of this process (recorded in config.json as torch_threads; not part of "
@@ -905,7 +934,8 @@ def config_from_args(args: argparse.Namespace) -> LeagueConfig:
                         eval_episodes=args.eval_episodes, eval_noise=args.eval_noise, env=env,
                         preset_overrides=_parse_overrides(args.preset, "--preset"), opponents=args.opponents,
                         window=args.window, latest_ratio=args.latest_ratio, snapshot_actor=args.snapshot_actor,
-                        gate_episodes=args.gate_episodes, gate_opponent=args.gate_opponent, device=args.device, quiet=args.quiet,
+                        gate_episodes=args.gate_episodes, gate_opponent=args.gate_opponent,
+                        gate_criterion=args.gate_criterion, device=args.device, quiet=args.quiet,
                         scenario=args.scenario)
 
 
