@@ -193,12 +193,12 @@ def test_the_gate_counts_an_episode_won_when_the_team_reward_is_higher(tmp_path)
     from selfplay.league.controller import _PURPOSE, _episode_rewards, derive_seed
     from selfplay.teamview.opponents import NoisyTeam, make_opponent
 
-    league = League(tiny(gate_episodes=3, gate_criterion="wins", gate_opponent="idle"), tmp_path)
+    league = League(tiny(gate_episodes=8, gate_criterion="wins", gate_opponent="idle"), tmp_path)
     player = FrozenPolicy.from_model(league.models["red"])
     idle = make_opponent("idle", league.eval_env.enemy_action_dim)
     margin, wins = league._gate_play("red", player, idle, 4)
     sigma, cfg, margins = league.config.resolved_eval_noise, league.config, []
-    for episode in range(3):
+    for episode in range(8):
         key = (4, 0, episode)
         steps = list(_episode_rewards(
             league.eval_env, "blue", NoisyTeam(player, sigma, seed=derive_seed(cfg.seed, _PURPOSE["gate"], *key, 0)),
@@ -206,4 +206,5 @@ def test_the_gate_counts_an_episode_won_when_the_team_reward_is_higher(tmp_path)
             derive_seed(cfg.seed, _PURPOSE["gate"], *key)))
         margins.append((sum(r for r, _ in steps), sum(o for _, o in steps)))
     assert wins == sum(own > enemy for own, enemy in margins)
-    assert margin == pytest.approx(sum(own - enemy for own, enemy in margins) / 3)
+    assert 0 < wins < 8  # these seeds give both outcomes, so the count is tested
+    assert margin == pytest.approx(sum(own - enemy for own, enemy in margins) / 8)
