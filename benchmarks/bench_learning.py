@@ -34,8 +34,8 @@ nothing; the run prints how many.
 With ``--gate-every N --gate-episodes G`` (a gate, off by default; the league's ``--gate-episodes G
 --gate-opponent idle`` in small) every N env steps the online actor plays G validation episodes against idle
 (validation seeds, fresh at every gate: 20_000 + g G + k at gate g) and so does the actor kept at the last
-gate (step 0: the flow field), on the same seeds; a lower mean margin loads the kept weights back into the
-actor and its target actor in place, and training goes on from them (critic, replay buffer and optimizers keep
+gate (step 0: the flow field), on the same seeds; a lower mean margin (``--gate-criterion wins``: fewer episodes
+won, or as many with a lower margin) loads the kept weights back into the actor and its target actor in place, and training goes on from them (critic, replay buffer and optimizers keep
 what they learned). The run prints how many gates reverted and their validation env steps.
 
 It writes ``curve.csv``, ``curve.json`` (with the run's arguments and preset) and ``curve.png`` into
@@ -59,7 +59,7 @@ from envs.config import UAVConfig, parse_env_overrides
 from policies.presets import AlgoPreset, make_model
 from selfplay.analysis.evaluation import ActionRecorder, evaluate_matchup, summarize_matches
 from selfplay.league import LeagueConfig, LeagueError
-from selfplay.league.controller import _parse_overrides
+from selfplay.league.controller import GATE_CRITERIA, _parse_overrides, gate_decision
 from selfplay.teamview.opponents import (FrozenPolicy, IdleTeam, NoisyTeam, copy_actor_weights,
                                          restore_actor_weights)
 from selfplay.teamview.team_env import TeamEnv, team_layout
@@ -127,16 +127,18 @@ class ActorGate:
 
     ACTORS = ("actor", "actor_target")
 
-    def __init__(self, config: UAVConfig, episodes: int, noise: float, team: str, model) -> None:
+    def __init__(self, config: UAVConfig, episodes: int, noise: float, team: str, model,
+                 criterion: str = "margin") -> None:
         self.config, self.episodes, self.noise, self.team = config, episodes, noise, team
+        self.criterion = criterion
         self.validation_env_steps = 0
         self.gates = self.reverted = 0
         self.kept = copy_actor_weights(model.policy, self.ACTORS)
 
-    def _margin(self, player: FrozenPolicy, seed_base: int) -> float:
+    def _play(self, player: FrozenPolicy, seed_base: int) -> tuple[float, int]:
         point = evaluate(player, self.config, self.episodes, self.noise, 0, 0.0, self.team, seed_base=seed_base)
         self.validation_env_steps += point["env_steps"]
-        return point["margin"]
+        return point["margin"], round(point["win_rate"] * self.episodes)
 
     def check(self, model) -> bool:
         """Validate the trained and the kept actor; keep the trained one (True) or load the kept weights back."""
@@ -144,7 +146,9 @@ class ActorGate:
         self.gates += 1
         kept = FrozenPolicy(model.policy)
         kept.actor.load_state_dict(self.kept["actor"])
-        if self._margin(FrozenPolicy.from_model(model), seed_base) >= self._margin(kept, seed_base):
+        keep, _ = gate_decision(self.criterion, *self._play(FrozenPolicy.from_model(model), seed_base),
+                                *self._play(kept, seed_base))
+        if keep:
             self.kept = copy_actor_weights(model.policy, self.ACTORS)
             return True
         self.reverted += 1
@@ -214,6 +218,10 @@ def main(argv: list[str] | None = None) -> int:
                         help="gate: env steps between validations of the trained actor (must divide --eval-every)")
     parser.add_argument("--gate-episodes", type=int, default=0,
                         help="gate: validation episodes against idle per gate (0: off)")
+    parser.add_argument("--gate-criterion", default="margin", choices=GATE_CRITERIA,
+                        help="gate: keep the trained actor on a margin at least the kept one's (margin), or on at least "
+                             "as many validation episodes won, the margin breaking ties (wins; the league's "
+                             "--gate-criterion)")
     parser.add_argument("--also-average", action="store_true",
                         help="also evaluate the actor average kept for play (needs --preset actor_average_tau=T)")
     args = parser.parse_args(argv)
@@ -240,6 +248,8 @@ def main(argv: list[str] | None = None) -> int:
                                    or args.eval_every % args.gate_every):
             raise ValueError(f"--gate-episodes needs --gate-every N, N >= 1 dividing --eval-every ({args.eval_every}),"
                              f" got {args.gate_every}")
+        if args.gate_criterion != "margin" and not args.gate_episodes:
+            raise ValueError(f"--gate-criterion {args.gate_criterion} needs a gate: add --gate-every N --gate-episodes G")
         if args.gate_episodes and args.select_episodes:
             raise ValueError("--gate-episodes and --select-episodes are two different protocols: use one")
         preset = build_preset(args.algo, args.preset)
@@ -273,7 +283,7 @@ def main(argv: list[str] | None = None) -> int:
     extra_points: dict[str, list[dict]] = {actor: [] for actor in extra_actors}
     selection = (CheckpointSelection(config, args.select_episodes, args.eval_noise, args.team)
                  if args.select_episodes else None)
-    gate = (ActorGate(config, args.gate_episodes, args.eval_noise, args.team, model)
+    gate = (ActorGate(config, args.gate_episodes, args.eval_noise, args.team, model, args.gate_criterion)
             if args.gate_episodes else None)
     selected_points: list[dict] = []
     kept_changed = False  # the kept actor changed since its last evaluation

@@ -208,3 +208,22 @@ def test_the_gate_counts_an_episode_won_when_the_team_reward_is_higher(tmp_path)
     assert wins == sum(own > enemy for own, enemy in margins)
     assert 0 < wins < 8  # these seeds give both outcomes, so the count is tested
     assert margin == pytest.approx(sum(own - enemy for own, enemy in margins) / 8)
+
+
+@pytest.mark.parametrize("criterion, new, old, keep, gain", [
+    ("margin", (1.0, 0), (0.5, 3), True, 0.5), ("margin", (0.5, 3), (1.0, 0), False, -0.5),
+    ("margin", (1.0, 0), (1.0, 3), True, 0.0),
+    ("wins", (-9.0, 3), (1.0, 2), True, 1.0), ("wins", (9.0, 2), (1.0, 3), False, -1.0),
+    ("wins", (1.0, 2), (1.0, 2), True, 0.0), ("wins", (0.5, 2), (1.0, 2), False, 0.0),
+])
+def test_gate_decision_keeps_by_its_criterion(criterion, new, old, keep, gain):
+    from selfplay.league.controller import gate_decision
+
+    assert gate_decision(criterion, *new, *old) == (keep, gain)
+
+
+def test_gate_decision_refuses_an_unknown_criterion():
+    from selfplay.league.controller import gate_decision
+
+    with pytest.raises(ValueError, match="gate criterion must be one of .*'draws'"):
+        gate_decision("draws", 0.0, 0, 0.0, 0)

@@ -142,6 +142,25 @@ def _episode_rewards(env: TeamEnv, other: str, player: Any, opponent: Any, seed:
         done = terminated or truncated
 
 
+def gate_decision(criterion: str, new_margin: float, new_wins: int, old_margin: float,
+                  old_wins: int) -> tuple[bool, float]:
+    """Whether a gate keeps the freshly trained actor, and its gain (README, "The league").
+
+    ``margin``: keep if the new actor's mean margin is at least the old one's; the gain is the margin
+    difference. ``wins``: keep if it won more gate episodes, or as many with a margin at least as high; the gain
+    is the difference of the episodes won.
+
+    :raises ValueError: for a criterion other than ``margin`` or ``wins``.
+    """
+    margin_gain = new_margin - old_margin
+    if criterion == "wins":
+        gain = float(new_wins - old_wins)
+        return gain > 0.0 or (gain == 0.0 and margin_gain >= 0.0), gain
+    if criterion == "margin":
+        return margin_gain >= 0.0, margin_gain
+    raise ValueError(f"gate criterion must be one of {GATE_CRITERIA}, got {criterion!r}")
+
+
 class LeagueError(Exception):
     """A bad request (exit status 2): nothing has been written."""
 
@@ -619,11 +638,7 @@ class League:
         margin_gain = new_margin - old_margin
         if not math.isfinite(margin_gain):
             raise DivergenceError(f"the gate of round {round_index} produced a non-finite reward")
-        if self.config.gate_criterion == "wins":
-            gain = float(new_wins - old_wins)
-            keep = gain > 0.0 or (gain == 0.0 and margin_gain >= 0.0)
-        else:
-            gain, keep = margin_gain, margin_gain >= 0.0
+        keep, gain = gate_decision(self.config.gate_criterion, new_margin, new_wins, old_margin, old_wins)
         if not keep:
             restore_actor_weights(policy, at_start)
         return {"gate": "kept" if keep else "reverted", "gate_gain": gain}
