@@ -35,7 +35,8 @@ With ``--gate-every N --gate-episodes G`` (a gate, off by default; the league's 
 --gate-opponent idle`` in small) every N env steps the online actor plays G validation episodes against idle
 (validation seeds, fresh at every gate: 20_000 + g G + k at gate g) and so does the actor kept at the last
 gate (step 0: the flow field), on the same seeds; a lower mean margin (``--gate-criterion wins``: fewer episodes
-won, or as many with a lower margin) loads the kept weights back into the actor and its target actor in place, and training goes on from them (critic, replay buffer and optimizers keep
+won, or as many with a lower margin; ``confident``: a paired per-episode margin gain not positive at one-sided
+95 %) loads the kept weights back into the actor and its target actor in place, and training goes on from them (critic, replay buffer and optimizers keep
 what they learned). The run prints how many gates reverted and their validation env steps.
 
 It writes ``curve.csv``, ``curve.json`` (with the run's arguments and preset) and ``curve.png`` into
@@ -59,7 +60,7 @@ from envs.config import UAVConfig, parse_env_overrides
 from policies.presets import AlgoPreset, make_model
 from selfplay.analysis.evaluation import ActionRecorder, evaluate_matchup, summarize_matches
 from selfplay.league import LeagueConfig, LeagueError
-from selfplay.league.controller import GATE_CRITERIA, _parse_overrides, gate_decision
+from selfplay.league.controller import GATE_CRITERIA, GatePlay, _parse_overrides, gate_decision
 from selfplay.teamview.opponents import (FrozenPolicy, IdleTeam, NoisyTeam, copy_actor_weights,
                                          restore_actor_weights)
 from selfplay.teamview.team_env import TeamEnv, team_layout
@@ -79,15 +80,20 @@ def build_preset(algo: str, pairs: list[str]) -> AlgoPreset:
 
 
 def evaluate(player, config: UAVConfig, episodes: int, noise: float, steps: int, seconds: float,
-             team: str = "red", seed_base: int = EVAL_SEED_BASE) -> dict:
+             team: str = "red", seed_base: int = EVAL_SEED_BASE, episode_margins: bool = False) -> dict:
     """``player`` flies ``team`` against idle on the fixed seeds ``seed_base + k``; the figures from ``team``'s
-    side (``env_steps``: the episodes' length summed)."""
+    side (``env_steps``: the episodes' length summed; ``episode_margins``: also each episode's own − enemy team
+    reward, in seed order)."""
     recorder = ActionRecorder(player)
     idle = IdleTeam(3 * config.n_per_team)
     pair = (recorder, idle) if team == "red" else (idle, recorder)
     rows = evaluate_matchup(*pair, config, [seed_base + k for k in range(episodes)], noise)
-    return {"steps": steps, "seconds": seconds, **summarize_matches(rows, recorder, team=team),
-            "env_steps": int(sum(row["steps"] for row in rows))}
+    point = {"steps": steps, "seconds": seconds, **summarize_matches(rows, recorder, team=team),
+             "env_steps": int(sum(row["steps"] for row in rows))}
+    if episode_margins:
+        enemy = "blue" if team == "red" else "red"
+        point["episode_margins"] = tuple(row[f"{team}_reward"] - row[f"{enemy}_reward"] for row in rows)
+    return point
 
 
 class CheckpointSelection:
@@ -135,10 +141,11 @@ class ActorGate:
         self.gates = self.reverted = 0
         self.kept = copy_actor_weights(model.policy, self.ACTORS)
 
-    def _play(self, player: FrozenPolicy, seed_base: int) -> tuple[float, int]:
-        point = evaluate(player, self.config, self.episodes, self.noise, 0, 0.0, self.team, seed_base=seed_base)
+    def _play(self, player: FrozenPolicy, seed_base: int) -> GatePlay:
+        point = evaluate(player, self.config, self.episodes, self.noise, 0, 0.0, self.team, seed_base=seed_base,
+                         episode_margins=True)
         self.validation_env_steps += point["env_steps"]
-        return point["margin"], round(point["win_rate"] * self.episodes)
+        return GatePlay(point["margin"], round(point["win_rate"] * self.episodes), point["episode_margins"])
 
     def check(self, model) -> bool:
         """Validate the trained and the kept actor; keep the trained one (True) or load the kept weights back."""
@@ -146,8 +153,8 @@ class ActorGate:
         self.gates += 1
         kept = FrozenPolicy(model.policy)
         kept.actor.load_state_dict(self.kept["actor"])
-        keep, _ = gate_decision(self.criterion, *self._play(FrozenPolicy.from_model(model), seed_base),
-                                *self._play(kept, seed_base))
+        keep, _ = gate_decision(self.criterion, self._play(FrozenPolicy.from_model(model), seed_base),
+                                self._play(kept, seed_base))
         if keep:
             self.kept = copy_actor_weights(model.policy, self.ACTORS)
             return True
@@ -220,8 +227,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="gate: validation episodes against idle per gate (0: off)")
     parser.add_argument("--gate-criterion", default="margin", choices=GATE_CRITERIA,
                         help="gate: keep the trained actor on a margin at least the kept one's (margin), or on at least "
-                             "as many validation episodes won, the margin breaking ties (wins; the league's "
-                             "--gate-criterion)")
+                             "as many validation episodes won, the margin breaking ties (wins), or on a per-episode "
+                             "margin gain positive at one-sided 95 %% (confident; the league's --gate-criterion)")
     parser.add_argument("--also-average", action="store_true",
                         help="also evaluate the actor average kept for play (needs --preset actor_average_tau=T)")
     args = parser.parse_args(argv)
@@ -250,6 +257,9 @@ def main(argv: list[str] | None = None) -> int:
                              f" got {args.gate_every}")
         if args.gate_criterion != "margin" and not args.gate_episodes:
             raise ValueError(f"--gate-criterion {args.gate_criterion} needs a gate: add --gate-every N --gate-episodes G")
+        if args.gate_criterion == "confident" and args.gate_episodes < 2:
+            raise ValueError(f"--gate-criterion confident needs --gate-episodes >= 2 (a paired test), "
+                             f"got {args.gate_episodes}")
         if args.gate_episodes and args.select_episodes:
             raise ValueError("--gate-episodes and --select-episodes are two different protocols: use one")
         preset = build_preset(args.algo, args.preset)

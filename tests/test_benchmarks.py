@@ -110,6 +110,7 @@ def test_bench_learning_gate_reverts_a_worse_actor_in_place(tmp_path, capsys):
 
     import torch as th
 
+    from selfplay.league.controller import GatePlay
     from envs.config import UAVConfig
     from policies import make_model
     from selfplay.teamview.team_env import TeamEnv
@@ -133,7 +134,7 @@ def test_bench_learning_gate_reverts_a_worse_actor_in_place(tmp_path, capsys):
         for p in params:
             p.add_(1.0)
     # (margin, wins) of (trained, kept) per gate: a lower margin with more wins, then a higher one with fewer
-    plays = iter([(-1.0, 2), (0.0, 1), (1.0, 0), (0.0, 1)])
+    plays = iter([GatePlay(-1.0, 2, ()), GatePlay(0.0, 1, ()), GatePlay(1.0, 0, ()), GatePlay(0.0, 1, ())])
     seeds = []
     gate._play = lambda player, seed_base: (seeds.append(seed_base), next(plays))[1]
     assert gate.check(model) is False and gate.reverted == 1  # the margin gate (the default) judges margins
@@ -142,21 +143,29 @@ def test_bench_learning_gate_reverts_a_worse_actor_in_place(tmp_path, capsys):
     assert gate.check(model) is True and gate.reverted == 1
     assert seeds == [20_000, 20_000, 20_002, 20_002]  # both actors on the same seeds, fresh ones at each gate
     wins_gate = module.ActorGate(UAVConfig(max_steps=30), 2, 0.1, "red", model, criterion="wins")
-    plays = iter([(-1.0, 2), (0.0, 1), (1.0, 0), (0.0, 1), (-0.5, 1), (0.0, 1)])
+    plays = iter([GatePlay(*play, ()) for play in [(-1.0, 2), (0.0, 1), (1.0, 0), (0.0, 1), (-0.5, 1), (0.0, 1)]])
     wins_gate._play = lambda player, seed_base: next(plays)
     assert wins_gate.check(model) is True  # more wins, whatever the margin
     assert wins_gate.check(model) is False  # fewer wins, whatever the margin
     assert wins_gate.check(model) is False and wins_gate.reverted == 2  # as many wins: the margin decides
     # a real gate counts the validation episodes won
     real = module.ActorGate(UAVConfig(max_steps=30), 3, 0.1, "red", model, criterion="wins")
-    margin, wins = real._play(module.FrozenPolicy.from_model(model), 20_000)
+    margin, wins, margins = real._play(module.FrozenPolicy.from_model(model), 20_000)
     point = module.evaluate(module.FrozenPolicy.from_model(model), UAVConfig(max_steps=30), 3, 0.1, 0, 0.0,
                             seed_base=20_000)
     assert (margin, wins) == (point["margin"], round(3 * point["win_rate"])) and isinstance(wins, int)
+    assert len(margins) == 3 and sum(margins) / 3 == pytest.approx(margin)
+    confident = module.ActorGate(UAVConfig(max_steps=30), 3, 0.1, "red", model, criterion="confident")
+    plays = iter([GatePlay(1.0, 1, (-2.0, 0.0, 5.0)), GatePlay(0.0, 1, (-2.0, 0.0, 2.0)),
+                  GatePlay(1.0, 1, (-1.0, 1.0, 3.0)), GatePlay(0.0, 1, (-2.0, 0.0, 2.0))])
+    confident._play = lambda player, seed_base: next(plays)
+    assert confident.check(model) is False and confident.check(model) is True  # a lucky gain, then a steady one
     assert module.main([*argv, "--gate-criterion", "wins"]) == 0
     assert json.loads((tmp_path / "curve.json").read_text())["args"]["gate_criterion"] == "wins"
     assert module.main([*argv[:-4], "--gate-criterion", "wins"]) == 2  # a criterion needs a gate
     assert "--gate-criterion wins needs a gate" in capsys.readouterr().err
+    assert module.main([*argv[:-4], "--gate-every", "30", "--gate-episodes", "1", "--gate-criterion", "confident"]) == 2
+    assert "confident needs --gate-episodes >= 2" in capsys.readouterr().err
     assert module.main([*argv, "--select-episodes", "2"]) == 2  # one protocol at a time
     assert module.main([*argv[:-2], "--gate-every", "40"]) == 2  # must divide --eval-every
     assert module.main(argv[:-2]) == 2  # --gate-episodes without --gate-every

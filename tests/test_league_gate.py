@@ -10,7 +10,7 @@ import pytest
 import torch as th
 
 from selfplay.league import League, LeagueConfig, LeagueError, main, run_league
-from selfplay.league.controller import ROUND_FIELDS
+from selfplay.league.controller import ROUND_FIELDS, GatePlay, gate_decision, paired_lower_bound
 from selfplay.teamview.opponents import FrozenPolicy
 
 TINY_PRESET = {"actor_hidden": [16], "critic_hidden": [32], "learning_starts": 10, "buffer_size": 5000}
@@ -44,7 +44,9 @@ def scripted_margins(monkeypatch, new, old):
     def fake(self, team, player, opponent, round_index):
         calls.append(team)
         played = new if len(calls) % 2 == 1 else old  # gate() asks for the new actor first
-        return played if isinstance(played, tuple) else (played, 0)
+        if not isinstance(played, tuple):
+            played = (played, 0)
+        return GatePlay(*played) if len(played) == 3 else GatePlay(*played, (played[0],) * 2)
 
     monkeypatch.setattr(League, "_gate_play", fake)
     return calls
@@ -196,7 +198,7 @@ def test_the_gate_counts_an_episode_won_when_the_team_reward_is_higher(tmp_path)
     league = League(tiny(gate_episodes=8, gate_criterion="wins", gate_opponent="idle"), tmp_path)
     player = FrozenPolicy.from_model(league.models["red"])
     idle = make_opponent("idle", league.eval_env.enemy_action_dim)
-    margin, wins = league._gate_play("red", player, idle, 4)
+    margin, wins, episode_margins = league._gate_play("red", player, idle, 4)
     sigma, cfg, margins = league.config.resolved_eval_noise, league.config, []
     for episode in range(8):
         key = (4, 0, episode)
@@ -208,6 +210,7 @@ def test_the_gate_counts_an_episode_won_when_the_team_reward_is_higher(tmp_path)
     assert wins == sum(own > enemy for own, enemy in margins)
     assert 0 < wins < 8  # these seeds give both outcomes, so the count is tested
     assert margin == pytest.approx(sum(own - enemy for own, enemy in margins) / 8)
+    assert episode_margins == pytest.approx([own - enemy for own, enemy in margins])
 
 
 @pytest.mark.parametrize("criterion, new, old, keep, gain", [
@@ -217,13 +220,41 @@ def test_the_gate_counts_an_episode_won_when_the_team_reward_is_higher(tmp_path)
     ("wins", (1.0, 2), (1.0, 2), True, 0.0), ("wins", (0.5, 2), (1.0, 2), False, 0.0),
 ])
 def test_gate_decision_keeps_by_its_criterion(criterion, new, old, keep, gain):
-    from selfplay.league.controller import gate_decision
-
-    assert gate_decision(criterion, *new, *old) == (keep, gain)
+    assert gate_decision(criterion, GatePlay(*new, ()), GatePlay(*old, ())) == (keep, gain)
 
 
 def test_gate_decision_refuses_an_unknown_criterion():
-    from selfplay.league.controller import gate_decision
-
     with pytest.raises(ValueError, match="gate criterion must be one of .*'draws'"):
-        gate_decision("draws", 0.0, 0, 0.0, 0)
+        gate_decision("draws", GatePlay(0.0, 0, ()), GatePlay(0.0, 0, ()))
+
+
+def test_the_confident_gate_keeps_only_a_gain_a_paired_test_tells_from_noise():
+    old = GatePlay(0.0, 1, (-2.0, 0.0, 2.0, 0.0))
+    # the same mean gain of +1: steady across the episodes (kept), or one lucky episode (reverted)
+    steady = GatePlay(1.0, 2, (-1.0, 1.0, 3.0, 1.0))
+    lucky = GatePlay(1.0, 1, (-2.0, 0.0, 6.0, 0.0))
+    assert gate_decision("confident", steady, old) == (True, 1.0)
+    assert gate_decision("confident", lucky, old) == (False, 1.0)
+    assert gate_decision("confident", old, old) == (False, 0.0)  # no change is no improvement
+    # the bound is the one-sided Student-t one: mean - t_{0.95, n-1} s / sqrt(n)
+    differences = [0.5, 1.5, 1.0, 2.0]
+    bound = paired_lower_bound(differences, [0.0] * 4)
+    assert bound == pytest.approx(1.25 - 2.3533634 * 0.6454972 / 2.0, rel=1e-6)
+    assert paired_lower_bound([1.0, 1.0], [0.0, 0.0]) == 1.0  # every difference the same: the mean
+    with pytest.raises(ValueError, match="two equal sequences"):
+        paired_lower_bound([1.0], [0.0])
+    with pytest.raises(ValueError, match="got 3 and 2"):
+        paired_lower_bound([1.0, 2.0, 3.0], [0.0, 0.0])
+
+
+def test_a_confident_gate_in_the_league_reverts_what_it_cannot_tell_from_noise(tmp_path, monkeypatch):
+    league = League(tiny(gate_episodes=4, gate_criterion="confident"), tmp_path)
+    league.write_round_files(league.play_round(1))
+    before = actors(league, "red")
+    scripted_margins(monkeypatch, (1.0, 1, (-2.0, 0.0, 6.0, 0.0)), (0.0, 1, (-2.0, 0.0, 2.0, 0.0)))
+    row = league.play_round(2)
+    assert row["red_gate"] == "reverted" and row["red_gate_gain"] == 1.0
+    assert same(before, actors(league, "red"))
+    with pytest.raises(LeagueError, match="confident needs --gate-episodes >= 2"):
+        tiny(gate_episodes=1, gate_criterion="confident")
+    assert main(["--gate-criterion", "confident", "--gate-episodes", "1", "--rounds", "1", "--quiet"]) == 2

@@ -30,7 +30,9 @@ round-start actor play G episodes each against the opponent it trained against, 
 (``derive_seed(seed, 5, round, team, episode)``); a new actor with a lower mean margin is reverted to the
 round-start weights (all its actors, in place; critic, buffer and optimizer keep their updates). With
 ``gate_criterion`` = ``wins`` the new actor must win at least as many gate episodes instead (equal counts: the
-margin decides). rounds.csv gains ``<team>_gate`` and ``<team>_gate_gain``.
+margin decides); with ``confident`` its per-episode margin gain over the round-start actor, paired by seed, must
+be positive at one-sided 95 % (a Student-t test), so the gate reverts what the gate episodes cannot tell from
+noise. rounds.csv gains ``<team>_gate`` and ``<team>_gate_gain``.
 
 Repeated ``learn()`` calls behave like one long run: the timestep counter, the replay buffer, the
 action noise and ``learning_starts`` (applied once) carry over (``reset_num_timesteps=False``; see SB3
@@ -66,10 +68,11 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, NamedTuple, Sequence
 
 import numpy as np
 import torch as th
+from scipy import stats as scipy_stats
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import VecMonitor
@@ -125,7 +128,8 @@ ADDED_PRESET_FIELDS = {"adam_fused": False, "actor_average_tau": None, "grad_cli
 _PURPOSE = {"model": 0, "train": 1, "eval": 2, "noise": 3, "opponents": 4, "gate": 5, "gate_opponent": 6}
 OPPONENT_MODES = ("latest", "pool")
 GATE_OPPONENTS = ("latest", *SCRIPTED_TEAMS)
-GATE_CRITERIA = ("margin", "wins")
+GATE_CRITERIA = ("margin", "wins", "confident")
+GATE_CONFIDENCE = 0.95  # the one-sided level of the ``confident`` gate's paired test
 BUFFER_FOLDER = "buffers"  # inside checkpoint/: the replay buffers' incremental files
 
 
@@ -142,22 +146,52 @@ def _episode_rewards(env: TeamEnv, other: str, player: Any, opponent: Any, seed:
         done = terminated or truncated
 
 
-def gate_decision(criterion: str, new_margin: float, new_wins: int, old_margin: float,
-                  old_wins: int) -> tuple[bool, float]:
-    """Whether a gate keeps the freshly trained actor, and its gain (README, "The league").
+class GatePlay(NamedTuple):
+    """What one actor did in a gate's episodes."""
+
+    margin: float
+    """The mean own − enemy team cumulative reward over the episodes."""
+    wins: int
+    """The episodes won: a higher cumulative team reward than the enemy's."""
+    episode_margins: tuple[float, ...]
+    """Each episode's own − enemy team cumulative reward, in seed order."""
+
+
+def paired_lower_bound(new: Sequence[float], old: Sequence[float], confidence: float = GATE_CONFIDENCE) -> float:
+    """The one-sided Student-t lower confidence bound of the mean of ``new[k] - old[k]`` (paired episodes: the
+    same seeds); the mean itself when every difference is the same.
+
+    :raises ValueError: for fewer than two pairs or sequences of different lengths.
+    """
+    if len(new) != len(old) or len(new) < 2:
+        raise ValueError(f"a paired bound needs two equal sequences of >= 2 values, got {len(new)} and {len(old)}")
+    differences = np.asarray(new, dtype=np.float64) - np.asarray(old, dtype=np.float64)
+    spread = float(differences.std(ddof=1))
+    quantile = float(scipy_stats.t.ppf(confidence, differences.size - 1))
+    return float(differences.mean()) - quantile * spread / math.sqrt(differences.size)
+
+
+def gate_decision(criterion: str, new: GatePlay, old: GatePlay) -> tuple[bool, float]:
+    """Whether a gate keeps the freshly trained actor (``new``) over the round-start one (``old``), and the gain
+    it records (README, "The league").
 
     ``margin``: keep if the new actor's mean margin is at least the old one's; the gain is the margin
     difference. ``wins``: keep if it won more gate episodes, or as many with a margin at least as high; the gain
-    is the difference of the episodes won.
+    is the difference of the episodes won. ``confident``: keep only if the paired per-episode margin gain is
+    positive with one-sided confidence :data:`GATE_CONFIDENCE` (:func:`paired_lower_bound` > 0: high-confidence
+    policy improvement, so a change the gate episodes cannot tell from noise is reverted); the gain is the margin
+    difference.
 
-    :raises ValueError: for a criterion other than ``margin`` or ``wins``.
+    :raises ValueError: for an unknown criterion.
     """
-    margin_gain = new_margin - old_margin
+    margin_gain = new.margin - old.margin
     if criterion == "wins":
-        gain = float(new_wins - old_wins)
+        gain = float(new.wins - old.wins)
         return gain > 0.0 or (gain == 0.0 and margin_gain >= 0.0), gain
     if criterion == "margin":
         return margin_gain >= 0.0, margin_gain
+    if criterion == "confident":
+        return paired_lower_bound(new.episode_margins, old.episode_margins) > 0.0, margin_gain
     raise ValueError(f"gate criterion must be one of {GATE_CRITERIA}, got {criterion!r}")
 
 
@@ -247,7 +281,9 @@ class LeagueConfig:
     """What the gate compares: ``margin`` (the mean own − enemy team reward over the gate episodes; ``gate_gain``
     is new minus old) or ``wins`` (the gate episodes won, a higher team reward than the enemy's, as the
     evaluation judges: the new actor is kept if it wins more, or as many with a margin no lower; ``gate_gain``
-    is new minus old wins). Needs ``gate_episodes`` > 0."""
+    is new minus old wins) or ``confident`` (high-confidence improvement: kept only if the per-episode margin
+    gain, paired by seed, is positive at one-sided 95 % by a Student-t test; ``gate_gain`` is new minus old mean
+    margin; needs ``gate_episodes`` >= 2). Needs ``gate_episodes`` > 0."""
     device: str = "cpu"
     """Torch device for both teams' models."""
     quiet: bool = False
@@ -286,6 +322,9 @@ class LeagueConfig:
         if self.gate_criterion != "margin" and self.gate_episodes == 0:
             raise LeagueError(f"--gate-criterion {self.gate_criterion} needs gate episodes: add --gate-episodes G "
                               "(G > 0)")
+        if self.gate_criterion == "confident" and self.gate_episodes < 2:
+            raise LeagueError(f"--gate-criterion confident needs --gate-episodes >= 2 (a paired test), "
+                              f"got {self.gate_episodes}")
         if self.opponents == "pool" and self.n_envs != 1:
             raise LeagueError("--opponents pool needs --n-envs 1 (one opponent per training episode)")
         if not isinstance(self.seed, int) or self.seed < 0:
@@ -591,16 +630,16 @@ class League:
         winner = "tie" if totals[first] == totals[second] else max(totals, key=totals.get)
         return {f"{first}_reward": totals[first], f"{second}_reward": totals[second], "winner": winner, **facts}
 
-    def _gate_play(self, team: str, player: FrozenPolicy, opponent: Any, round_index: int) -> tuple[float, int]:
-        """The mean own - enemy team reward of ``player`` flying ``team`` against ``opponent`` over the gate
-        episodes, and how many of them it won (a higher cumulative team reward than the enemy's, as the evaluation
-        judges); paper reward, evaluation noise, the same seeds for every player of this round and team."""
+    def _gate_play(self, team: str, player: FrozenPolicy, opponent: Any, round_index: int) -> GatePlay:
+        """The gate episodes of ``player`` flying ``team`` against ``opponent``: paper reward, evaluation noise,
+        the same seeds for every player of this round and team."""
         cfg = self.config
         sigma = cfg.resolved_eval_noise
         env = self.eval_env if team == self.teams[0] else self.gate_env
         other = self.teams[1 - self.teams.index(team)]
         total = 0.0
         wins = 0
+        episode_margins = []
         for episode in range(cfg.gate_episodes):
             key = (round_index, self.teams.index(team), episode)
             own = enemy = 0.0
@@ -612,7 +651,8 @@ class League:
                 own += reward
                 enemy += other_reward
             wins += own > enemy
-        return total / cfg.gate_episodes, wins
+            episode_margins.append(own - enemy)
+        return GatePlay(total / cfg.gate_episodes, wins, tuple(episode_margins))
 
     def _gate_opponent(self, team: str, round_index: int, trained_against: FrozenPolicy) -> Any:
         """The gate's opponent: the one the team trained against, or the scripted yardstick
@@ -633,12 +673,11 @@ class League:
         new = FrozenPolicy.from_model(self.models[team], actor=self.config.snapshot_actor)
         old = FrozenPolicy(policy, actor="online")
         old.actor.load_state_dict(at_start[ACTOR_MODULES[self.config.snapshot_actor]])
-        new_margin, new_wins = self._gate_play(team, new, opponent, round_index)
-        old_margin, old_wins = self._gate_play(team, old, opponent, round_index)
-        margin_gain = new_margin - old_margin
-        if not math.isfinite(margin_gain):
+        new_play = self._gate_play(team, new, opponent, round_index)
+        old_play = self._gate_play(team, old, opponent, round_index)
+        if not math.isfinite(new_play.margin - old_play.margin):
             raise DivergenceError(f"the gate of round {round_index} produced a non-finite reward")
-        keep, gain = gate_decision(self.config.gate_criterion, new_margin, new_wins, old_margin, old_wins)
+        keep, gain = gate_decision(self.config.gate_criterion, new_play, old_play)
         if not keep:
             restore_actor_weights(policy, at_start)
         return {"gate": "kept" if keep else "reverted", "gate_gain": gain}
@@ -928,7 +967,8 @@ def build_parser() -> argparse.ArgumentParser:
                              f"scripted yardstick ({', '.join(SCRIPTED_TEAMS)}); needs --gate-episodes")
     parser.add_argument("--gate-criterion", default="margin",
                         help="what the gate compares: margin (the mean own - enemy team reward) or wins (the gate "
-                             "episodes won; equal counts: the margin decides); needs --gate-episodes")
+                             "episodes won; equal counts: the margin decides) or confident (the per-episode margin gain, paired by "
+                             "seed, positive at one-sided 95 %%; needs --gate-episodes >= 2); needs --gate-episodes")
     parser.add_argument("--device", default="cpu", help="torch device")
     parser.add_argument("--threads", type=int, default=1,
                         help="torch CPU threads of this process (recorded in config.json as torch_threads; not part of "
