@@ -11,7 +11,7 @@ For every run directory (``python -m selfplay.league --out RUN_DIR``) and both t
 blue), both teams with evaluation noise ``--noise``, in the run's own env config. Printed per snapshot,
 from its side: the margin over idle with a 95 % Student-t interval, the win rate with a 95 % Wilson
 interval, kills and losses per episode; idle against idle on the same seeds first. Then, per mode and
-obstacle speed (from each run's ``config.json``), over all snapshots of those runs: the mean advantage of a
+obstacle speed (from each run's ``config.json``, stored with each result), over all snapshots of those runs: the mean advantage of a
 snapshot's margin over idle's own margin in the same seat, with a 95 % t interval across snapshots, its mean
 win rate, and how many snapshots are below idle. ``--from-json FILE ...`` prints that summary from earlier
 ``--out`` files without playing; with ``--versus FILE ...`` also the paired differences (margin, win rate)
@@ -46,13 +46,34 @@ def last_round(run_dir: Path) -> int:
     return max(common)
 
 
+RUN_KEYS = ("mode", "obstacle_speed", "seed", "snapshot_actor")  # what the summaries group and pair by
+
+
+def run_facts(run_dir: Path) -> dict:
+    """The run's :data:`RUN_KEYS` from its ``config.json`` (``snapshot_actor`` of older runs: ``online``)."""
+    config = {"snapshot_actor": "online", **json.loads((Path(run_dir) / "config.json").read_text())}
+    return {key: config.get(key) for key in RUN_KEYS}
+
+
+def facts_of(result: dict) -> dict:
+    """A result's run facts: stored with it (``config``), or read from its run's ``config.json`` (files written
+    before the facts were stored)."""
+    if "config" in result:
+        return result["config"]
+    try:
+        return run_facts(Path(result["run"]))
+    except OSError as exc:
+        raise ValueError(f"the result of {result['run']!r} stores no run facts and its config.json is not there: "
+                         f"{exc}") from exc
+
+
 def strength(run_dir: Path, round_index: int | None, episodes: int, noise: float) -> dict:
     env_resolved, _ = load_run_env(run_dir)
     config = UAVConfig.from_dict(env_resolved)
     chosen = last_round(run_dir) if round_index is None else round_index
     seeds = [EVAL_SEED_BASE + k for k in range(episodes)]
     idle = IdleTeam(3 * config.n_per_team)
-    out = {"run": str(run_dir), "round": chosen,
+    out = {"run": str(run_dir), "round": chosen, "config": run_facts(run_dir),
            "idle": summarize_matches(evaluate_matchup(idle, idle, config, seeds, noise))}
     for team in ("red", "blue"):
         if not snapshots.snapshot_path(run_dir, team, chosen).is_file():
@@ -67,9 +88,8 @@ def summarize(results: list[dict]) -> list[dict]:
     """Per (mode, obstacle speed): every snapshot's margin minus idle's own margin in its seat."""
     groups: dict[tuple, list[dict]] = {}
     for result in results:
-        config = json.loads((Path(result["run"]) / "config.json").read_text())
-        key = (config.get("mode"), config.get("obstacle_speed"), result["round"],
-               config.get("snapshot_actor", "online"))
+        config = facts_of(result)
+        key = (config["mode"], config["obstacle_speed"], result["round"], config["snapshot_actor"])
         for team in ("red", "blue"):
             seat = result["idle"]["margin"] if team == "red" else -result["idle"]["margin"]
             groups.setdefault(key, []).append({"advantage": result[team]["margin"] - seat,
@@ -100,10 +120,9 @@ def paired_differences(results: list[dict], baseline: list[dict]) -> dict[str, t
     def keyed(rows: list[dict]) -> dict[tuple, dict]:
         out = {}
         for result in rows:
-            config = json.loads((Path(result["run"]) / "config.json").read_text())
+            config = facts_of(result)
             for team in ("red", "blue"):
-                out[(config.get("mode"), config.get("obstacle_speed"), config.get("seed"), result["round"],
-                     team)] = result[team]
+                out[(config["mode"], config["obstacle_speed"], config["seed"], result["round"], team)] = result[team]
         return out
 
     ours, theirs = keyed(results), keyed(baseline)

@@ -298,14 +298,40 @@ def test_bench_league_strength_pairs_snapshots_seat_by_seat(tiny_league, tmp_pat
     out = capsys.readouterr().out
     win_gain = 100 * ((result["red"]["win_rate"] - 0.25) + (result["blue"]["win_rate"] - 0.75)) / 2
     assert "paired, 2 snapshots: margin +3.0" in out and f"win rate {win_gain:+.1f}" in out
-    other = dict(result, run=str(tmp_path / "elsewhere"))
-    (tmp_path / "elsewhere").mkdir()
-    (tmp_path / "elsewhere" / "config.json").write_text(json.dumps({"mode": "simultaneous", "seed": 3}))
+    other = dict(result, run=str(tmp_path / "elsewhere"), config=dict(result["config"], mode="simultaneous"))
     baseline.write_text(json.dumps([other]))
     assert _load_strength().main(["--from-json", str(target), "--versus", str(baseline)]) == 2
     assert "--versus has no snapshot" in capsys.readouterr().err
     assert _load_strength().main([str(tiny_league), "--versus", str(baseline)]) == 2
     assert "--versus needs --from-json" in capsys.readouterr().err
+    # a result written before the run facts were stored reads them from its run's config.json
+    older = {k: v for k, v in other.items() if k != "config"}
+    (tmp_path / "elsewhere").mkdir()
+    (tmp_path / "elsewhere" / "config.json").write_text(json.dumps({"mode": "simultaneous", "seed": 3}))
+    baseline.write_text(json.dumps([older]))
+    assert _load_strength().main(["--from-json", str(target), "--versus", str(baseline)]) == 2
+    assert "no snapshot for (mode, obstacle speed, seed, round, team) ('semi-static'" in capsys.readouterr().err
+
+
+def test_bench_league_strength_summaries_need_no_run_folder(tiny_league, tmp_path, capsys):
+    """A result stores its run's mode, speed, seed and snapshot actor, so ``--from-json`` summarizes it where the
+    run folder is gone; an older result without them, whose run is gone, is refused by name."""
+    import json
+
+    target = tmp_path / "strength.json"
+    assert _load_strength().main([str(tiny_league), "--episodes", "2", "--out", str(target)]) == 0
+    (result,) = json.loads(target.read_text())
+    assert result["config"] == {"mode": "semi-static", "obstacle_speed": 0.05, "seed": 3,
+                                "snapshot_actor": "online"}
+    moved = tmp_path / "moved.json"
+    moved.write_text(json.dumps([dict(result, run=str(tmp_path / "gone"))]))
+    capsys.readouterr()
+    assert _load_strength().main(["--from-json", str(moved)]) == 0
+    assert "semi-static v_max 0.05 round 2: 2 snapshots" in capsys.readouterr().out
+    moved.write_text(json.dumps([{k: v for k, v in result.items() if k != "config"} | {"run": str(tmp_path / "gone")}]))
+    assert _load_strength().main(["--from-json", str(moved)]) == 2
+    err = capsys.readouterr().err
+    assert "stores no run facts" in err and "gone" in err
 
 
 @pytest.mark.parametrize("argv, message", [(["--round", "7"], "round 7"), (["--episodes", "0"], "--episodes")])
