@@ -13,7 +13,9 @@ from its side: the margin over idle with a 95 % Student-t interval, the win rate
 interval, kills and losses per episode; idle against idle on the same seeds first. Then, per mode and
 obstacle speed (from each run's ``config.json``, stored with each result), over all snapshots of those runs: the mean advantage of a
 snapshot's margin over idle's own margin in the same seat, with a 95 % t interval across snapshots, its mean
-win rate, and how many snapshots are below idle. ``--from-json FILE ...`` prints that summary from earlier
+win rate, and how many snapshots are below idle (for results that store their episodes: how many are
+significantly below or above it, by a 95 % t interval of the snapshot's margin minus idle's, paired by evaluation
+seed, also printed per snapshot as ``advantage``). ``--from-json FILE ...`` prints that summary from earlier
 ``--out`` files without playing; with ``--versus FILE ...`` also the paired differences (margin, win rate)
 against other ``--out`` files, snapshot by snapshot on the same seat, seed, mode, speed and round. Nothing
 is asserted.
@@ -73,15 +75,33 @@ def strength(run_dir: Path, round_index: int | None, episodes: int, noise: float
     chosen = last_round(run_dir) if round_index is None else round_index
     seeds = [EVAL_SEED_BASE + k for k in range(episodes)]
     idle = IdleTeam(3 * config.n_per_team)
+    rows = evaluate_matchup(idle, idle, config, seeds, noise)
     out = {"run": str(run_dir), "round": chosen, "config": run_facts(run_dir),
-           "idle": summarize_matches(evaluate_matchup(idle, idle, config, seeds, noise))}
+           "idle": {**summarize_matches(rows), "episode_margins": episode_margins(rows, "red")}}
     for team in ("red", "blue"):
         if not snapshots.snapshot_path(run_dir, team, chosen).is_file():
             raise ValueError(f"{str(run_dir)!r} has no {team} snapshot of round {chosen}")
         player = snapshots.load(run_dir, team, chosen)
         pair = (player, idle) if team == "red" else (idle, player)
-        out[team] = summarize_matches(evaluate_matchup(*pair, config, seeds, noise), team=team)
+        rows = evaluate_matchup(*pair, config, seeds, noise)
+        out[team] = {**summarize_matches(rows, team=team), "episode_margins": episode_margins(rows, team)}
     return out
+
+
+def episode_margins(rows: list[dict], team: str) -> list[float]:
+    """Each episode's own − enemy team reward from ``team``'s side, in seed order."""
+    enemy = "blue" if team == "red" else "red"
+    return [row[f"{team}_reward"] - row[f"{enemy}_reward"] for row in rows]
+
+
+def paired_against_idle(result: dict, team: str) -> tuple[float, float, float] | None:
+    """The snapshot's margin minus idle's own in the same seat, paired by evaluation seed (the same initial
+    state, hit draws and noise): mean with a 95 % t interval; None for a result stored without episodes."""
+    own, idle = result[team].get("episode_margins"), result["idle"].get("episode_margins")
+    if own is None or idle is None:
+        return None
+    seat = idle if team == "red" else [-m for m in idle]
+    return mean_interval([a - b for a, b in zip(own, seat, strict=True)])
 
 
 def summarize(results: list[dict]) -> list[dict]:
@@ -93,7 +113,8 @@ def summarize(results: list[dict]) -> list[dict]:
         for team in ("red", "blue"):
             seat = result["idle"]["margin"] if team == "red" else -result["idle"]["margin"]
             groups.setdefault(key, []).append({"advantage": result[team]["margin"] - seat,
-                                               "win_rate": result[team]["win_rate"]})
+                                               "win_rate": result[team]["win_rate"],
+                                               "paired": paired_against_idle(result, team)})
     rows = []
     for (mode, speed, round_index, actor), snaps in sorted(groups.items(), key=lambda item: str(item[0])):
         advantage = mean_interval([s["advantage"] for s in snaps])
@@ -102,6 +123,9 @@ def summarize(results: list[dict]) -> list[dict]:
                      "advantage": advantage[0], "advantage_low": advantage[1], "advantage_high": advantage[2],
                      "win_rate": sum(s["win_rate"] for s in snaps) / len(snaps),
                      "below_idle": sum(s["advantage"] < 0 for s in snaps)})
+        if all(s["paired"] is not None for s in snaps):
+            rows[-1]["significantly_below_idle"] = sum(s["paired"][2] < 0 for s in snaps)
+            rows[-1]["significantly_above_idle"] = sum(s["paired"][1] > 0 for s in snaps)
     return rows
 
 
@@ -110,7 +134,9 @@ def print_summary(rows: list[dict]) -> None:
         actor = "" if row["snapshot_actor"] == "online" else f" ({row['snapshot_actor']} actor)"
         print(f"{row['mode']} v_max {row['obstacle_speed']} round {row['round']}{actor}: {row['snapshots']} snapshots, "
               f"margin over idle's {row['advantage']:+6.1f} [{row['advantage_low']:+6.1f}, {row['advantage_high']:+6.1f}], "
-              f"mean win rate {100 * row['win_rate']:4.1f} %, {row['below_idle']} below idle", flush=True)
+              f"mean win rate {100 * row['win_rate']:4.1f} %, {row['below_idle']} below idle" + (
+                  f" ({row['significantly_below_idle']} significantly, {row['significantly_above_idle']} significantly "
+                  "above: paired by seed, 95 %)" if "significantly_below_idle" in row else ""), flush=True)
 
 
 def paired_differences(results: list[dict], baseline: list[dict]) -> dict[str, tuple[float, float, float]]:
@@ -183,6 +209,9 @@ def main(argv: list[str] | None = None) -> int:
             print_point(result["idle"], "idle vs idle")
             for team in ("red", "blue"):
                 print_point(result[team], f"{team} snapshot vs idle")
+                mean, low, high = paired_against_idle(result, team)
+                print(f"{'':>28}  advantage over idle in its seat {mean:+7.1f} [{low:+7.1f}, {high:+7.1f}] "
+                      "(paired by seed)", flush=True)
             results.append(result)
         if len(results) > 1:
             print_summary(summarize(results))

@@ -281,6 +281,21 @@ def test_bench_league_strength_plays_both_teams_against_idle(tiny_league, tmp_pa
     advantage = result["red"]["margin"] - result["idle"]["margin"]
     blue_advantage = result["blue"]["margin"] + result["idle"]["margin"]
     assert f"margin over idle's {(advantage + blue_advantage) / 2:+6.1f}" in summary
+    # the episodes are stored, so each snapshot is also tested against idle paired by seed
+    assert len(result["red"]["episode_margins"]) == len(result["idle"]["episode_margins"]) == 3
+    assert sum(result["red"]["episode_margins"]) / 3 == pytest.approx(result["red"]["margin"])
+    assert out.count("advantage over idle in its seat") == 2
+    module = _load_strength()
+    mean, low, high = module.paired_against_idle(result, "blue")
+    assert mean == pytest.approx(blue_advantage) and low <= mean <= high
+    assert "significantly" in summary
+    row = module.summarize([result])[0]
+    bounds = [module.paired_against_idle(result, team) for team in ("red", "blue")]
+    assert row["significantly_below_idle"] == sum(b[2] < 0 for b in bounds)
+    assert row["significantly_above_idle"] == sum(b[1] > 0 for b in bounds)
+    older = {**result, "red": {k: v for k, v in result["red"].items() if k != "episode_margins"}}
+    assert module.paired_against_idle(older, "red") is None and "significantly_below_idle" not in module.summarize(
+        [older])[0]
 
 
 def test_bench_league_strength_pairs_snapshots_seat_by_seat(tiny_league, tmp_path, capsys):
