@@ -11,9 +11,9 @@ For every run directory (``python -m selfplay.league --out RUN_DIR``) and both t
 blue), both teams with evaluation noise ``--noise``, in the run's own env config. Printed per snapshot,
 from its side: the margin over idle with a 95 % Student-t interval, the win rate with a 95 % Wilson
 interval, kills and losses per episode; idle against idle on the same seeds first. Then, per mode and
-obstacle speed (from each run's ``config.json``, stored with each result), over all snapshots of those runs: the mean advantage of a
-snapshot's margin over idle's own margin in the same seat, with a 95 % t interval across snapshots, its mean
-win rate, and how many snapshots are below idle (for results that store their episodes: how many are
+obstacle speed (from each run's ``config.json``, stored with each result), over all snapshots of those runs:
+the mean advantage of a snapshot's margin over idle's own margin in the same seat, with a 95 % t interval
+across snapshots, its mean win rate, and how many snapshots are below idle (for results that store their episodes: how many are
 significantly below or above it, by a 95 % t interval of the snapshot's margin minus idle's, paired by evaluation
 seed, also printed per snapshot as ``advantage``). ``--from-json FILE ...`` prints that summary from earlier
 ``--out`` files without playing; with ``--versus FILE ...`` also the paired differences (margin, win rate)
