@@ -13,9 +13,9 @@ from its side: the margin over idle with a 95 % Student-t interval, the win rate
 interval, kills and losses per episode; idle against idle on the same seeds first. Then, per mode and
 obstacle speed (from each run's ``config.json``, stored with each result), over all snapshots of those runs:
 the mean advantage of a snapshot's margin over idle's own margin in the same seat, with a 95 % t interval
-across snapshots, its mean win rate, and how many snapshots are below idle (for results that store their episodes: how many are
-significantly below or above it, by a 95 % t interval of the snapshot's margin minus idle's, paired by evaluation
-seed, also printed per snapshot as ``advantage``). ``--from-json FILE ...`` prints that summary from earlier
+across snapshots, its mean win rate, and how many snapshots are below idle (for results that store their
+episodes: how many are significantly below or above it, by a 95 % t interval of the snapshot's margin minus
+idle's, paired by evaluation seed, also printed per snapshot as ``advantage``). ``--from-json FILE ...`` prints that summary from earlier
 ``--out`` files without playing; with ``--versus FILE ...`` also the paired differences (margin, win rate)
 against other ``--out`` files, snapshot by snapshot on the same seat, seed, mode, speed and round. Nothing
 is asserted.

@@ -36,8 +36,8 @@ With ``--gate-every N --gate-episodes G`` (a gate, off by default; the league's 
 (validation seeds, fresh at every gate: 20_000 + g G + k at gate g) and so does the actor kept at the last
 gate (step 0: the flow field), on the same seeds; a lower mean margin (``--gate-criterion wins``: fewer episodes
 won, or as many with a lower margin; ``confident``: a paired per-episode margin gain not positive at one-sided
-95 %) loads the kept weights back into the actor and its target actor in place, and training goes on from them (critic, replay buffer and optimizers keep
-what they learned). The run prints how many gates reverted and their validation env steps.
+95 %) loads the kept weights back into the actor and its target actor in place, and training goes on from them
+(critic, replay buffer and optimizers keep what they learned). The run prints how many gates reverted and their validation env steps.
 
 It writes ``curve.csv``, ``curve.json`` (with the run's arguments and preset) and ``curve.png`` into
 ``--out`` (default ``runs/bench_learning/<algo>_seed<seed>``). Nothing is asserted: the figures are measured.
