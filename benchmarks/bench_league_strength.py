@@ -31,7 +31,7 @@ from pathlib import Path
 import torch
 
 from envs.config import UAVConfig
-from selfplay.analysis.evaluation import evaluate_matchup, mean_interval, summarize_matches
+from selfplay.analysis.evaluation import episode_margins, evaluate_matchup, mean_interval, summarize_matches
 from selfplay.analysis.replay import ReplayError, load_run_env
 from selfplay.teamview import snapshots
 from selfplay.teamview.opponents import IdleTeam
@@ -86,12 +86,6 @@ def strength(run_dir: Path, round_index: int | None, episodes: int, noise: float
         rows = evaluate_matchup(*pair, config, seeds, noise)
         out[team] = {**summarize_matches(rows, team=team), "episode_margins": episode_margins(rows, team)}
     return out
-
-
-def episode_margins(rows: list[dict], team: str) -> list[float]:
-    """Each episode's own − enemy team reward from ``team``'s side, in seed order."""
-    enemy = "blue" if team == "red" else "red"
-    return [row[f"{team}_reward"] - row[f"{enemy}_reward"] for row in rows]
 
 
 def paired_against_idle(result: dict, team: str) -> tuple[float, float, float] | None:

@@ -58,9 +58,10 @@ import torch
 
 from envs.config import UAVConfig, parse_env_overrides
 from policies.presets import AlgoPreset, make_model
-from selfplay.analysis.evaluation import ActionRecorder, evaluate_matchup, summarize_matches
+from selfplay.analysis.evaluation import ActionRecorder, episode_margins, evaluate_matchup, summarize_matches
 from selfplay.league import LeagueConfig, LeagueError
-from selfplay.league.controller import GATE_CRITERIA, GatePlay, _parse_overrides, gate_decision
+from selfplay.league.controller import (GATE_CRITERIA, MIN_GATE_EPISODES, GatePlay, _parse_overrides,
+                                       gate_decision)
 from selfplay.teamview.opponents import (FrozenPolicy, IdleTeam, NoisyTeam, copy_actor_weights,
                                          restore_actor_weights)
 from selfplay.teamview.team_env import TeamEnv, team_layout
@@ -80,19 +81,18 @@ def build_preset(algo: str, pairs: list[str]) -> AlgoPreset:
 
 
 def evaluate(player, config: UAVConfig, episodes: int, noise: float, steps: int, seconds: float,
-             team: str = "red", seed_base: int = EVAL_SEED_BASE, episode_margins: bool = False) -> dict:
+             team: str = "red", seed_base: int = EVAL_SEED_BASE, margins: bool = False) -> dict:
     """``player`` flies ``team`` against idle on the fixed seeds ``seed_base + k``; the figures from ``team``'s
-    side (``env_steps``: the episodes' length summed; ``episode_margins``: also each episode's own − enemy team
-    reward, in seed order)."""
+    side (``env_steps``: the episodes' length summed; ``margins``: also ``episode_margins``, each episode's own −
+    enemy team reward, in seed order)."""
     recorder = ActionRecorder(player)
     idle = IdleTeam(3 * config.n_per_team)
     pair = (recorder, idle) if team == "red" else (idle, recorder)
     rows = evaluate_matchup(*pair, config, [seed_base + k for k in range(episodes)], noise)
     point = {"steps": steps, "seconds": seconds, **summarize_matches(rows, recorder, team=team),
              "env_steps": int(sum(row["steps"] for row in rows))}
-    if episode_margins:
-        enemy = "blue" if team == "red" else "red"
-        point["episode_margins"] = tuple(row[f"{team}_reward"] - row[f"{enemy}_reward"] for row in rows)
+    if margins:
+        point["episode_margins"] = tuple(episode_margins(rows, team))
     return point
 
 
@@ -143,7 +143,7 @@ class ActorGate:
 
     def _play(self, player: FrozenPolicy, seed_base: int) -> GatePlay:
         point = evaluate(player, self.config, self.episodes, self.noise, 0, 0.0, self.team, seed_base=seed_base,
-                         episode_margins=True)
+                         margins=True)
         self.validation_env_steps += point["env_steps"]
         return GatePlay(point["margin"], round(point["win_rate"] * self.episodes), point["episode_margins"])
 
@@ -257,9 +257,9 @@ def main(argv: list[str] | None = None) -> int:
                              f" got {args.gate_every}")
         if args.gate_criterion != "margin" and not args.gate_episodes:
             raise ValueError(f"--gate-criterion {args.gate_criterion} needs a gate: add --gate-every N --gate-episodes G")
-        if args.gate_criterion == "confident" and args.gate_episodes < 2:
-            raise ValueError(f"--gate-criterion confident needs --gate-episodes >= 2 (a paired test), "
-                             f"got {args.gate_episodes}")
+        if 0 < args.gate_episodes < MIN_GATE_EPISODES[args.gate_criterion]:
+            raise ValueError(f"--gate-criterion {args.gate_criterion} needs --gate-episodes >= "
+                             f"{MIN_GATE_EPISODES[args.gate_criterion]} (a paired test), got {args.gate_episodes}")
         if args.gate_episodes and args.select_episodes:
             raise ValueError("--gate-episodes and --select-episodes are two different protocols: use one")
         preset = build_preset(args.algo, args.preset)

@@ -77,6 +77,17 @@ def win_rate_interval(wins: int, games: int, confidence: float = 0.95) -> tuple[
     return wins / games, float(interval.low), float(interval.high)
 
 
+def episode_margins(rows: Sequence[dict], team: str = "red") -> list[float]:
+    """Each episode's own − enemy team cumulative reward from ``team``'s side, in the rows' order.
+
+    :raises ValueError: for an unknown team.
+    """
+    if team not in ("red", "blue"):
+        raise ValueError(f"team must be 'red' or 'blue', got {team!r}")
+    enemy = "blue" if team == "red" else "red"
+    return [row[f"{team}_reward"] - row[f"{enemy}_reward"] for row in rows]
+
+
 def summarize_matches(rows: Sequence[dict], recorder: ActionRecorder | None = None,
                       team: str = "red") -> dict[str, Any]:
     """The figures of a set of evaluation episodes (see the module docstring), from ``team``'s side.
@@ -90,7 +101,7 @@ def summarize_matches(rows: Sequence[dict], recorder: ActionRecorder | None = No
     if team not in ("red", "blue"):
         raise ValueError(f"team must be 'red' or 'blue', got {team!r}")
     enemy = "blue" if team == "red" else "red"
-    margin = mean_interval([r[f"{team}_reward"] - r[f"{enemy}_reward"] for r in rows])
+    margin = mean_interval(episode_margins(rows, team))
     wins = sum(r["winner"] == team for r in rows)
     rate = win_rate_interval(wins, len(rows))
     out = {
@@ -108,5 +119,5 @@ def summarize_matches(rows: Sequence[dict], recorder: ActionRecorder | None = No
     return out
 
 
-__all__ = ["SATURATION", "ActionRecorder", "evaluate_matchup", "mean_interval", "summarize_matches",
-           "win_rate_interval"]
+__all__ = ["SATURATION", "ActionRecorder", "episode_margins", "evaluate_matchup", "mean_interval",
+           "summarize_matches", "win_rate_interval"]

@@ -130,6 +130,7 @@ OPPONENT_MODES = ("latest", "pool")
 GATE_OPPONENTS = ("latest", *SCRIPTED_TEAMS)
 GATE_CRITERIA = ("margin", "wins", "confident")
 GATE_CONFIDENCE = 0.95  # the one-sided level of the ``confident`` gate's paired test
+MIN_GATE_EPISODES = {"margin": 1, "wins": 1, "confident": 2}  # a paired test needs two pairs
 BUFFER_FOLDER = "buffers"  # inside checkpoint/: the replay buffers' incremental files
 
 
@@ -322,9 +323,9 @@ class LeagueConfig:
         if self.gate_criterion != "margin" and self.gate_episodes == 0:
             raise LeagueError(f"--gate-criterion {self.gate_criterion} needs gate episodes: add --gate-episodes G "
                               "(G > 0)")
-        if self.gate_criterion == "confident" and self.gate_episodes < 2:
-            raise LeagueError(f"--gate-criterion confident needs --gate-episodes >= 2 (a paired test), "
-                              f"got {self.gate_episodes}")
+        if 0 < self.gate_episodes < MIN_GATE_EPISODES[self.gate_criterion]:
+            raise LeagueError(f"--gate-criterion {self.gate_criterion} needs --gate-episodes >= "
+                              f"{MIN_GATE_EPISODES[self.gate_criterion]} (a paired test), got {self.gate_episodes}")
         if self.opponents == "pool" and self.n_envs != 1:
             raise LeagueError("--opponents pool needs --n-envs 1 (one opponent per training episode)")
         if not isinstance(self.seed, int) or self.seed < 0:
