@@ -64,6 +64,7 @@ from selfplay.league.controller import (GATE_CRITERIA, MIN_GATE_EPISODES, GatePl
                                        gate_decision)
 from selfplay.teamview.opponents import (FrozenPolicy, IdleTeam, NoisyTeam, copy_actor_weights,
                                          restore_actor_weights)
+from selfplay.teamview.action_prior import ACTION_PRIORS, PriorActionEnv, prior_player
 from selfplay.teamview.team_env import TeamEnv, team_layout
 
 EVAL_SEED_BASE = 10_000
@@ -81,11 +82,12 @@ def build_preset(algo: str, pairs: list[str]) -> AlgoPreset:
 
 
 def evaluate(player, config: UAVConfig, episodes: int, noise: float, steps: int, seconds: float,
-             team: str = "red", seed_base: int = EVAL_SEED_BASE, margins: bool = False) -> dict:
+             team: str = "red", seed_base: int = EVAL_SEED_BASE, margins: bool = False,
+             prior: str | None = None) -> dict:
     """``player`` flies ``team`` against idle on the fixed seeds ``seed_base + k``; the figures from ``team``'s
     side (``env_steps``: the episodes' length summed; ``margins``: also ``episode_margins``, each episode's own −
-    enemy team reward, in seed order)."""
-    recorder = ActionRecorder(player)
+    enemy team reward, in seed order; ``prior``: ``player`` flies over that action prior, as it trained)."""
+    recorder = ActionRecorder(prior_player(player, prior, config))
     idle = IdleTeam(3 * config.n_per_team)
     pair = (recorder, idle) if team == "red" else (idle, recorder)
     rows = evaluate_matchup(*pair, config, [seed_base + k for k in range(episodes)], noise)
@@ -99,8 +101,8 @@ def evaluate(player, config: UAVConfig, episodes: int, noise: float, steps: int,
 class CheckpointSelection:
     """Keeps the best actor seen so far by its validation figures (win rate, then margin) against idle."""
 
-    def __init__(self, config: UAVConfig, episodes: int, noise: float, team: str) -> None:
-        self.config, self.episodes, self.noise, self.team = config, episodes, noise, team
+    def __init__(self, config: UAVConfig, episodes: int, noise: float, team: str, prior: str | None = None) -> None:
+        self.config, self.episodes, self.noise, self.team, self.prior = config, episodes, noise, team, prior
         self.best: FrozenPolicy | None = None
         self.best_key: tuple[float, float] | None = None
         self.best_from: dict = {}
@@ -115,7 +117,7 @@ class CheckpointSelection:
         for actor in ("online", "target"):
             player = FrozenPolicy.from_model(model, actor=actor)
             point = evaluate(player, self.config, self.episodes, self.noise, steps, seconds, self.team,
-                             seed_base=VALIDATION_SEED_BASE)
+                             seed_base=VALIDATION_SEED_BASE, prior=self.prior)
             self.validation_env_steps += point["env_steps"]
             key = (point["win_rate"], point["margin"])
             if self.best_key is None or key > self.best_key:
@@ -134,8 +136,8 @@ class ActorGate:
     ACTORS = ("actor", "actor_target")
 
     def __init__(self, config: UAVConfig, episodes: int, noise: float, team: str, model,
-                 criterion: str = "margin") -> None:
-        self.config, self.episodes, self.noise, self.team = config, episodes, noise, team
+                 criterion: str = "margin", prior: str | None = None) -> None:
+        self.config, self.episodes, self.noise, self.team, self.prior = config, episodes, noise, team, prior
         self.criterion = criterion
         self.validation_env_steps = 0
         self.gates = self.reverted = 0
@@ -143,7 +145,7 @@ class ActorGate:
 
     def _play(self, player: FrozenPolicy, seed_base: int) -> GatePlay:
         point = evaluate(player, self.config, self.episodes, self.noise, 0, 0.0, self.team, seed_base=seed_base,
-                         margins=True)
+                         margins=True, prior=self.prior)
         self.validation_env_steps += point["env_steps"]
         return GatePlay(point["margin"], round(point["win_rate"] * self.episodes), point["episode_margins"])
 
@@ -229,6 +231,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="gate: keep the trained actor on a margin at least the kept one's (margin), or on at least "
                              "as many validation episodes won, the margin breaking ties (wins), or on a per-episode "
                              "margin gain positive at one-sided 95 %% (confident; the league's --gate-criterion)")
+    parser.add_argument("--action-prior", default=None, choices=ACTION_PRIORS,
+                        help="train and evaluate the actor as a residual over this scripted prior (off by default)")
     parser.add_argument("--also-average", action="store_true",
                         help="also evaluate the actor average kept for play (needs --preset actor_average_tau=T)")
     args = parser.parse_args(argv)
@@ -278,6 +282,8 @@ def main(argv: list[str] | None = None) -> int:
     opponent = (NoisyTeam(IdleTeam(3 * n), args.train_opponent_noise, seed=args.seed)
                 if args.train_opponent_noise > 0 else "idle")
     env = TeamEnv(args.team, opponent, config=config, shaping_gamma=shaping, zero_sum=preset.zero_sum)
+    if args.action_prior is not None:
+        env = PriorActionEnv(env, args.action_prior, config)
     model = make_model(preset, env, n_agents=n, local_obs_dim=local, seed=args.seed,
                        overrides={"replay_buffer_kwargs": {"handle_timeout_termination": True}})
     print(f"preset {preset}\nenv overrides {parse_env_overrides(args.env)}; {platform.processor() or platform.machine()}, "
@@ -285,15 +291,16 @@ def main(argv: list[str] | None = None) -> int:
 
     baseline = evaluate(IdleTeam(3 * n), config, args.eval_episodes, args.eval_noise, 0, 0.0, args.team)
     print_point(baseline, "idle")
+    prior = args.action_prior
     points = [evaluate(FrozenPolicy.from_model(model), config, args.eval_episodes, args.eval_noise, 0, 0.0,
-                       args.team)]
+                       args.team, prior=prior)]
     print_point(points[0], "step 0")
     trained, seconds = 0, 0.0
     extra_actors = [actor for actor, asked in (("target", args.also_target), ("average", args.also_average)) if asked]
     extra_points: dict[str, list[dict]] = {actor: [] for actor in extra_actors}
-    selection = (CheckpointSelection(config, args.select_episodes, args.eval_noise, args.team)
+    selection = (CheckpointSelection(config, args.select_episodes, args.eval_noise, args.team, prior)
                  if args.select_episodes else None)
-    gate = (ActorGate(config, args.gate_episodes, args.eval_noise, args.team, model, args.gate_criterion)
+    gate = (ActorGate(config, args.gate_episodes, args.eval_noise, args.team, model, args.gate_criterion, prior)
             if args.gate_episodes else None)
     selected_points: list[dict] = []
     kept_changed = False  # the kept actor changed since its last evaluation
@@ -315,16 +322,17 @@ def main(argv: list[str] | None = None) -> int:
         if trained % args.eval_every and trained != args.steps:
             continue
         points.append(evaluate(FrozenPolicy.from_model(model), config, args.eval_episodes, args.eval_noise,
-                               trained, seconds, args.team))
+                               trained, seconds, args.team, prior=prior))
         print_point(points[-1], f"step {trained}")
         for actor in extra_actors:
             extra_points[actor].append(evaluate(FrozenPolicy.from_model(model, actor=actor), config,
-                                                args.eval_episodes, args.eval_noise, trained, seconds, args.team))
+                                                args.eval_episodes, args.eval_noise, trained, seconds, args.team,
+                                                prior=prior))
             print_point(extra_points[actor][-1], actor)
         if selection is not None:
             if kept_changed or not selected_points:
                 point = evaluate(selection.best, config, args.eval_episodes, args.eval_noise, trained, seconds,
-                                 args.team)
+                                 args.team, prior=prior)
             else:  # the same kept actor: the same evaluation
                 point = {**selected_points[-1], "steps": trained, "seconds": seconds}
             kept_changed = False

@@ -440,6 +440,38 @@ def test_bench_low_attack_prints_the_three_teams(capsys):
     assert exit_info.value.code == 2
 
 
+def test_bench_intercept_prints_idle_and_each_radius(capsys):
+    module = load_script("bench_intercept")
+    assert module.main(["--episodes", "2", "--max-steps", "40", "--radius", "1.5", "3", "--team", "blue"]) == 0
+    out = capsys.readouterr().out
+    assert out.count("margin") == 3 and "intercept 1.5 m" in out and "intercept 3 m" in out
+    assert out.count("gain over idle (paired)") == 2 and "as blue" in out
+    for argv in (["--episodes", "1"], ["--radius", "0"], ["--noise", "-1"], ["--max-steps", "0"]):
+        with pytest.raises(SystemExit) as exit_info:
+            module.main(argv)
+        assert exit_info.value.code == 2
+
+
+def test_bench_learning_trains_a_residual_over_the_intercept_prior(tmp_path, capsys):
+    import json
+
+    script = _load_learning()
+    argv = ["--steps", "60", "--eval-every", "60", "--eval-episodes", "2", "--env", "max_steps=40",
+            "--preset", "learning_starts=20", "--preset", "actor_hidden=[8]", "--preset", "critic_hidden=[8]",
+            "--preset", "buffer_size=500", "--out", str(tmp_path), "--action-prior", "intercept",
+            "--gate-every", "30", "--gate-episodes", "2"]
+    assert script.main(argv) == 0
+    record = json.loads((tmp_path / "curve.json").read_text())
+    assert record["args"]["action_prior"] == "intercept" and record["gate"]["gates"] == 2
+    # the untrained actor (action 0) over the prior flies the intercept team: the same episodes
+    config = script.UAVConfig(max_steps=40)
+    alone = script.evaluate(script.IdleTeam(12), config, 2, 0.1, 0, 0.0, prior="intercept")
+    assert record["curve"][0]["margin"] == alone["margin"] and record["curve"][0]["kills"] == alone["kills"]
+    with pytest.raises(SystemExit) as exit_info:
+        script.main(["--action-prior", "chase", "--out", str(tmp_path)])
+    assert exit_info.value.code == 2
+
+
 def _curve_file(folder, seed, wins, target=None):
     import json
 

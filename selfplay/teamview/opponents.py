@@ -15,6 +15,10 @@ Scripted teams (:data:`SCRIPTED_TEAMS`, accepted by name wherever an opponent is
 ``evade``
     Each drone flies the flow field to its target and turns away from any live enemy nearer than
     ``evade_radius`` (default twice the detection range).
+``intercept``
+    Each drone flies the flow field until a live enemy ahead of it (toward its target) comes nearer than
+    ``intercept_radius`` (default 1.5 m), then turns its nose onto that enemy, keeping it inside its own
+    detection cone (:class:`InterceptTeam`).
 
 ``pursuit`` and ``evade`` are deterministic functions of the observation, written with the env's own action
 mapping (:func:`envs.kinematics.flight_directions_cf`): ``a1`` is a yaw offset of at most ``max_yaw_step``
@@ -28,6 +32,14 @@ turn the flight toward (``pursuit``) or away from (``evade``) the nearest live e
 field's heading. Blue drones observe and act in the x-mirrored frame, so one rule serves both teams. They
 read the ``extended`` observation (the ``paper`` layout has no enemy position); a destroyed or done drone,
 or one with no live enemy left, gets the zero action.
+
+``intercept`` estimates the flow's heading differently, and that is what makes it work near the cylinders
+(where the flow bends away from the target): the drone's own velocity (entries 9-11) flew the flow field
+plus the offset it commanded one step before, so the flow's heading and pitch are the velocity's minus its
+own last offsets. It remembers its last action per drone (and per arena of a batch), and forgets it when a
+drone's observation shows a new episode (steps-left fraction exactly 1, entry 28), so it needs no reset
+call. It is the one scripted team with a memory; it stays a deterministic function of the episode's
+observations.
 """
 
 from __future__ import annotations
@@ -39,10 +51,10 @@ import numpy as np
 import torch as th
 
 from envs.config import UAVConfig
-from envs.observations import EXTENDED_ALIVE, EXTENDED_DONE, obs_dim
+from envs.observations import EXTENDED_ALIVE, EXTENDED_DONE, EXTENDED_STEPS_LEFT, obs_dim
 
-SCRIPTED_TEAMS = ("idle", "random", "pursuit", "evade")
-UAV_SCRIPTED_TEAMS = ("pursuit", "evade")
+SCRIPTED_TEAMS = ("idle", "random", "pursuit", "evade", "intercept")
+UAV_SCRIPTED_TEAMS = ("pursuit", "evade", "intercept")
 """The scripted teams that read UAV observations (the others fit any scenario)."""
 
 
@@ -156,6 +168,76 @@ class EvadeTeam(SteeringTeam):
 
     def wanted(self, enemy, distance):
         return -enemy, distance < self.evade_radius
+
+
+class InterceptTeam(SteeringTeam):
+    """Each drone turns onto the nearest live enemy ahead of it within ``intercept_radius`` (module docstring),
+    with the flow's heading taken from its own velocity minus its last commanded offset.
+
+    :param intercept_radius: turn only toward enemies nearer than this (m); default 1.5, the radius at which
+        this rule beat idle and out-killed it (``benchmarks/bench_intercept.py``, README "Learning").
+    :raises ValueError: for an ``intercept_radius`` that is not a positive number.
+    """
+
+    name = "intercept"
+    DEFAULT_RADIUS = 1.5
+
+    def __init__(self, config: UAVConfig, intercept_radius: float | None = None):
+        super().__init__(config)
+        radius = self.DEFAULT_RADIUS if intercept_radius is None else intercept_radius
+        if not (isinstance(radius, (int, float)) and np.isfinite(radius) and radius > 0):
+            raise ValueError(f"intercept_radius must be a positive number, got {intercept_radius!r}")
+        self.intercept_radius = float(radius)
+        self._last: np.ndarray | None = None  # (..., n, 3): the last action of each drone
+
+    def actions(self, observation: np.ndarray) -> np.ndarray:
+        obs = np.asarray(observation, dtype=np.float64)
+        local = obs[..., : self.n_agents * self.local_obs_dim].reshape(obs.shape[:-1] + (self.n_agents, -1))
+        shape = local.shape[:-1] + (3,)
+        if self._last is None or self._last.shape != shape:
+            self._last = np.zeros(shape)
+        last = np.where((local[..., EXTENDED_STEPS_LEFT] == 1.0)[..., None], 0.0, self._last)
+        target, velocity, enemy = local[..., 0:3], local[..., 9:12], local[..., 12:15]
+        distance = np.linalg.norm(enemy, axis=-1)
+        ahead = np.einsum("...i,...i->...", enemy[..., :2], target[..., :2]) > 0.0
+        steer = ((local[..., EXTENDED_ALIVE] > 0.5) & (local[..., EXTENDED_DONE] < 0.5) & (distance > 0.0)
+                 & (distance < self.intercept_radius) & ahead)
+        flow_heading = np.arctan2(velocity[..., 1], velocity[..., 0]) - last[..., 1] * self.yaw_step
+        flow_pitch = np.arctan2(velocity[..., 2], np.hypot(velocity[..., 0], velocity[..., 1])) \
+            - last[..., 2] * self.max_pitch
+        want_heading = np.arctan2(enemy[..., 1], enemy[..., 0])
+        want_pitch = np.arctan2(enemy[..., 2], np.hypot(enemy[..., 0], enemy[..., 1]))
+        actions = np.zeros(shape)
+        actions[..., 1] = np.where(steer, np.clip(_wrap(want_heading - flow_heading) / self.yaw_step, -1.0, 1.0), 0.0)
+        actions[..., 2] = np.where(steer, np.clip((want_pitch - flow_pitch) / self.max_pitch, -1.0, 1.0), 0.0)
+        self._last = actions
+        return actions
+
+    def remember(self, actions: np.ndarray) -> None:
+        """Take ``actions`` (the joint actions last flown, ``(..., n * 3)``) as the drones' last offsets instead
+        of this team's own: for a prior whose output something else adds to (:class:`PriorTeam`)."""
+        actions = np.asarray(actions, dtype=np.float64)
+        self._last = actions.reshape(actions.shape[:-1] + (self.n_agents, 3)).copy()
+
+
+class PriorTeam:
+    """A policy that flies on top of a scripted prior: its action is ``clip(prior + policy, -1, 1)``.
+
+    The policy (anything with ``predict``, e.g. a :class:`FrozenPolicy` of a model trained in
+    :class:`selfplay.teamview.action_prior.PriorActionEnv`) learned a residual over the prior; this plays it as
+    it was trained. The prior is an :class:`InterceptTeam` (or any scripted team with ``actions`` and
+    ``remember``), told the joint action flown.
+    """
+
+    def __init__(self, policy: Any, prior: InterceptTeam):
+        self.policy, self.prior = policy, prior
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        residual, state = self.policy.predict(observation, state, episode_start, deterministic=True)
+        prior = self.prior.actions(observation)
+        total = np.clip(prior.reshape(prior.shape[:-2] + (-1,)) + residual, -1.0, 1.0).astype(np.float32)
+        self.prior.remember(total)
+        return total, state
 
 
 ACTOR_MODULES = {"online": "actor", "target": "actor_target", "average": "actor_average"}
@@ -296,13 +378,13 @@ def make_opponent(opponent: Any, action_dim: int, seed: int | None = None,
             return IdleTeam(action_dim)
         if name == "random":
             return RandomTeam(action_dim, seed)
-        if name in ("pursuit", "evade"):
+        if name in UAV_SCRIPTED_TEAMS:
             if config is None:
                 config = UAVConfig(n_per_team=action_dim // 3)
             if 3 * config.n_per_team != action_dim:
                 raise ValueError(f"the {name!r} team of {config.n_per_team} drones cannot act with {action_dim} "
                                  "action entries")
-            return PursuitTeam(config) if name == "pursuit" else EvadeTeam(config)
+            return {"pursuit": PursuitTeam, "evade": EvadeTeam, "intercept": InterceptTeam}[name](config)
         if name.endswith((".safetensors", ".zip")):
             if not Path(name).is_file():
                 raise ValueError(f"opponent snapshot {name!r} does not exist")

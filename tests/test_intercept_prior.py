@@ -1,0 +1,108 @@
+"""The scripted ``intercept`` team (its memory of the last offset, its episode reset, batches) and the action
+prior that lets a learner fly a residual over it (:mod:`selfplay.teamview.action_prior`)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from envs.config import UAVConfig
+from envs.observations import EXTENDED_STEPS_LEFT
+from selfplay.analysis.replay import play_match
+from selfplay.teamview.action_prior import ACTION_PRIORS, PriorActionEnv, make_prior, prior_player
+from selfplay.teamview.opponents import SCRIPTED_TEAMS, IdleTeam, InterceptTeam, PriorTeam, make_opponent
+from selfplay.teamview.team_env import TeamEnv
+
+ONE = UAVConfig(n_per_team=1)
+
+
+def _one_drone_obs(enemy, velocity=(0.2, 0.0, 0.0), steps_left=0.5) -> np.ndarray:
+    local = np.zeros(31)
+    local[0:3] = (5.0, 0.0, 0.0)     # the target ahead (+x)
+    local[9:12] = velocity
+    local[12:15] = enemy
+    local[EXTENDED_STEPS_LEFT] = steps_left
+    local[29] = 1.0                  # alive
+    return np.concatenate([local, np.zeros(90)])
+
+
+def test_intercept_is_a_named_scripted_team():
+    assert "intercept" in SCRIPTED_TEAMS and "intercept" in ACTION_PRIORS
+    assert isinstance(make_opponent("intercept", 12), InterceptTeam)
+    assert isinstance(TeamEnv("blue", "intercept").opponent, InterceptTeam)
+    with pytest.raises(ValueError, match="intercept_radius"):
+        InterceptTeam(UAVConfig(), intercept_radius=0.0)
+    with pytest.raises(ValueError, match="unknown action prior 'chase'"):
+        make_prior("chase", UAVConfig())
+
+
+def test_intercept_turns_onto_an_enemy_ahead_within_its_radius_only():
+    team = InterceptTeam(ONE)
+    ahead = team.predict(_one_drone_obs((0.5, 0.5, 0.0)))[0]
+    assert ahead[1] == 1.0 and ahead[0] == 0.0  # 45° to the left: the full 15° yaw offset
+    for enemy in ((2.0, 0.5, 0.0), (-0.5, 0.3, 0.0)):  # beyond 1.5 m; behind the drone
+        assert np.all(InterceptTeam(ONE).predict(_one_drone_obs(enemy))[0] == 0.0)
+
+
+def test_intercept_subtracts_its_last_offset_and_forgets_it_at_a_new_episode():
+    team = InterceptTeam(ONE)
+    yaw_step = np.deg2rad(ONE.max_yaw_step_deg)
+    small = (np.cos(0.1), np.sin(0.1), 0.0)  # the enemy 0.1 rad to the left of the velocity
+    first = team.predict(_one_drone_obs(small))[0]
+    assert first[1] == pytest.approx(0.1 / yaw_step, rel=1e-6)
+    # the velocity now points at the enemy, flown with that offset: the flow lies 0.1 rad to the right
+    turned = (0.2 * np.cos(0.1), 0.2 * np.sin(0.1), 0.0)
+    second = team.predict(_one_drone_obs(small, velocity=turned))[0]
+    assert second[1] == pytest.approx(first[1], rel=1e-5)
+    fresh = team.predict(_one_drone_obs(small, velocity=turned, steps_left=1.0))[0]
+    assert fresh[1] == pytest.approx(0.0, abs=1e-6)  # a new episode: no offset remembered
+    team.remember(np.array([0.0, 0.5, 0.0]))
+    told = team.predict(_one_drone_obs(small, velocity=turned))[0]
+    assert told[1] == pytest.approx(0.5 + 0.1 / yaw_step - 0.1 / yaw_step, rel=1e-5)
+
+
+def test_intercept_batches_keep_one_memory_per_row():
+    env = TeamEnv("red", "idle")
+    obs_a, _ = env.reset(seed=3)
+    single_a, single_b, batch = InterceptTeam(UAVConfig()), InterceptTeam(UAVConfig()), InterceptTeam(UAVConfig())
+    other = TeamEnv("red", "idle")
+    obs_b, _ = other.reset(seed=4)
+    steered = 0
+    for _ in range(150):  # both episodes run longer
+        a, b = single_a.predict(obs_a)[0], single_b.predict(obs_b)[0]
+        both = batch.predict(np.stack([obs_a, obs_b]))[0]
+        assert np.array_equal(both, np.stack([a, b]))
+        steered += np.count_nonzero(both)
+        obs_a, *_ = env.step(a)
+        obs_b, *_ = other.step(b)
+    assert steered > 0
+
+
+def test_a_zero_residual_over_the_prior_flies_the_intercept_team():
+    config = UAVConfig()
+    env = PriorActionEnv(TeamEnv("red", "idle", config=config), "intercept")
+    obs, _ = env.reset(seed=7)
+    total, done = 0.0, False
+    while not done:
+        obs, reward, terminated, truncated, _ = env.step(np.zeros(12))
+        total += reward
+        done = terminated or truncated
+    zero_policy = prior_player(IdleTeam(12), "intercept", config)
+    assert isinstance(zero_policy, PriorTeam)
+    over = play_match(zero_policy, "idle", config, seed=7, noise=0.0, record=False)
+    assert total == over["rewards"]["red"]  # training's env and play's PriorTeam fly alike, bit for bit
+    # the team alone remembers its float64 offsets, the prior the float32 joint action flown: the last bits
+    alone = play_match("intercept", "idle", config, seed=7, noise=0.0, record=False)
+    assert total == pytest.approx(alone["rewards"]["red"], rel=1e-9)
+    assert prior_player(zero_policy, None, config) is zero_policy
+
+
+def test_the_prior_env_adds_and_clips_and_needs_a_reset():
+    env = PriorActionEnv(TeamEnv("red", "idle"), "intercept")
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(np.zeros(12))
+    obs, _ = env.reset(seed=0)
+    prior = InterceptTeam(UAVConfig()).actions(obs).reshape(-1)
+    action = np.full(12, 0.75)
+    assert np.array_equal(env.flown(action), np.clip(prior + action, -1.0, 1.0).astype(np.float32))
+    assert env.observation_space == env.env.observation_space and env.action_space == env.env.action_space
