@@ -64,7 +64,7 @@ from selfplay.league.controller import (GATE_CRITERIA, MIN_GATE_EPISODES, GatePl
                                        gate_decision)
 from selfplay.teamview.opponents import (FrozenPolicy, IdleTeam, NoisyTeam, copy_actor_weights,
                                          restore_actor_weights)
-from selfplay.teamview.action_prior import ACTION_PRIORS, PriorActionEnv, prior_player
+from selfplay.teamview.action_prior import ACTION_PRIORS, PriorActionEnv
 from selfplay.teamview.team_env import TeamEnv, team_layout
 
 EVAL_SEED_BASE = 10_000
@@ -82,12 +82,11 @@ def build_preset(algo: str, pairs: list[str]) -> AlgoPreset:
 
 
 def evaluate(player, config: UAVConfig, episodes: int, noise: float, steps: int, seconds: float,
-             team: str = "red", seed_base: int = EVAL_SEED_BASE, margins: bool = False,
-             prior: str | None = None) -> dict:
+             team: str = "red", seed_base: int = EVAL_SEED_BASE, margins: bool = False) -> dict:
     """``player`` flies ``team`` against idle on the fixed seeds ``seed_base + k``; the figures from ``team``'s
     side (``env_steps``: the episodes' length summed; ``margins``: also ``episode_margins``, each episode's own −
-    enemy team reward, in seed order; ``prior``: ``player`` flies over that action prior, as it trained)."""
-    recorder = ActionRecorder(prior_player(player, prior, config))
+    enemy team reward, in seed order)."""
+    recorder = ActionRecorder(player)
     idle = IdleTeam(3 * config.n_per_team)
     pair = (recorder, idle) if team == "red" else (idle, recorder)
     rows = evaluate_matchup(*pair, config, [seed_base + k for k in range(episodes)], noise)
@@ -101,8 +100,8 @@ def evaluate(player, config: UAVConfig, episodes: int, noise: float, steps: int,
 class CheckpointSelection:
     """Keeps the best actor seen so far by its validation figures (win rate, then margin) against idle."""
 
-    def __init__(self, config: UAVConfig, episodes: int, noise: float, team: str, prior: str | None = None) -> None:
-        self.config, self.episodes, self.noise, self.team, self.prior = config, episodes, noise, team, prior
+    def __init__(self, config: UAVConfig, episodes: int, noise: float, team: str) -> None:
+        self.config, self.episodes, self.noise, self.team = config, episodes, noise, team
         self.best: FrozenPolicy | None = None
         self.best_key: tuple[float, float] | None = None
         self.best_from: dict = {}
@@ -117,7 +116,7 @@ class CheckpointSelection:
         for actor in ("online", "target"):
             player = FrozenPolicy.from_model(model, actor=actor)
             point = evaluate(player, self.config, self.episodes, self.noise, steps, seconds, self.team,
-                             seed_base=VALIDATION_SEED_BASE, prior=self.prior)
+                             seed_base=VALIDATION_SEED_BASE)
             self.validation_env_steps += point["env_steps"]
             key = (point["win_rate"], point["margin"])
             if self.best_key is None or key > self.best_key:
@@ -136,8 +135,8 @@ class ActorGate:
     ACTORS = ("actor", "actor_target")
 
     def __init__(self, config: UAVConfig, episodes: int, noise: float, team: str, model,
-                 criterion: str = "margin", prior: str | None = None) -> None:
-        self.config, self.episodes, self.noise, self.team, self.prior = config, episodes, noise, team, prior
+                 criterion: str = "margin") -> None:
+        self.config, self.episodes, self.noise, self.team = config, episodes, noise, team
         self.criterion = criterion
         self.validation_env_steps = 0
         self.gates = self.reverted = 0
@@ -145,7 +144,7 @@ class ActorGate:
 
     def _play(self, player: FrozenPolicy, seed_base: int) -> GatePlay:
         point = evaluate(player, self.config, self.episodes, self.noise, 0, 0.0, self.team, seed_base=seed_base,
-                         margins=True, prior=self.prior)
+                         margins=True)
         self.validation_env_steps += point["env_steps"]
         return GatePlay(point["margin"], round(point["win_rate"] * self.episodes), point["episode_margins"])
 
@@ -153,7 +152,7 @@ class ActorGate:
         """Validate the trained and the kept actor; keep the trained one (True) or load the kept weights back."""
         seed_base = VALIDATION_SEED_BASE + self.gates * self.episodes
         self.gates += 1
-        kept = FrozenPolicy(model.policy)
+        kept = FrozenPolicy(model.policy, prior_config=self.config)
         kept.actor.load_state_dict(self.kept["actor"])
         keep, _ = gate_decision(self.criterion, self._play(FrozenPolicy.from_model(model), seed_base),
                                 self._play(kept, seed_base))
@@ -232,7 +231,8 @@ def main(argv: list[str] | None = None) -> int:
                              "as many validation episodes won, the margin breaking ties (wins), or on a per-episode "
                              "margin gain positive at one-sided 95 %% (confident; the league's --gate-criterion)")
     parser.add_argument("--action-prior", default=None, choices=ACTION_PRIORS,
-                        help="train and evaluate the actor as a residual over this scripted prior (off by default)")
+                        help="train and evaluate the actor as a residual over this scripted prior (off by default; "
+                             "the same as --preset action_prior=NAME)")
     parser.add_argument("--also-average", action="store_true",
                         help="also evaluate the actor average kept for play (needs --preset actor_average_tau=T)")
     args = parser.parse_args(argv)
@@ -266,7 +266,8 @@ def main(argv: list[str] | None = None) -> int:
                              f"{MIN_GATE_EPISODES[args.gate_criterion]} (a paired test), got {args.gate_episodes}")
         if args.gate_episodes and args.select_episodes:
             raise ValueError("--gate-episodes and --select-episodes are two different protocols: use one")
-        preset = build_preset(args.algo, args.preset)
+        prior_pairs = [] if args.action_prior is None else [f"action_prior={args.action_prior}"]
+        preset = build_preset(args.algo, [*args.preset, *prior_pairs])
         if args.also_average and preset.actor_average_tau is None:
             raise ValueError("--also-average needs an actor average: add --preset actor_average_tau=T")
         config = UAVConfig.from_dict(parse_env_overrides(args.env))
@@ -282,8 +283,8 @@ def main(argv: list[str] | None = None) -> int:
     opponent = (NoisyTeam(IdleTeam(3 * n), args.train_opponent_noise, seed=args.seed)
                 if args.train_opponent_noise > 0 else "idle")
     env = TeamEnv(args.team, opponent, config=config, shaping_gamma=shaping, zero_sum=preset.zero_sum)
-    if args.action_prior is not None:
-        env = PriorActionEnv(env, args.action_prior, config)
+    if preset.action_prior is not None:
+        env = PriorActionEnv(env, preset.action_prior, config)
     model = make_model(preset, env, n_agents=n, local_obs_dim=local, seed=args.seed,
                        overrides={"replay_buffer_kwargs": {"handle_timeout_termination": True}})
     print(f"preset {preset}\nenv overrides {parse_env_overrides(args.env)}; {platform.processor() or platform.machine()}, "
@@ -291,16 +292,15 @@ def main(argv: list[str] | None = None) -> int:
 
     baseline = evaluate(IdleTeam(3 * n), config, args.eval_episodes, args.eval_noise, 0, 0.0, args.team)
     print_point(baseline, "idle")
-    prior = args.action_prior
     points = [evaluate(FrozenPolicy.from_model(model), config, args.eval_episodes, args.eval_noise, 0, 0.0,
-                       args.team, prior=prior)]
+                       args.team)]
     print_point(points[0], "step 0")
     trained, seconds = 0, 0.0
     extra_actors = [actor for actor, asked in (("target", args.also_target), ("average", args.also_average)) if asked]
     extra_points: dict[str, list[dict]] = {actor: [] for actor in extra_actors}
-    selection = (CheckpointSelection(config, args.select_episodes, args.eval_noise, args.team, prior)
+    selection = (CheckpointSelection(config, args.select_episodes, args.eval_noise, args.team)
                  if args.select_episodes else None)
-    gate = (ActorGate(config, args.gate_episodes, args.eval_noise, args.team, model, args.gate_criterion, prior)
+    gate = (ActorGate(config, args.gate_episodes, args.eval_noise, args.team, model, args.gate_criterion)
             if args.gate_episodes else None)
     selected_points: list[dict] = []
     kept_changed = False  # the kept actor changed since its last evaluation
@@ -322,17 +322,16 @@ def main(argv: list[str] | None = None) -> int:
         if trained % args.eval_every and trained != args.steps:
             continue
         points.append(evaluate(FrozenPolicy.from_model(model), config, args.eval_episodes, args.eval_noise,
-                               trained, seconds, args.team, prior=prior))
+                               trained, seconds, args.team))
         print_point(points[-1], f"step {trained}")
         for actor in extra_actors:
             extra_points[actor].append(evaluate(FrozenPolicy.from_model(model, actor=actor), config,
-                                                args.eval_episodes, args.eval_noise, trained, seconds, args.team,
-                                                prior=prior))
+                                                args.eval_episodes, args.eval_noise, trained, seconds, args.team))
             print_point(extra_points[actor][-1], actor)
         if selection is not None:
             if kept_changed or not selected_points:
                 point = evaluate(selection.best, config, args.eval_episodes, args.eval_noise, trained, seconds,
-                                 args.team, prior=prior)
+                                 args.team)
             else:  # the same kept actor: the same evaluation
                 point = {**selected_points[-1], "steps": trained, "seconds": seconds}
             kept_changed = False

@@ -44,6 +44,7 @@ from torch.nn import functional as F
 from torch.nn.modules import module as _torch_module
 
 __all__ = [
+    "ACTION_PRIORS",
     "BatchedLinear",
     "run_layers",
     "CentralCriticTD3Policy",
@@ -53,6 +54,17 @@ __all__ = [
     "TeamObservationSpace",
     "validate_team_layout",
 ]
+
+
+ACTION_PRIORS = ("intercept",)
+"""The scripted priors a policy's action can be a residual over (``action_prior``; the priors themselves live in
+:mod:`selfplay.teamview.action_prior`, which flies them)."""
+
+
+def check_action_prior(action_prior: Any) -> None:
+    """Raise a ValueError naming ``action_prior`` unless it is None or one of :data:`ACTION_PRIORS`."""
+    if action_prior is not None and action_prior not in ACTION_PRIORS:
+        raise ValueError(f"action_prior must be None or one of {ACTION_PRIORS}, got {action_prior!r}")
 
 
 class TeamObservationSpace(spaces.Box):
@@ -590,6 +602,11 @@ class CentralCriticTD3Policy(TD3Policy):
         copy of the actor and draws no random numbers, so the other networks are built as without it.
     :param critic_layer_norm: a ``LayerNorm`` after each hidden layer of every Q-network (see
         :class:`CentralizedCritic`'s ``layer_norm``); the fast step then runs autograd's backward.
+    :param action_prior: ``None`` (default) or a name of :data:`ACTION_PRIORS`: the actor's action is then a
+        residual that the team flies over that scripted prior, ``clip(prior(obs) + actor(obs), -1, 1)``. The
+        networks are the same; the name is recorded (snapshots keep it), and whoever flies the policy adds the
+        prior: :class:`selfplay.teamview.action_prior.PriorActionEnv` in training,
+        :class:`selfplay.teamview.opponents.FrozenPolicy` in play. ``predict`` returns the residual.
     :raises ValueError: naming the offending keyword argument when the layout does not fit the spaces.
     """
 
@@ -620,6 +637,7 @@ class CentralCriticTD3Policy(TD3Policy):
         preactivation_penalty: float = 0.0,
         actor_average_tau: float | None = None,
         critic_layer_norm: bool = False,
+        action_prior: str | None = None,
     ) -> None:
         carried = layout_of_space(observation_space)
         if carried is not None:
@@ -668,6 +686,8 @@ class CentralCriticTD3Policy(TD3Policy):
         if not isinstance(critic_layer_norm, bool):
             raise ValueError(f"critic_layer_norm must be a bool, got {critic_layer_norm!r}")
         self.critic_layer_norm = critic_layer_norm
+        check_action_prior(action_prior)
+        self.action_prior = action_prior
 
         super().__init__(
             observation_space,
@@ -696,6 +716,7 @@ class CentralCriticTD3Policy(TD3Policy):
                 preactivation_penalty=self.preactivation_penalty,
                 actor_average_tau=self.actor_average_tau,
                 critic_layer_norm=self.critic_layer_norm,
+                action_prior=self.action_prior,
             )
         )
         return data

@@ -34,7 +34,7 @@ from stable_baselines3 import TD3
 from stable_baselines3.common.noise import ActionNoise, NormalActionNoise, OrnsteinUhlenbeckActionNoise
 from stable_baselines3.common.type_aliases import GymEnv
 
-from policies.central_critic import CentralCriticTD3Policy
+from policies.central_critic import CentralCriticTD3Policy, check_action_prior
 from policies.fast_update import (CentralCriticDDPG, CentralCriticTD3, check_actor_learning_rate,
                                   check_grad_clip_norm)
 
@@ -46,7 +46,7 @@ _NOISE_KINDS = ("normal", "ornstein_uhlenbeck")
 
 # Keys of ``policy_kwargs`` that make_model sets itself; they cannot come through ``**policy_overrides``.
 _RESERVED_POLICY_KWARGS = ("net_arch", "n_critics", "n_agents", "local_obs_dim", "output_init_scale",
-                           "preactivation_penalty", "actor_average_tau", "critic_layer_norm")
+                           "preactivation_penalty", "actor_average_tau", "critic_layer_norm", "action_prior")
 
 
 def _check_pos_int(name: str, value: Any) -> None:
@@ -130,6 +130,9 @@ class AlgoPreset:
     grad_clip_norm: float | None = None
     """None, or the largest L2 norm of each parameter tensor's gradient before Adam's step, as the original
     MADDPG code clips each variable (``tf.clip_by_norm``, 0.5 there); needs the fast gradient step."""
+    action_prior: str | None = None
+    """None, or a scripted prior the actor learns a residual over (``policies.central_critic.ACTION_PRIORS``:
+    ``"intercept"``); the team then flies ``clip(prior + actor, -1, 1)`` in training and play (README, "Learning")."""
     adam_fused: bool = False
     """Opt-in: Adam's fused kernel (``torch.optim.Adam(fused=True)``) instead of the multi-tensor one. A faster
     update, but not the same floating-point arithmetic (results differ in the last bits from step one)."""
@@ -162,6 +165,7 @@ class AlgoPreset:
             raise ValueError(f"actor_average_tau must be None or in (0, 1], got {self.actor_average_tau!r}")
         check_grad_clip_norm(self.grad_clip_norm)
         check_actor_learning_rate(self.actor_learning_rate)
+        check_action_prior(self.action_prior)
         if self.output_init_scale is not None and not (
                 isinstance(self.output_init_scale, numbers.Real) and self.output_init_scale >= 0.0):
             raise ValueError(f"output_init_scale must be None or >= 0, got {self.output_init_scale!r}")
@@ -315,6 +319,8 @@ def make_model(
         policy_kwargs["actor_average_tau"] = spec.actor_average_tau
     if spec.critic_layer_norm:
         policy_kwargs["critic_layer_norm"] = True
+    if spec.action_prior is not None:
+        policy_kwargs["action_prior"] = spec.action_prior
     policy_kwargs.update(policy_overrides)
 
     algo_kwargs: dict[str, Any] = dict(

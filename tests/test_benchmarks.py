@@ -463,9 +463,12 @@ def test_bench_learning_trains_a_residual_over_the_intercept_prior(tmp_path, cap
     assert script.main(argv) == 0
     record = json.loads((tmp_path / "curve.json").read_text())
     assert record["args"]["action_prior"] == "intercept" and record["gate"]["gates"] == 2
+    assert record["preset"]["action_prior"] == "intercept"
     # the untrained actor (action 0) over the prior flies the intercept team: the same episodes
+    from selfplay.teamview.opponents import PriorTeam, make_prior
+
     config = script.UAVConfig(max_steps=40)
-    alone = script.evaluate(script.IdleTeam(12), config, 2, 0.1, 0, 0.0, prior="intercept")
+    alone = script.evaluate(PriorTeam(script.IdleTeam(12), make_prior("intercept", config)), config, 2, 0.1, 0, 0.0)
     assert record["curve"][0]["margin"] == alone["margin"] and record["curve"][0]["kills"] == alone["kills"]
     with pytest.raises(SystemExit) as exit_info:
         script.main(["--action-prior", "chase", "--out", str(tmp_path)])

@@ -101,8 +101,83 @@ def test_the_prior_env_adds_and_clips_and_needs_a_reset():
     env = PriorActionEnv(TeamEnv("red", "idle"), "intercept")
     with pytest.raises(RuntimeError, match="reset"):
         env.step(np.zeros(12))
+    plain = TeamEnv("red", "idle")
     obs, _ = env.reset(seed=0)
-    prior = InterceptTeam(UAVConfig()).actions(obs).reshape(-1)
-    action = np.full(12, 0.75)
-    assert np.array_equal(env.flown(action), np.clip(prior + action, -1.0, 1.0).astype(np.float32))
+    assert np.array_equal(obs, plain.reset(seed=0)[0])
+    prior = InterceptTeam(UAVConfig())
+    for _ in range(120):  # until the drones meet: the prior steers, and the sum clips
+        action = np.full(12, 0.75, dtype=np.float32)
+        flown = np.clip(prior.actions(obs).reshape(-1) + action, -1.0, 1.0).astype(np.float32)
+        prior.remember(flown)
+        obs, reward, *_ = env.step(action)
+        plain_obs, plain_reward, *_ = plain.step(flown)
+        assert np.array_equal(obs, plain_obs) and reward == plain_reward
     assert env.observation_space == env.env.observation_space and env.action_space == env.env.action_space
+
+
+def _tiny_model(env, prior):
+    from policies.presets import make_model
+
+    from selfplay.teamview.team_env import team_layout
+
+    n, local, _ = team_layout(UAVConfig())
+    return make_model("maddpg", env, n_agents=n, local_obs_dim=local, seed=0, actor_hidden=(8,), critic_hidden=(8,),
+                      overrides={"action_prior": prior, "buffer_size": 100})
+
+
+def test_a_policy_records_its_prior_and_frozen_copies_fly_over_it(tmp_path):
+    from selfplay.teamview.opponents import FrozenPolicy
+    from selfplay.teamview.snapshots import save_snapshot
+
+    config = UAVConfig()
+    env = PriorActionEnv(TeamEnv("red", "idle", config=config), "intercept")
+    model = _tiny_model(env, "intercept")
+    assert model.policy.action_prior == "intercept"
+    frozen = FrozenPolicy.from_model(model)
+    assert isinstance(frozen.prior, InterceptTeam) and FrozenPolicy.from_model(_tiny_model(env, None)).prior is None
+    obs, _ = env.reset(seed=5)
+    for _ in range(120):
+        obs, *_ = env.step(np.zeros(12))
+    scripted = InterceptTeam(config)
+    # the zero-initialised actor (action 0) over the prior acts as the intercept team, in float32
+    assert np.array_equal(frozen.predict(obs)[0], scripted.predict(obs)[0])
+    path = tmp_path / "red.safetensors"
+    save_snapshot(model, path, ("actor",))
+    loaded = FrozenPolicy.load(path)
+    assert isinstance(loaded.prior, InterceptTeam)
+    batch = np.stack([obs, obs])
+    assert np.array_equal(loaded.predict(batch)[0], frozen.predict(batch)[0])
+    over = play_match(str(path), "idle", config, seed=2, noise=0.1, record=False)
+    again = play_match(PriorTeam(IdleTeam(12), make_prior("intercept", config)), "idle", config, seed=2, noise=0.1,
+                       record=False)
+    assert over["rewards"] == again["rewards"]
+
+
+def test_a_bad_prior_is_refused_by_name():
+    from policies.presets import PRESETS
+
+    import dataclasses
+
+    with pytest.raises(ValueError, match="action_prior"):
+        dataclasses.replace(PRESETS["maddpg"], action_prior="chase")
+    env = TeamEnv("red", "idle")
+    with pytest.raises(ValueError, match="action_prior"):
+        _tiny_model(env, "chase")
+
+
+def test_a_league_trains_residuals_over_the_prior_and_its_snapshots_fly_it(tmp_path):
+    from selfplay.league import LeagueConfig, LeagueError, run_league
+    from selfplay.teamview.opponents import FrozenPolicy
+    from selfplay.teamview.snapshots import snapshot_path
+
+    preset = {"actor_hidden": [8], "critic_hidden": [8], "learning_starts": 20, "buffer_size": 500,
+              "action_prior": "intercept"}
+    config = LeagueConfig(mode="simultaneous", rounds=2, seed=3, env={"max_steps": 40}, preset_overrides=preset,
+                          quiet=True, gate_episodes=2, gate_opponent="idle")
+    rows = run_league(config, tmp_path / "run")
+    assert len(rows) == 2 and all(int(r["gradient_steps"]) > 0 for r in rows[1:])
+    snapshot = FrozenPolicy.load(snapshot_path(tmp_path / "run", "red", 2))
+    assert isinstance(snapshot.prior, InterceptTeam) and snapshot.prior.config.max_steps == 40
+    for bad in ({"n_envs": 2}, {"scenario": "mpe2_simple_tag", "env": {}}):
+        with pytest.raises(LeagueError, match="action_prior"):
+            LeagueConfig(**{**dict(mode="simultaneous", rounds=1, preset_overrides=preset, quiet=True), **bad})

@@ -100,6 +100,7 @@ from selfplay.teamview.snapshots import (
     save_snapshot,
     snapshot_path,
 )
+from selfplay.teamview.action_prior import PriorActionEnv
 from selfplay.teamview.team_env import TEAMS, TeamEnv
 from selfplay.teamview.team_vec_env import TeamVecEnv
 
@@ -123,7 +124,7 @@ ADDED_KEYS = {"n_envs": 1, "scenario": UAV_SCENARIO, "opponents": "latest", "win
               "snapshot_actor": "online", "gate_episodes": 0, "gate_opponent": "latest",
               "gate_criterion": "margin"}
 # AlgoPreset fields added after runs were written, with the value such runs had
-ADDED_PRESET_FIELDS = {"adam_fused": False, "actor_average_tau": None, "grad_clip_norm": None,
+ADDED_PRESET_FIELDS = {"adam_fused": False, "actor_average_tau": None, "grad_clip_norm": None, "action_prior": None,
                        "actor_learning_rate": None, "critic_layer_norm": False}
 _PURPOSE = {"model": 0, "train": 1, "eval": 2, "noise": 3, "opponents": 4, "gate": 5, "gate_opponent": 6}
 OPPONENT_MODES = ("latest", "pool")
@@ -351,6 +352,12 @@ class LeagueConfig:
         if not self.is_uav and self.n_envs != 1:
             raise LeagueError(f"--n-envs > 1 needs the batched env, which only {UAV_SCENARIO!r} has; "
                               f"use --n-envs 1 with {self.scenario!r}")
+        if preset.action_prior is not None and not self.is_uav:
+            raise LeagueError(f"--preset action_prior={preset.action_prior} flies drones: it needs {UAV_SCENARIO!r}, "
+                              f"not {self.scenario!r}")
+        if preset.action_prior is not None and self.n_envs != 1:
+            raise LeagueError(f"--preset action_prior={preset.action_prior} trains in one arena: use --n-envs 1 "
+                              f"(got {self.n_envs})")
         if not self.is_uav and self.obstacle_speed != LeagueConfig.obstacle_speed:
             raise LeagueError(f"--obstacle-speed applies to the UAV scenario only, not {self.scenario!r}")
         if not self.is_uav:
@@ -510,6 +517,8 @@ class League:
         self.teams = self.scenario.teams
         self.fields = config.round_fields
         self.preset = config.preset()
+        self.prior_config = self.env_config if isinstance(self.env_config, UAVConfig) else None
+        """The scenario a residual policy's scripted prior is built for (``preset.action_prior``)."""
         # training envs shape the reward as the preset says; the evaluation env always pays the plain reward
         shaping = self.preset.gamma if self.preset.potential_shaping else None
         self.train_envs = {team: self._make_train_env(team, shaping) for team in self.teams}
@@ -528,7 +537,9 @@ class League:
         """One TeamEnv (SB3 wraps it in Monitor and DummyVecEnv) or, with n_envs > 1 (the UAVs only), a
         TeamVecEnv of that many arenas in SB3's VecMonitor (the same episode records for the logs)."""
         if self.config.n_envs == 1:
-            return self._team_env(team, shaping_gamma=shaping, zero_sum=self.preset.zero_sum)
+            env = self._team_env(team, shaping_gamma=shaping, zero_sum=self.preset.zero_sum)
+            # a residual over a scripted prior: the env flies clip(prior + action) (README, "Learning")
+            return env if self.preset.action_prior is None else PriorActionEnv(env, self.preset.action_prior)
         return VecMonitor(TeamVecEnv(team, "idle", num_envs=self.config.n_envs, config=self.env_config,
                                      shaping_gamma=shaping, zero_sum=self.preset.zero_sum))
 
@@ -544,7 +555,8 @@ class League:
         # allocated lazily (np.zeros), so only the rows written take memory.
         # each team's model is sized by its own env (teams may differ in agents and observation length)
         env = self.train_envs[team]
-        return make_model(self.preset, env, n_agents=env.n_agents, local_obs_dim=env.local_obs_dim,
+        view = env.unwrapped  # the team view under a prior's wrapper (a VecEnv's unwrapped is the TeamVecEnv)
+        return make_model(self.preset, env, n_agents=view.n_agents, local_obs_dim=view.local_obs_dim,
                           seed=derive_seed(self.config.seed, _PURPOSE["model"], self.teams.index(team)),
                           device=self.config.device, tensorboard_log=str(self.out / "tensorboard"),
                           overrides={"optimize_memory_usage": False, "verbose": 0,
@@ -672,7 +684,7 @@ class League:
         place."""
         policy = self.models[team].policy
         new = FrozenPolicy.from_model(self.models[team], actor=self.config.snapshot_actor)
-        old = FrozenPolicy(policy, actor="online")
+        old = FrozenPolicy(policy, actor="online", prior_config=self.prior_config)
         old.actor.load_state_dict(at_start[ACTOR_MODULES[self.config.snapshot_actor]])
         new_play = self._gate_play(team, new, opponent, round_index)
         old_play = self._gate_play(team, old, opponent, round_index)

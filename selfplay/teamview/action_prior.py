@@ -10,8 +10,10 @@ observation and the opponent are the env's own), and :class:`~selfplay.teamview.
 policy trained in it with the same prior. The prior is told the joint action the env flew (its memory is the
 drones' last offsets), so training and play compute it alike.
 
-The only prior is ``intercept`` (:class:`~selfplay.teamview.opponents.InterceptTeam`); ``benchmarks/bench_learning.py
---action-prior intercept`` uses it (README, "Learning").
+The only prior is ``intercept`` (:class:`~selfplay.teamview.opponents.InterceptTeam`). A policy records its prior
+(``CentralCriticTD3Policy(action_prior=...)``, the preset field ``action_prior``), so its snapshots and
+:class:`~selfplay.teamview.opponents.FrozenPolicy` fly it over the same prior; ``benchmarks/bench_learning.py
+--action-prior intercept`` and the league's ``--preset action_prior=intercept`` train that way (README, "Learning").
 """
 
 from __future__ import annotations
@@ -22,20 +24,10 @@ import gymnasium as gym
 import numpy as np
 
 from envs.config import UAVConfig
-from selfplay.teamview.opponents import InterceptTeam, PriorTeam
+from policies.central_critic import ACTION_PRIORS
+from selfplay.teamview.opponents import PriorTeam, make_prior
 
-ACTION_PRIORS = ("intercept",)
-"""The scripted priors a learner can fly over."""
-
-
-def make_prior(name: str, config: UAVConfig) -> InterceptTeam:
-    """A fresh prior (its own memory) by name.
-
-    :raises ValueError: for a name not in :data:`ACTION_PRIORS`.
-    """
-    if name not in ACTION_PRIORS:
-        raise ValueError(f"unknown action prior {name!r}: use one of {ACTION_PRIORS}")
-    return InterceptTeam(config)
+__all__ = ["ACTION_PRIORS", "PriorActionEnv", "make_prior", "prior_player"]
 
 
 class PriorActionEnv(gym.Wrapper):
@@ -57,16 +49,10 @@ class PriorActionEnv(gym.Wrapper):
         self._obs = obs
         return obs, info
 
-    def flown(self, action: np.ndarray) -> np.ndarray:
-        """The joint action (float32, as a policy's) the env flies for the learner's ``action`` now."""
+    def step(self, action: np.ndarray):
         if self._obs is None:
             raise RuntimeError("reset the env before step")
-        prior = self.prior.actions(self._obs).reshape(-1)
-        return np.clip(prior + np.asarray(action, dtype=np.float64), -1.0, 1.0).astype(np.float32)
-
-    def step(self, action: np.ndarray):
-        total = self.flown(action)
-        self.prior.remember(total)
+        total = self.prior.over(self._obs, action)  # float32, as a policy's action
         obs, reward, terminated, truncated, info = self.env.step(total)
         self._obs = obs
         return obs, reward, terminated, truncated, info

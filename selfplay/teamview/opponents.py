@@ -215,9 +215,33 @@ class InterceptTeam(SteeringTeam):
 
     def remember(self, actions: np.ndarray) -> None:
         """Take ``actions`` (the joint actions last flown, ``(..., n * 3)``) as the drones' last offsets instead
-        of this team's own: for a prior whose output something else adds to (:class:`PriorTeam`)."""
+        of this team's own: for a prior whose output something else adds to (:meth:`over`)."""
         actions = np.asarray(actions, dtype=np.float64)
         self._last = actions.reshape(actions.shape[:-1] + (self.n_agents, 3)).copy()
+
+    def over(self, observation: np.ndarray, residual: np.ndarray) -> np.ndarray:
+        """This team as a prior: the joint action flown for a policy's ``residual`` (``(..., n * 3)``),
+        ``clip(own action + residual, -1, 1)`` as float32 (a policy's dtype), remembered as the last offsets."""
+        own = self.actions(observation)
+        total = np.clip(own.reshape(own.shape[:-2] + (-1,)) + np.asarray(residual, dtype=np.float64),
+                        -1.0, 1.0).astype(np.float32)
+        self.remember(total)
+        return total
+
+
+ACTION_PRIOR_TEAMS = {"intercept": InterceptTeam}
+"""The scripted teams a policy can fly a residual over, by the names of
+:data:`policies.central_critic.ACTION_PRIORS`."""
+
+
+def make_prior(name: str, config: UAVConfig) -> InterceptTeam:
+    """A fresh prior (its own memory) by name, for ``config``'s drones and action limits.
+
+    :raises ValueError: for a name not in :data:`ACTION_PRIOR_TEAMS`.
+    """
+    if name not in ACTION_PRIOR_TEAMS:
+        raise ValueError(f"unknown action prior {name!r}: use one of {tuple(ACTION_PRIOR_TEAMS)}")
+    return ACTION_PRIOR_TEAMS[name](config)
 
 
 class PriorTeam:
@@ -234,10 +258,7 @@ class PriorTeam:
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         residual, state = self.policy.predict(observation, state, episode_start, deterministic=True)
-        prior = self.prior.actions(observation)
-        total = np.clip(prior.reshape(prior.shape[:-2] + (-1,)) + residual, -1.0, 1.0).astype(np.float32)
-        self.prior.remember(total)
-        return total, state
+        return self.prior.over(observation, residual), state
 
 
 ACTOR_MODULES = {"online": "actor", "target": "actor_target", "average": "actor_average"}
@@ -280,9 +301,15 @@ class FrozenPolicy:
     of the source model does not change it, and it cannot be trained. Its actions equal the source
     policy's deterministic ``predict`` bit for bit. With ``actor="target"`` it copies the target actor
     (the Polyak average the critic's targets use) instead, with ``actor="average"`` the policy's
-    ``actor_average`` (a longer Polyak average kept for play, ``actor_average_tau``)."""
+    ``actor_average`` (a longer Polyak average kept for play, ``actor_average_tau``).
 
-    def __init__(self, policy: th.nn.Module, snapshot: Any = None, actor: str = "online"):
+    A policy with an ``action_prior`` (a residual over a scripted prior) is flown over a fresh prior of that
+    name (``self.prior``), built for ``prior_config`` (default: the scenario of its snapshot or model, else the
+    default :class:`~envs.config.UAVConfig` with the policy's drone count): ``predict`` returns the joint action
+    flown, ``clip(prior + actor, -1, 1)``, as training flew it."""
+
+    def __init__(self, policy: th.nn.Module, snapshot: Any = None, actor: str = "online",
+                 prior_config: UAVConfig | None = None):
         self.snapshot = snapshot
         """The :class:`~selfplay.teamview.snapshots.SnapshotInfo` it was loaded from, or None."""
         source = actor_of(policy, actor)
@@ -296,17 +323,29 @@ class FrozenPolicy:
         self.squash_output = policy.squash_output
         self._low = policy.action_space.low
         self._high = policy.action_space.high
+        prior = getattr(policy, "action_prior", None)
+        if prior is not None and prior_config is None:
+            env_config = getattr(snapshot, "env_config", None)
+            prior_config = (UAVConfig.from_dict(env_config) if isinstance(env_config, dict)
+                            else UAVConfig(n_per_team=policy.n_agents))
+        self.prior = None if prior is None else make_prior(prior, prior_config)
+        """The scripted prior the actor's action is flown over, or None."""
 
     @classmethod
-    def from_model(cls, model, actor: str = "online") -> "FrozenPolicy":
-        """Freeze a (live) SB3 model's policy.
+    def from_model(cls, model, actor: str = "online", prior_config: UAVConfig | None = None) -> "FrozenPolicy":
+        """Freeze a (live) SB3 model's policy (its ``action_prior`` built for ``prior_config``, default the
+        model's env's ``config``).
 
         :param actor: ``"online"`` (the actor that trains, what ``model.predict`` uses), ``"target"`` (its
             Polyak average, ``policy.actor_target``, the actor the critic's targets use) or ``"average"``
             (``policy.actor_average``, kept where the policy was built with ``actor_average_tau``).
         :raises ValueError: for another ``actor``, or ``"average"`` of a policy that keeps none.
         """
-        return cls(model.policy, actor=actor)
+        if prior_config is None and getattr(model.policy, "action_prior", None) is not None:
+            env = model.get_env()
+            config = env.get_attr("config")[0] if env is not None else None
+            prior_config = config if isinstance(config, UAVConfig) else None
+        return cls(model.policy, actor=actor, prior_config=prior_config)
 
     @classmethod
     def load(cls, path: str | Path, device: str = "cpu", *, trust: bool = False) -> "FrozenPolicy":
@@ -331,7 +370,10 @@ class FrozenPolicy:
         if self.squash_output:  # BasePolicy.unscale_action, same arithmetic
             actions = self._low + (0.5 * (actions + 1.0) * (self._high - self._low))
         actions = np.clip(actions, self._low, self._high)
-        return (actions[0] if single else actions), state
+        actions = actions[0] if single else actions
+        if self.prior is not None:
+            actions = self.prior.over(obs, actions)
+        return actions, state
 
     def state_dict(self) -> dict[str, th.Tensor]:
         """The frozen actor's parameters (for frozen-ness checks)."""
