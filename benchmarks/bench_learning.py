@@ -4,6 +4,7 @@ Usage::
 
     python benchmarks/bench_learning.py [--algo maddpg] [--steps 50000] [--eval-every 10000]
         [--eval-episodes 100] [--seed 0] [--team red] [--preset key=value ...] [--env key=value ...] [--out DIR]
+        [--action-prior intercept]
 
 Trains the red team (``--team blue``: the blue one) of :class:`selfplay.teamview.team_env.TeamEnv` against the
 zero-action team ``idle`` (the pure flow field) for ``--steps`` env steps with a preset of :mod:`policies.presets`, the training env shaped as
@@ -38,6 +39,12 @@ gate (step 0: the flow field), on the same seeds; a lower mean margin (``--gate-
 won, or as many with a lower margin; ``confident``: a paired per-episode margin gain not positive at one-sided
 95 %) loads the kept weights back into the actor and its target actor in place, and training goes on from them
 (critic, replay buffer and optimizers keep what they learned). The run prints how many gates reverted and their validation env steps.
+
+With ``--action-prior intercept`` (the same as ``--preset action_prior=intercept``; off by default) the actor
+learns a residual over the scripted ``intercept`` team (:mod:`selfplay.teamview.action_prior`): the training env
+flies ``clip(prior + action, -1, 1)``, and every evaluation, selection and gate flies the actor the same way
+(:class:`~selfplay.teamview.opponents.FrozenPolicy` adds the prior the policy records). Step 0 (action 0) is
+then the intercept team itself.
 
 It writes ``curve.csv``, ``curve.json`` (with the run's arguments and preset) and ``curve.png`` into
 ``--out`` (default ``runs/bench_learning/<algo>_seed<seed>``). Nothing is asserted: the figures are measured.

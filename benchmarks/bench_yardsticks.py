@@ -10,6 +10,7 @@ import argparse
 
 from envs.config import UAVConfig
 from selfplay.analysis.evaluation import evaluate_matchup, summarize_matches
+from selfplay.teamview.opponents import SCRIPTED_TEAMS
 
 
 def main() -> None:
@@ -19,7 +20,7 @@ def main() -> None:
     args = parser.parse_args()
     config = UAVConfig()
     seeds = [10_000 + k for k in range(args.episodes)]
-    for name in ("idle", "random", "pursuit", "evade"):
+    for name in SCRIPTED_TEAMS:
         rows = (evaluate_matchup(name, "idle", config, seeds, args.noise)
                 + evaluate_matchup("idle", name, config, seeds, args.noise))
         half = len(seeds)

@@ -426,7 +426,7 @@ def test_bench_yardsticks_prints_every_team(monkeypatch, capsys):
     monkeypatch.setattr("sys.argv", ["bench_yardsticks.py", "--episodes", "2"])
     module.main()
     out = capsys.readouterr().out
-    for name in ("idle", "random", "pursuit", "evade"):
+    for name in ("idle", "random", "pursuit", "evade", "intercept"):
         assert f"{name} as red" in out and f"{name} as blue" in out
 
 
