@@ -175,7 +175,7 @@ class InterceptTeam(SteeringTeam):
     with the flow's heading taken from its own velocity minus its last commanded offset.
 
     :param intercept_radius: turn only toward enemies nearer than this (m); default 1.5, the radius at which
-        this rule beat idle and out-killed it (``benchmarks/bench_intercept.py``, README "Learning").
+        this rule beat idle and out-killed it (``benchmarks/bench_intercept.py``, README "Learning", "Fights").
     :raises ValueError: for an ``intercept_radius`` that is not a positive number.
     """
 
@@ -249,8 +249,8 @@ class PriorTeam:
 
     The policy (anything with ``predict``, e.g. a :class:`FrozenPolicy` of a model trained in
     :class:`selfplay.teamview.action_prior.PriorActionEnv`) learned a residual over the prior; this plays it as
-    it was trained. The prior is an :class:`InterceptTeam` (or any scripted team with ``actions`` and
-    ``remember``), told the joint action flown.
+    it was trained. The prior is an :class:`InterceptTeam` (or anything with its :meth:`InterceptTeam.over`),
+    told the joint action flown.
     """
 
     def __init__(self, policy: Any, prior: InterceptTeam):
