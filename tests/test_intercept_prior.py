@@ -9,7 +9,7 @@ import pytest
 from envs.config import UAVConfig
 from envs.observations import EXTENDED_STEPS_LEFT
 from selfplay.analysis.replay import play_match
-from selfplay.teamview.action_prior import ACTION_PRIORS, PriorActionEnv, make_prior, prior_player
+from selfplay.teamview.action_prior import ACTION_PRIORS, PriorActionEnv, make_prior
 from selfplay.teamview.opponents import SCRIPTED_TEAMS, IdleTeam, InterceptTeam, PriorTeam, make_opponent
 from selfplay.teamview.team_env import TeamEnv
 
@@ -87,14 +87,12 @@ def test_a_zero_residual_over_the_prior_flies_the_intercept_team():
         obs, reward, terminated, truncated, _ = env.step(np.zeros(12))
         total += reward
         done = terminated or truncated
-    zero_policy = prior_player(IdleTeam(12), "intercept", config)
-    assert isinstance(zero_policy, PriorTeam)
+    zero_policy = PriorTeam(IdleTeam(12), make_prior("intercept", config))
     over = play_match(zero_policy, "idle", config, seed=7, noise=0.0, record=False)
     assert total == over["rewards"]["red"]  # training's env and play's PriorTeam fly alike, bit for bit
     # the team alone remembers its float64 offsets, the prior the float32 joint action flown: the last bits
     alone = play_match("intercept", "idle", config, seed=7, noise=0.0, record=False)
     assert total == pytest.approx(alone["rewards"]["red"], rel=1e-9)
-    assert prior_player(zero_policy, None, config) is zero_policy
 
 
 def test_the_prior_env_adds_and_clips_and_needs_a_reset():

@@ -27,7 +27,7 @@ from envs.config import UAVConfig
 from policies.central_critic import ACTION_PRIORS
 from selfplay.teamview.opponents import PriorTeam, make_prior
 
-__all__ = ["ACTION_PRIORS", "PriorActionEnv", "make_prior", "prior_player"]
+__all__ = ["ACTION_PRIORS", "PriorActionEnv", "PriorTeam", "make_prior"]
 
 
 class PriorActionEnv(gym.Wrapper):
@@ -56,9 +56,3 @@ class PriorActionEnv(gym.Wrapper):
         obs, reward, terminated, truncated, info = self.env.step(total)
         self._obs = obs
         return obs, reward, terminated, truncated, info
-
-
-def prior_player(policy: Any, prior: str | None, config: UAVConfig) -> Any:
-    """``policy`` as it flies over ``prior`` (a fresh :class:`~selfplay.teamview.opponents.PriorTeam`), or
-    ``policy`` itself for ``prior=None``."""
-    return policy if prior is None else PriorTeam(policy, make_prior(prior, config))
