@@ -159,7 +159,7 @@ class ActorGate:
         """Validate the trained and the kept actor; keep the trained one (True) or load the kept weights back."""
         seed_base = VALIDATION_SEED_BASE + self.gates * self.episodes
         self.gates += 1
-        kept = FrozenPolicy(model.policy, prior_config=self.config)
+        kept = FrozenPolicy.from_model(model)
         kept.actor.load_state_dict(self.kept["actor"])
         keep, _ = gate_decision(self.criterion, self._play(FrozenPolicy.from_model(model), seed_base),
                                 self._play(kept, seed_base))

@@ -517,8 +517,6 @@ class League:
         self.teams = self.scenario.teams
         self.fields = config.round_fields
         self.preset = config.preset()
-        self.prior_config = self.env_config if isinstance(self.env_config, UAVConfig) else None
-        """The scenario a residual policy's scripted prior is built for (``preset.action_prior``)."""
         # training envs shape the reward as the preset says; the evaluation env always pays the plain reward
         shaping = self.preset.gamma if self.preset.potential_shaping else None
         self.train_envs = {team: self._make_train_env(team, shaping) for team in self.teams}
@@ -684,7 +682,7 @@ class League:
         place."""
         policy = self.models[team].policy
         new = FrozenPolicy.from_model(self.models[team], actor=self.config.snapshot_actor)
-        old = FrozenPolicy(policy, actor="online", prior_config=self.prior_config)
+        old = FrozenPolicy.from_model(self.models[team], actor="online")  # the round-start weights, loaded below
         old.actor.load_state_dict(at_start[ACTOR_MODULES[self.config.snapshot_actor]])
         new_play = self._gate_play(team, new, opponent, round_index)
         old_play = self._gate_play(team, old, opponent, round_index)
