@@ -37,7 +37,7 @@ With ``--gate-every N --gate-episodes G`` (a gate, off by default; the league's 
 (validation seeds, fresh at every gate: 20_000 + g G + k at gate g) and so does the actor kept at the last
 gate (step 0: the flow field), on the same seeds; a lower mean margin (``--gate-criterion wins``: fewer episodes
 won, or as many with a lower margin; ``confident``: a paired per-episode margin gain not positive at one-sided
-95 %) loads the kept weights back into the actor and its target actor in place, and training goes on from them
+95 %; ``fights``: what ``wins`` reverts, or fewer kills per episode) loads the kept weights back into the actor and its target actor in place, and training goes on from them
 (critic, replay buffer and optimizers keep what they learned). The run prints how many gates reverted and their validation env steps.
 
 With ``--action-prior intercept`` (the same as ``--preset action_prior=intercept``; off by default) the actor
@@ -153,7 +153,8 @@ class ActorGate:
         point = evaluate(player, self.config, self.episodes, self.noise, 0, 0.0, self.team, seed_base=seed_base,
                          margins=True)
         self.validation_env_steps += point["env_steps"]
-        return GatePlay(point["margin"], round(point["win_rate"] * self.episodes), point["episode_margins"])
+        return GatePlay(point["margin"], round(point["win_rate"] * self.episodes), point["episode_margins"],
+                        point["kills"])
 
     def check(self, model) -> bool:
         """Validate the trained and the kept actor; keep the trained one (True) or load the kept weights back."""
@@ -236,7 +237,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--gate-criterion", default="margin", choices=GATE_CRITERIA,
                         help="gate: keep the trained actor on a margin at least the kept one's (margin), or on at least "
                              "as many validation episodes won, the margin breaking ties (wins), or on a per-episode "
-                             "margin gain positive at one-sided 95 %% (confident; the league's --gate-criterion)")
+                             "margin gain positive at one-sided 95 %% (confident), or on the wins rule and at least as "
+                             "many kills per episode (fights; the league's --gate-criterion)")
     parser.add_argument("--action-prior", default=None, choices=ACTION_PRIORS,
                         help="train and evaluate the actor as a residual over this scripted prior (off by default; "
                              "the same as --preset action_prior=NAME)")

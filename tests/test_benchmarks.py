@@ -150,16 +150,22 @@ def test_bench_learning_gate_reverts_a_worse_actor_in_place(tmp_path, capsys):
     assert wins_gate.check(model) is False and wins_gate.reverted == 2  # as many wins: the margin decides
     # a real gate counts the validation episodes won
     real = module.ActorGate(UAVConfig(max_steps=30), 3, 0.1, "red", model, criterion="wins")
-    margin, wins, margins = real._play(module.FrozenPolicy.from_model(model), 20_000)
+    margin, wins, margins, kills = real._play(module.FrozenPolicy.from_model(model), 20_000)
     point = module.evaluate(module.FrozenPolicy.from_model(model), UAVConfig(max_steps=30), 3, 0.1, 0, 0.0,
                             seed_base=20_000)
     assert (margin, wins) == (point["margin"], round(3 * point["win_rate"])) and isinstance(wins, int)
+    assert kills == point["kills"]  # the fights gate sees the team's kills per episode
     assert len(margins) == 3 and sum(margins) / 3 == pytest.approx(margin)
     confident = module.ActorGate(UAVConfig(max_steps=30), 3, 0.1, "red", model, criterion="confident")
     plays = iter([GatePlay(1.0, 1, (-2.0, 0.0, 5.0)), GatePlay(0.0, 1, (-2.0, 0.0, 2.0)),
                   GatePlay(1.0, 1, (-1.0, 1.0, 3.0)), GatePlay(0.0, 1, (-2.0, 0.0, 2.0))])
     confident._play = lambda player, seed_base: next(plays)
     assert confident.check(model) is False and confident.check(model) is True  # a lucky gain, then a steady one
+    fights = module.ActorGate(UAVConfig(max_steps=30), 3, 0.1, "red", model, criterion="fights")
+    plays = iter([GatePlay(1.0, 2, (), 0.5), GatePlay(0.0, 1, (), 1.0),
+                  GatePlay(1.0, 2, (), 1.0), GatePlay(0.0, 1, (), 1.0)])
+    fights._play = lambda player, seed_base: next(plays)
+    assert fights.check(model) is False and fights.check(model) is True  # more wins with fewer kills, then as many
     assert module.main([*argv, "--gate-criterion", "wins"]) == 0
     assert json.loads((tmp_path / "curve.json").read_text())["args"]["gate_criterion"] == "wins"
     assert module.main([*argv[:-4], "--gate-criterion", "wins"]) == 2  # a criterion needs a gate

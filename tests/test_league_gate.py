@@ -198,8 +198,8 @@ def test_the_gate_counts_an_episode_won_when_the_team_reward_is_higher(tmp_path)
     league = League(tiny(gate_episodes=8, gate_criterion="wins", gate_opponent="idle"), tmp_path)
     player = FrozenPolicy.from_model(league.models["red"])
     idle = make_opponent("idle", league.eval_env.enemy_action_dim)
-    margin, wins, episode_margins = league._gate_play("red", player, idle, 4)
-    sigma, cfg, margins = league.config.resolved_eval_noise, league.config, []
+    margin, wins, episode_margins, kills = league._gate_play("red", player, idle, 4)
+    sigma, cfg, margins, red_kills = league.config.resolved_eval_noise, league.config, [], []
     for episode in range(8):
         key = (4, 0, episode)
         steps = list(_episode_rewards(
@@ -207,7 +207,9 @@ def test_the_gate_counts_an_episode_won_when_the_team_reward_is_higher(tmp_path)
             NoisyTeam(idle, sigma, seed=derive_seed(cfg.seed, _PURPOSE["gate"], *key, 1)),
             derive_seed(cfg.seed, _PURPOSE["gate"], *key)))
         margins.append((sum(r for r, _ in steps), sum(o for _, o in steps)))
+        red_kills.append(league.eval_env.episode_facts()["red_kills"])
     assert wins == sum(own > enemy for own, enemy in margins)
+    assert kills == pytest.approx(sum(red_kills) / 8)  # the team's own kills, per episode
     assert 0 < wins < 8  # these seeds give both outcomes, so the count is tested
     assert margin == pytest.approx(sum(own - enemy for own, enemy in margins) / 8)
     assert episode_margins == pytest.approx([own - enemy for own, enemy in margins])
@@ -221,6 +223,29 @@ def test_the_gate_counts_an_episode_won_when_the_team_reward_is_higher(tmp_path)
 ])
 def test_gate_decision_keeps_by_its_criterion(criterion, new, old, keep, gain):
     assert gate_decision(criterion, GatePlay(*new, ()), GatePlay(*old, ())) == (keep, gain)
+
+
+def test_the_fights_gate_keeps_a_win_only_with_as_many_kills():
+    old = GatePlay(1.0, 2, (), kills=1.5)
+    assert gate_decision("fights", GatePlay(5.0, 3, (), kills=1.5), old) == (True, 1.0)  # more wins, as many kills
+    assert gate_decision("fights", GatePlay(5.0, 3, (), kills=1.4), old) == (False, 1.0)  # wins bought by fewer fights
+    assert gate_decision("fights", GatePlay(0.5, 2, (), kills=2.0), old) == (False, 0.0)  # the wins rule still holds
+    assert gate_decision("fights", GatePlay(1.0, 2, (), kills=1.5), old) == (True, 0.0)
+    assert gate_decision("wins", GatePlay(5.0, 3, (), kills=0.0), old) == (True, 1.0)  # wins alone ignores kills
+    with pytest.raises(ValueError, match="'fights' needs the kills"):
+        gate_decision("fights", GatePlay(5.0, 3, ()), old)
+
+
+def test_a_fights_gated_league_runs_on_drones_only(tmp_path, capsys):
+    run_league(tiny(gate_episodes=2, gate_criterion="fights", gate_opponent="idle", rounds=2), tmp_path / "run")
+    rows = rows_of(tmp_path / "run")
+    assert {row["red_gate"] for row in rows} <= {"kept", "reverted"} and rows[1]["red_gate"] in ("kept", "reverted")
+    assert '"gate_criterion": "fights"' in (tmp_path / "run" / "config.json").read_text()
+    with pytest.raises(LeagueError, match="fights counts kills: it needs 'uav_confrontation_v0'"):
+        LeagueConfig(scenario="mpe2_simple_tag", gate_episodes=2, gate_criterion="fights", quiet=True)
+    assert main(["--scenario", "mpe2_simple_tag", "--gate-episodes", "2", "--gate-criterion", "fights",
+                 "--rounds", "1", "--quiet"]) == 2
+    assert "fights counts kills" in capsys.readouterr().err
 
 
 def test_gate_decision_refuses_an_unknown_criterion():

@@ -32,7 +32,8 @@ round-start weights (all its actors, in place; critic, buffer and optimizer keep
 ``gate_criterion`` = ``wins`` the new actor must win at least as many gate episodes instead (equal counts: the
 margin decides); with ``confident`` its per-episode margin gain over the round-start actor, paired by seed, must
 be positive at one-sided 95 % (a Student-t test), so the gate reverts what the gate episodes cannot tell from
-noise. rounds.csv gains ``<team>_gate`` and ``<team>_gate_gain``.
+noise; with ``fights`` (drone scenario only) it must pass the ``wins`` rule and score at least as many kills per
+gate episode as the round-start actor, so training cannot buy wins by shedding fights. rounds.csv gains ``<team>_gate`` and ``<team>_gate_gain``.
 
 Repeated ``learn()`` calls behave like one long run: the timestep counter, the replay buffer, the
 action noise and ``learning_starts`` (applied once) carry over (``reset_num_timesteps=False``; see SB3
@@ -129,9 +130,9 @@ ADDED_PRESET_FIELDS = {"adam_fused": False, "actor_average_tau": None, "grad_cli
 _PURPOSE = {"model": 0, "train": 1, "eval": 2, "noise": 3, "opponents": 4, "gate": 5, "gate_opponent": 6}
 OPPONENT_MODES = ("latest", "pool")
 GATE_OPPONENTS = ("latest", *SCRIPTED_TEAMS)
-GATE_CRITERIA = ("margin", "wins", "confident")
+GATE_CRITERIA = ("margin", "wins", "confident", "fights")
 GATE_CONFIDENCE = 0.95  # the one-sided level of the ``confident`` gate's paired test
-MIN_GATE_EPISODES = {"margin": 1, "wins": 1, "confident": 2}  # a paired test needs two pairs
+MIN_GATE_EPISODES = {"margin": 1, "wins": 1, "confident": 2, "fights": 1}  # a paired test needs two pairs
 BUFFER_FOLDER = "buffers"  # inside checkpoint/: the replay buffers' incremental files
 
 
@@ -157,6 +158,8 @@ class GatePlay(NamedTuple):
     """The episodes won: a higher cumulative team reward than the enemy's."""
     episode_margins: tuple[float, ...]
     """Each episode's own − enemy team cumulative reward, in seed order."""
+    kills: float = math.nan
+    """The mean enemies destroyed by the actor's team per episode (NaN where the scenario counts no kills)."""
 
 
 def paired_lower_bound(new: Sequence[float], old: Sequence[float], confidence: float = GATE_CONFIDENCE) -> float:
@@ -182,14 +185,20 @@ def gate_decision(criterion: str, new: GatePlay, old: GatePlay) -> tuple[bool, f
     is the difference of the episodes won. ``confident``: keep only if the paired per-episode margin gain is
     positive with one-sided confidence :data:`GATE_CONFIDENCE` (:func:`paired_lower_bound` > 0: high-confidence
     policy improvement, so a change the gate episodes cannot tell from noise is reverted); the gain is the margin
-    difference.
+    difference. ``fights``: keep if the ``wins`` rule keeps it and its kills per episode are at least the old
+    actor's; the gain is the difference of the episodes won.
 
-    :raises ValueError: for an unknown criterion.
+    :raises ValueError: for an unknown criterion, or ``fights`` without kill counts.
     """
     margin_gain = new.margin - old.margin
-    if criterion == "wins":
+    if criterion in ("wins", "fights"):
         gain = float(new.wins - old.wins)
-        return gain > 0.0 or (gain == 0.0 and margin_gain >= 0.0), gain
+        wins_keep = gain > 0.0 or (gain == 0.0 and margin_gain >= 0.0)
+        if criterion == "wins":
+            return wins_keep, gain
+        if math.isnan(new.kills) or math.isnan(old.kills):
+            raise ValueError("gate criterion 'fights' needs the kills of both actors (a scenario that counts kills)")
+        return wins_keep and new.kills >= old.kills, gain
     if criterion == "margin":
         return margin_gain >= 0.0, margin_gain
     if criterion == "confident":
@@ -346,6 +355,8 @@ class LeagueConfig:
         if self.snapshot_actor == "average" and preset.actor_average_tau is None:
             raise LeagueError("--snapshot-actor average needs an actor average: add --preset actor_average_tau=T "
                               "(e.g. 0.001)")
+        if not self.is_uav and self.gate_criterion == "fights":
+            raise LeagueError(f"--gate-criterion fights counts kills: it needs {UAV_SCENARIO!r}, not {self.scenario!r}")
         if not self.is_uav and self.gate_opponent in UAV_SCRIPTED_TEAMS:
             raise LeagueError(f"--gate-opponent {self.gate_opponent} flies drones: it needs {UAV_SCENARIO!r}, not "
                               f"{self.scenario!r}")
@@ -650,6 +661,8 @@ class League:
         other = self.teams[1 - self.teams.index(team)]
         total = 0.0
         wins = 0
+        kills = 0.0
+        kill_column = f"{team}_kills"
         episode_margins = []
         for episode in range(cfg.gate_episodes):
             key = (round_index, self.teams.index(team), episode)
@@ -663,7 +676,8 @@ class League:
                 enemy += other_reward
             wins += own > enemy
             episode_margins.append(own - enemy)
-        return GatePlay(total / cfg.gate_episodes, wins, tuple(episode_margins))
+            kills += env.episode_facts().get(kill_column, math.nan)
+        return GatePlay(total / cfg.gate_episodes, wins, tuple(episode_margins), kills / cfg.gate_episodes)
 
     def _gate_opponent(self, team: str, round_index: int, trained_against: FrozenPolicy) -> Any:
         """The gate's opponent: the one the team trained against, or the scripted yardstick
@@ -979,7 +993,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--gate-criterion", default="margin",
                         help="what the gate compares: margin (the mean own - enemy team reward) or wins (the gate "
                              "episodes won; equal counts: the margin decides) or confident (the per-episode margin gain, paired by "
-                             "seed, positive at one-sided 95 %%; needs --gate-episodes >= 2); needs --gate-episodes")
+                             "seed, positive at one-sided 95 %%; needs --gate-episodes >= 2) or fights (the wins rule "
+                             "and at least as many kills per episode; drones only); needs --gate-episodes")
     parser.add_argument("--device", default="cpu", help="torch device")
     parser.add_argument("--threads", type=int, default=1,
                         help="torch CPU threads of this process (recorded in config.json as torch_threads; not part of "
