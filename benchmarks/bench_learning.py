@@ -37,7 +37,8 @@ With ``--gate-every N --gate-episodes G`` (a gate, off by default; the league's 
 (validation seeds, fresh at every gate: 20_000 + g G + k at gate g) and so does the actor kept at the last
 gate (step 0: the flow field), on the same seeds; a lower mean margin (``--gate-criterion wins``: fewer episodes
 won, or as many with a lower margin; ``confident``: a paired per-episode margin gain not positive at one-sided
-95 %; ``fights``: what ``wins`` reverts, or fewer kills per episode) loads the kept weights back into the actor and its target actor in place, and training goes on from them
+95 %; ``fights``: what ``wins`` reverts, or fewer kills per episode than the kept actor or than the flow field,
+idle flying the trained team's seat, on the same seeds) loads the kept weights back into the actor and its target actor in place, and training goes on from them
 (critic, replay buffer and optimizers keep what they learned). The run prints how many gates reverted and their validation env steps.
 
 With ``--action-prior intercept`` (the same as ``--preset action_prior=intercept``; off by default) the actor
@@ -162,8 +163,10 @@ class ActorGate:
         self.gates += 1
         kept = FrozenPolicy.from_model(model)
         kept.actor.load_state_dict(self.kept["actor"])
+        # fights: the floor is the flow field's kills (the idle team in the trained team's seat) on the same seeds
+        flow = self._play(IdleTeam(3 * self.config.n_per_team), seed_base) if self.criterion == "fights" else None
         keep, _ = gate_decision(self.criterion, self._play(FrozenPolicy.from_model(model), seed_base),
-                                self._play(kept, seed_base))
+                                self._play(kept, seed_base), flow)
         if keep:
             self.kept = copy_actor_weights(model.policy, self.ACTORS)
             return True
@@ -238,7 +241,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="gate: keep the trained actor on a margin at least the kept one's (margin), or on at least "
                              "as many validation episodes won, the margin breaking ties (wins), or on a per-episode "
                              "margin gain positive at one-sided 95 %% (confident), or on the wins rule and at least as "
-                             "many kills per episode (fights; the league's --gate-criterion)")
+                             "many kills per episode as the kept actor and the flow field on the same seeds (fights; "
+                             "the league's --gate-criterion)")
     parser.add_argument("--action-prior", default=None, choices=ACTION_PRIORS,
                         help="train and evaluate the actor as a residual over this scripted prior (off by default; "
                              "the same as --preset action_prior=NAME)")

@@ -162,10 +162,16 @@ def test_bench_learning_gate_reverts_a_worse_actor_in_place(tmp_path, capsys):
     confident._play = lambda player, seed_base: next(plays)
     assert confident.check(model) is False and confident.check(model) is True  # a lucky gain, then a steady one
     fights = module.ActorGate(UAVConfig(max_steps=30), 3, 0.1, "red", model, criterion="fights")
-    plays = iter([GatePlay(1.0, 2, (), 0.5), GatePlay(0.0, 1, (), 1.0),
-                  GatePlay(1.0, 2, (), 1.0), GatePlay(0.0, 1, (), 1.0)])
-    fights._play = lambda player, seed_base: next(plays)
-    assert fights.check(model) is False and fights.check(model) is True  # more wins with fewer kills, then as many
+    # per gate: the flow field (idle in the trained seat), the trained actor, the kept one
+    plays = iter([GatePlay(-1.0, 1, (), 0.5), GatePlay(1.0, 2, (), 0.5), GatePlay(0.0, 1, (), 1.0),
+                  GatePlay(-1.0, 1, (), 1.5), GatePlay(1.0, 2, (), 1.0), GatePlay(0.0, 1, (), 1.0),
+                  GatePlay(-1.0, 1, (), 0.5), GatePlay(1.0, 2, (), 1.0), GatePlay(0.0, 1, (), 1.0)])
+    players = []
+    fights._play = lambda player, seed_base: (players.append(type(player).__name__), next(plays))[1]
+    assert fights.check(model) is False  # more wins with fewer kills than the kept actor
+    assert fights.check(model) is False  # as many as the kept actor, fewer than the flow field
+    assert fights.check(model) is True and fights.reverted == 2
+    assert players[:3] == ["IdleTeam", "FrozenPolicy", "FrozenPolicy"]
     assert module.main([*argv, "--gate-criterion", "wins"]) == 0
     assert json.loads((tmp_path / "curve.json").read_text())["args"]["gate_criterion"] == "wins"
     assert module.main([*argv[:-4], "--gate-criterion", "wins"]) == 2  # a criterion needs a gate

@@ -225,19 +225,38 @@ def test_gate_decision_keeps_by_its_criterion(criterion, new, old, keep, gain):
     assert gate_decision(criterion, GatePlay(*new, ()), GatePlay(*old, ())) == (keep, gain)
 
 
-def test_the_fights_gate_keeps_a_win_only_with_as_many_kills():
-    old = GatePlay(1.0, 2, (), kills=1.5)
-    assert gate_decision("fights", GatePlay(5.0, 3, (), kills=1.5), old) == (True, 1.0)  # more wins, as many kills
-    assert gate_decision("fights", GatePlay(5.0, 3, (), kills=1.4), old) == (False, 1.0)  # wins bought by fewer fights
-    assert gate_decision("fights", GatePlay(0.5, 2, (), kills=2.0), old) == (False, 0.0)  # the wins rule still holds
-    assert gate_decision("fights", GatePlay(1.0, 2, (), kills=1.5), old) == (True, 0.0)
+def test_the_fights_gate_keeps_a_win_only_with_as_many_kills_as_the_old_actor_and_the_flow_field():
+    old, flow = GatePlay(1.0, 2, (), kills=1.5), GatePlay(-3.0, 1, (), kills=1.25)
+    assert gate_decision("fights", GatePlay(5.0, 3, (), kills=1.5), old, flow) == (True, 1.0)  # more wins, as many kills
+    assert gate_decision("fights", GatePlay(5.0, 3, (), kills=1.4), old, flow) == (False, 1.0)  # wins bought by fights
+    assert gate_decision("fights", GatePlay(0.5, 2, (), kills=2.0), old, flow) == (False, 0.0)  # the wins rule holds
+    assert gate_decision("fights", GatePlay(1.0, 2, (), kills=1.5), old, flow) == (True, 0.0)
+    # the flow field's kills are a floor of their own: a kept actor that fights less than idle does not pass
+    weak_old = GatePlay(1.0, 2, (), kills=0.5)
+    assert gate_decision("fights", GatePlay(5.0, 3, (), kills=1.0), weak_old, flow) == (False, 1.0)
+    assert gate_decision("fights", GatePlay(5.0, 3, (), kills=1.25), weak_old, flow) == (True, 1.0)
     assert gate_decision("wins", GatePlay(5.0, 3, (), kills=0.0), old) == (True, 1.0)  # wins alone ignores kills
+    with pytest.raises(ValueError, match="'fights' needs the flow field's play"):
+        gate_decision("fights", GatePlay(5.0, 3, (), kills=2.0), old)
     with pytest.raises(ValueError, match="'fights' needs the kills"):
-        gate_decision("fights", GatePlay(5.0, 3, ()), old)
+        gate_decision("fights", GatePlay(5.0, 3, ()), old, flow)
 
 
-def test_a_fights_gated_league_runs_on_drones_only(tmp_path, capsys):
+def test_a_fights_gated_league_plays_the_flow_field_as_its_floor_on_drones_only(tmp_path, capsys, monkeypatch):
+    from selfplay.league import controller
+    from selfplay.teamview.opponents import IdleTeam
+
+    decisions, real_decision = [], controller.gate_decision
+    monkeypatch.setattr(controller, "gate_decision",
+                        lambda *args: (decisions.append(args), real_decision(*args))[1])
     run_league(tiny(gate_episodes=2, gate_criterion="fights", gate_opponent="idle", rounds=2), tmp_path / "run")
+    assert len(decisions) == 4  # simultaneous: both teams train and are gated in both rounds
+    league = League(tiny(gate_episodes=2, gate_criterion="fights", gate_opponent="idle"), tmp_path / "replay")
+    idle = IdleTeam(12)
+    for criterion, new, old, flow in decisions:
+        assert criterion == "fights" and flow is not None and flow.kills >= 0.0 and len(flow.episode_margins) == 2
+    # the floor is the idle team's own gate play in the trained seat, on the gate's seeds of round 1
+    assert league._gate_play("red", idle, idle, 1) == decisions[0][3]
     rows = rows_of(tmp_path / "run")
     assert {row["red_gate"] for row in rows} <= {"kept", "reverted"} and rows[1]["red_gate"] in ("kept", "reverted")
     assert '"gate_criterion": "fights"' in (tmp_path / "run" / "config.json").read_text()

@@ -32,8 +32,9 @@ round-start weights (all its actors, in place; critic, buffer and optimizer keep
 ``gate_criterion`` = ``wins`` the new actor must win at least as many gate episodes instead (equal counts: the
 margin decides); with ``confident`` its per-episode margin gain over the round-start actor, paired by seed, must
 be positive at one-sided 95 % (a Student-t test), so the gate reverts what the gate episodes cannot tell from
-noise; with ``fights`` (drone scenario only) it must pass the ``wins`` rule and score at least as many kills per
-gate episode as the round-start actor, so training cannot buy wins by shedding fights. rounds.csv gains ``<team>_gate`` and ``<team>_gate_gain``.
+noise; with ``fights`` (drone scenario only) it must pass the ``wins`` rule and destroy at least as many enemies per
+gate episode as the round-start actor and as the pure flow field (the ``idle`` team flying its drones on the same
+seeds and noise, G more episodes a gate), so training cannot buy wins by shedding fights. rounds.csv gains ``<team>_gate`` and ``<team>_gate_gain``.
 
 Repeated ``learn()`` calls behave like one long run: the timestep counter, the replay buffer, the
 action noise and ``learning_starts`` (applied once) carry over (``reset_num_timesteps=False``; see SB3
@@ -176,7 +177,7 @@ def paired_lower_bound(new: Sequence[float], old: Sequence[float], confidence: f
     return float(differences.mean()) - quantile * spread / math.sqrt(differences.size)
 
 
-def gate_decision(criterion: str, new: GatePlay, old: GatePlay) -> tuple[bool, float]:
+def gate_decision(criterion: str, new: GatePlay, old: GatePlay, flow: GatePlay | None = None) -> tuple[bool, float]:
     """Whether a gate keeps the freshly trained actor (``new``) over the round-start one (``old``), and the gain
     it records (README, "The league").
 
@@ -186,9 +187,10 @@ def gate_decision(criterion: str, new: GatePlay, old: GatePlay) -> tuple[bool, f
     positive with one-sided confidence :data:`GATE_CONFIDENCE` (:func:`paired_lower_bound` > 0: high-confidence
     policy improvement, so a change the gate episodes cannot tell from noise is reverted); the gain is the margin
     difference. ``fights``: keep if the ``wins`` rule keeps it and its kills per episode are at least the old
-    actor's; the gain is the difference of the episodes won.
+    actor's and those of ``flow``, the flow field's play (the ``idle`` team) on the same seeds: a floor that
+    does not drift with the kept actor's measurement; the gain is the difference of the episodes won.
 
-    :raises ValueError: for an unknown criterion, or ``fights`` without kill counts.
+    :raises ValueError: for an unknown criterion, or ``fights`` without ``flow`` or without kill counts.
     """
     margin_gain = new.margin - old.margin
     if criterion in ("wins", "fights"):
@@ -196,9 +198,11 @@ def gate_decision(criterion: str, new: GatePlay, old: GatePlay) -> tuple[bool, f
         wins_keep = gain > 0.0 or (gain == 0.0 and margin_gain >= 0.0)
         if criterion == "wins":
             return wins_keep, gain
-        if math.isnan(new.kills) or math.isnan(old.kills):
-            raise ValueError("gate criterion 'fights' needs the kills of both actors (a scenario that counts kills)")
-        return wins_keep and new.kills >= old.kills, gain
+        if flow is None:
+            raise ValueError("gate criterion 'fights' needs the flow field's play on the same seeds (flow=...)")
+        if any(math.isnan(play.kills) for play in (new, old, flow)):
+            raise ValueError("gate criterion 'fights' needs the kills of every play (a scenario that counts kills)")
+        return wins_keep and new.kills >= max(old.kills, flow.kills), gain
     if criterion == "margin":
         return margin_gain >= 0.0, margin_gain
     if criterion == "confident":
@@ -702,7 +706,12 @@ class League:
         old_play = self._gate_play(team, old, opponent, round_index)
         if not math.isfinite(new_play.margin - old_play.margin):
             raise DivergenceError(f"the gate of round {round_index} produced a non-finite reward")
-        keep, gain = gate_decision(self.config.gate_criterion, new_play, old_play)
+        flow_play = None
+        if self.config.gate_criterion == "fights":  # the floor: the flow field's kills on the same seeds
+            env = self.eval_env if team == self.teams[0] else self.gate_env
+            flow_play = self._gate_play(team, make_opponent("idle", env.action_space.shape[0]), opponent,
+                                        round_index)
+        keep, gain = gate_decision(self.config.gate_criterion, new_play, old_play, flow_play)
         if not keep:
             restore_actor_weights(policy, at_start)
         return {"gate": "kept" if keep else "reverted", "gate_gain": gain}
