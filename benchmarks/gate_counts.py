@@ -5,7 +5,9 @@ Usage::
     python benchmarks/gate_counts.py RUN [RUN ...]
 
 For each league run directory, prints the rounds played, per team the trainings the gate reverted out of those
-it judged (``<team>_gate``), and the run's training env steps, gradient steps and mean training seconds per
+it judged (``<team>_gate``) and how many of the kept ones came from a round with gradient steps (a warm-up round,
+below ``learning_starts``, leaves the actor as it was: the ``wins`` and ``fights`` criteria keep it, ``confident``
+reverts it), and the run's training env steps, gradient steps and mean training seconds per
 round (``env_steps``, ``gradient_steps``, ``train_seconds``; the gate's own episodes are in the seconds, not in
 the steps). A run without gate columns (``--gate-episodes 0``) is reported as ungated.
 """
@@ -34,7 +36,8 @@ def gate_counts(run: Path) -> dict:
     gates = {}
     for team in teams:
         verdicts = [row[f"{team}_gate"] for row in rows if row[f"{team}_gate"]]
-        gates[team] = {"reverted": verdicts.count("reverted"), "judged": len(verdicts)}
+        updated = sum(row[f"{team}_gate"] == "kept" and int(row["gradient_steps"]) > 0 for row in rows)
+        gates[team] = {"reverted": verdicts.count("reverted"), "judged": len(verdicts), "kept_updated": updated}
     return {"run": str(run), "rounds": len(rows), "gates": gates,
             "env_steps": sum(int(row["env_steps"]) for row in rows),
             "gradient_steps": sum(int(row["gradient_steps"]) for row in rows),
@@ -51,7 +54,8 @@ def main(argv: list[str] | None = None) -> int:
         except ValueError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
-        gates = "; ".join(f"{team} reverted {g['reverted']} of {g['judged']}" for team, g in figures["gates"].items())
+        gates = "; ".join(f"{team} reverted {g['reverted']} of {g['judged']} (kept {g['kept_updated']} that made "
+                          "gradient steps)" for team, g in figures["gates"].items())
         print(f"{figures['run']}: {figures['rounds']} rounds; {gates or 'ungated'}; {figures['env_steps']:,} training "
               f"env steps, {figures['gradient_steps']:,} gradient steps, "
               f"{figures['train_seconds_per_round']:.1f} s of training a round")

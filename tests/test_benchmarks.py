@@ -541,17 +541,20 @@ def test_gate_counts_reads_the_gate_columns_of_a_run(tmp_path, capsys):
               "red_gate,red_gate_gain,blue_gate,blue_gate_gain\n")
     rows = ["1,-3,-4,red,red+blue,2.0,0.1,600,100,kept,0.5,reverted,-1.0\n",
             "2,-3,-4,red,blue,4.0,0.1,300,60,,,reverted,-2.0\n",
-            "3,-3,-4,blue,red,3.0,0.1,310,62,reverted,-0.1,,\n"]
+            "3,-3,-4,blue,red,3.0,0.1,310,62,reverted,-0.1,,\n",
+            "4,-3,-4,blue,red,3.0,0.1,310,0,kept,0.0,,\n"]  # a warm-up round: kept, no gradient step
     (tmp_path / "gated").mkdir()
     (tmp_path / "gated" / "rounds.csv").write_text(header + "".join(rows))
     figures = module.gate_counts(tmp_path / "gated")
-    assert figures["gates"] == {"red": {"reverted": 1, "judged": 2}, "blue": {"reverted": 2, "judged": 2}}
-    assert (figures["rounds"], figures["env_steps"], figures["gradient_steps"]) == (3, 1210, 222)
+    assert figures["gates"] == {"red": {"reverted": 1, "judged": 3, "kept_updated": 1},
+                                "blue": {"reverted": 2, "judged": 2, "kept_updated": 0}}
+    assert (figures["rounds"], figures["env_steps"], figures["gradient_steps"]) == (4, 1520, 222)
     assert figures["train_seconds_per_round"] == 3.0
     (tmp_path / "plain").mkdir()
     (tmp_path / "plain" / "rounds.csv").write_text("round,train_seconds,env_steps,gradient_steps\n1,1.5,300,0\n")
     assert module.main([str(tmp_path / "gated"), str(tmp_path / "plain")]) == 0
     out = capsys.readouterr().out
-    assert "red reverted 1 of 2; blue reverted 2 of 2; 1,210 training env steps" in out and "ungated" in out
+    assert ("red reverted 1 of 3 (kept 1 that made gradient steps); blue reverted 2 of 2 (kept 0 that made gradient "
+            "steps); 1,520 training env steps") in out and "ungated" in out
     assert module.main([str(tmp_path / "missing")]) == 2
     assert "no rounds.csv" in capsys.readouterr().err
