@@ -45,7 +45,8 @@ With ``--action-prior intercept`` (the same as ``--preset action_prior=intercept
 learns a residual over the scripted ``intercept`` team (:mod:`selfplay.teamview.action_prior`): the training env
 flies ``clip(prior + action, -1, 1)``, and every evaluation, selection and gate flies the actor the same way
 (:class:`~selfplay.teamview.opponents.FrozenPolicy` adds the prior the policy records). Step 0 (action 0) is
-then the intercept team itself.
+then the intercept team itself. ``--preset action_prior_scale=S`` gives the residual less (S < 1) or more
+authority: the env flies ``clip(prior + S * action, -1, 1)``.
 
 It writes ``curve.csv``, ``curve.json`` (with the run's arguments and preset) and ``curve.png`` into
 ``--out`` (default ``runs/bench_learning/<algo>_seed<seed>``). Nothing is asserted: the figures are measured.
@@ -297,7 +298,7 @@ def main(argv: list[str] | None = None) -> int:
                 if args.train_opponent_noise > 0 else "idle")
     env = TeamEnv(args.team, opponent, config=config, shaping_gamma=shaping, zero_sum=preset.zero_sum)
     if preset.action_prior is not None:
-        env = PriorActionEnv(env, preset.action_prior, config)
+        env = PriorActionEnv(env, preset.action_prior, config, preset.action_prior_scale)
     model = make_model(preset, env, n_agents=n, local_obs_dim=local, seed=args.seed,
                        overrides={"replay_buffer_kwargs": {"handle_timeout_termination": True}})
     print(f"preset {preset}\nenv overrides {parse_env_overrides(args.env)}; {platform.processor() or platform.machine()}, "

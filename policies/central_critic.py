@@ -61,10 +61,17 @@ ACTION_PRIORS = ("intercept",)
 :mod:`selfplay.teamview.action_prior`, which flies them)."""
 
 
-def check_action_prior(action_prior: Any) -> None:
-    """Raise a ValueError naming ``action_prior`` unless it is None or one of :data:`ACTION_PRIORS`."""
+def check_action_prior(action_prior: Any, action_prior_scale: Any = 1.0) -> None:
+    """Raise a ValueError naming ``action_prior`` unless it is None or one of :data:`ACTION_PRIORS`, or naming
+    ``action_prior_scale`` unless it is a finite number > 0 (and 1 without a prior)."""
     if action_prior is not None and action_prior not in ACTION_PRIORS:
         raise ValueError(f"action_prior must be None or one of {ACTION_PRIORS}, got {action_prior!r}")
+    if not (isinstance(action_prior_scale, numbers.Real) and not isinstance(action_prior_scale, bool)
+            and math.isfinite(action_prior_scale) and action_prior_scale > 0):
+        raise ValueError(f"action_prior_scale must be a finite number > 0, got {action_prior_scale!r}")
+    if action_prior is None and action_prior_scale != 1.0:
+        raise ValueError(f"action_prior_scale={action_prior_scale!r} scales the residual over a prior: it needs "
+                         "an action_prior")
 
 
 class TeamObservationSpace(spaces.Box):
@@ -607,6 +614,8 @@ class CentralCriticTD3Policy(TD3Policy):
         networks are the same; the name is recorded (snapshots keep it), and whoever flies the policy adds the
         prior: :class:`selfplay.teamview.action_prior.PriorActionEnv` in training,
         :class:`selfplay.teamview.opponents.FrozenPolicy` in play. ``predict`` returns the residual.
+    :param action_prior_scale: the residual's authority over the prior: the team flies
+        ``clip(prior(obs) + action_prior_scale * actor(obs), -1, 1)`` (default 1; needs ``action_prior``).
     :raises ValueError: naming the offending keyword argument when the layout does not fit the spaces.
     """
 
@@ -638,6 +647,7 @@ class CentralCriticTD3Policy(TD3Policy):
         actor_average_tau: float | None = None,
         critic_layer_norm: bool = False,
         action_prior: str | None = None,
+        action_prior_scale: float = 1.0,
     ) -> None:
         carried = layout_of_space(observation_space)
         if carried is not None:
@@ -686,8 +696,9 @@ class CentralCriticTD3Policy(TD3Policy):
         if not isinstance(critic_layer_norm, bool):
             raise ValueError(f"critic_layer_norm must be a bool, got {critic_layer_norm!r}")
         self.critic_layer_norm = critic_layer_norm
-        check_action_prior(action_prior)
+        check_action_prior(action_prior, action_prior_scale)
         self.action_prior = action_prior
+        self.action_prior_scale = float(action_prior_scale)
 
         super().__init__(
             observation_space,
@@ -717,6 +728,7 @@ class CentralCriticTD3Policy(TD3Policy):
                 actor_average_tau=self.actor_average_tau,
                 critic_layer_norm=self.critic_layer_norm,
                 action_prior=self.action_prior,
+                action_prior_scale=self.action_prior_scale,
             )
         )
         return data

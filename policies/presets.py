@@ -46,7 +46,8 @@ _NOISE_KINDS = ("normal", "ornstein_uhlenbeck")
 
 # Keys of ``policy_kwargs`` that make_model sets itself; they cannot come through ``**policy_overrides``.
 _RESERVED_POLICY_KWARGS = ("net_arch", "n_critics", "n_agents", "local_obs_dim", "output_init_scale",
-                           "preactivation_penalty", "actor_average_tau", "critic_layer_norm", "action_prior")
+                           "preactivation_penalty", "actor_average_tau", "critic_layer_norm", "action_prior",
+                           "action_prior_scale")
 
 
 def _check_pos_int(name: str, value: Any) -> None:
@@ -133,6 +134,9 @@ class AlgoPreset:
     action_prior: str | None = None
     """None, or a scripted prior the actor learns a residual over (``policies.central_critic.ACTION_PRIORS``:
     ``"intercept"``); the team then flies ``clip(prior + actor, -1, 1)`` in training and play (README, "Learning")."""
+    action_prior_scale: float = 1.0
+    """The residual's authority over the prior: the team flies ``clip(prior + scale * actor, -1, 1)`` (needs
+    ``action_prior``; 1: the plain residual)."""
     adam_fused: bool = False
     """Opt-in: Adam's fused kernel (``torch.optim.Adam(fused=True)``) instead of the multi-tensor one. A faster
     update, but not the same floating-point arithmetic (results differ in the last bits from step one)."""
@@ -165,7 +169,7 @@ class AlgoPreset:
             raise ValueError(f"actor_average_tau must be None or in (0, 1], got {self.actor_average_tau!r}")
         check_grad_clip_norm(self.grad_clip_norm)
         check_actor_learning_rate(self.actor_learning_rate)
-        check_action_prior(self.action_prior)
+        check_action_prior(self.action_prior, self.action_prior_scale)
         if self.output_init_scale is not None and not (
                 isinstance(self.output_init_scale, numbers.Real) and self.output_init_scale >= 0.0):
             raise ValueError(f"output_init_scale must be None or >= 0, got {self.output_init_scale!r}")
@@ -321,6 +325,8 @@ def make_model(
         policy_kwargs["critic_layer_norm"] = True
     if spec.action_prior is not None:
         policy_kwargs["action_prior"] = spec.action_prior
+    if spec.action_prior_scale != 1.0:
+        policy_kwargs["action_prior_scale"] = spec.action_prior_scale
     policy_kwargs.update(policy_overrides)
 
     algo_kwargs: dict[str, Any] = dict(

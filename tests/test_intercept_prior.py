@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch as th
 
 from envs.config import UAVConfig
 from envs.observations import EXTENDED_STEPS_LEFT
@@ -169,13 +170,72 @@ def test_a_league_trains_residuals_over_the_prior_and_its_snapshots_fly_it(tmp_p
     from selfplay.teamview.snapshots import snapshot_path
 
     preset = {"actor_hidden": [8], "critic_hidden": [8], "learning_starts": 20, "buffer_size": 500,
-              "action_prior": "intercept"}
+              "action_prior": "intercept", "action_prior_scale": 0.5}
     config = LeagueConfig(mode="simultaneous", rounds=2, seed=3, env={"max_steps": 40}, preset_overrides=preset,
                           quiet=True, gate_episodes=2, gate_opponent="idle")
     rows = run_league(config, tmp_path / "run")
     assert len(rows) == 2 and all(int(r["gradient_steps"]) > 0 for r in rows[1:])
     snapshot = FrozenPolicy.load(snapshot_path(tmp_path / "run", "red", 2))
     assert isinstance(snapshot.prior, InterceptTeam) and snapshot.prior.config.max_steps == 40
+    assert snapshot.prior.residual_scale == 0.5  # the league trained and saved the scaled residual
     for bad in ({"n_envs": 2}, {"scenario": "mpe2_simple_tag", "env": {}}):
         with pytest.raises(LeagueError, match="action_prior"):
             LeagueConfig(**{**dict(mode="simultaneous", rounds=1, preset_overrides=preset, quiet=True), **bad})
+
+
+def test_a_scaled_residual_flies_prior_plus_scale_times_action_in_training_and_play(tmp_path):
+    from selfplay.teamview.opponents import FrozenPolicy
+    from selfplay.teamview.snapshots import save_snapshot
+
+    config = UAVConfig()
+    env = PriorActionEnv(TeamEnv("red", "idle", config=config), "intercept", scale=0.5)
+    plain = TeamEnv("red", "idle", config=config)
+    obs, _ = env.reset(seed=0)
+    plain.reset(seed=0)
+    prior = InterceptTeam(config)
+    for _ in range(120):  # the env flies clip(prior + 0.5 action): a 0.75 residual moves the prior by 0.375
+        action = np.full(12, 0.75, dtype=np.float32)
+        flown = np.clip(prior.actions(obs).reshape(-1) + 0.5 * action.astype(np.float64), -1.0, 1.0).astype(np.float32)
+        prior.remember(flown)
+        obs, reward, *_ = env.step(action)
+        plain_obs, plain_reward, *_ = plain.step(flown)
+        assert np.array_equal(obs, plain_obs) and reward == plain_reward
+    # the policy records the scale; frozen and loaded copies fly it
+    from policies.presets import make_model
+    from selfplay.teamview.team_env import team_layout
+
+    n, local, _ = team_layout(config)
+    model = make_model("maddpg", env, n_agents=n, local_obs_dim=local, seed=0, actor_hidden=(8,), critic_hidden=(8,),
+                       overrides={"action_prior": "intercept", "action_prior_scale": 0.5, "buffer_size": 100})
+    assert model.policy.action_prior_scale == 0.5
+    with th.no_grad():  # a non-zero actor, so the scale shows
+        for parameter in model.policy.actor.parameters():
+            parameter.add_(0.05)
+    frozen = FrozenPolicy.from_model(model)
+    assert frozen.prior.residual_scale == 0.5
+    residual = model.policy.predict(obs, deterministic=True)[0]
+    assert np.abs(residual).max() > 0.01
+    expected = make_prior("intercept", config, 0.5).over(obs, residual)
+    assert np.array_equal(frozen.predict(obs)[0], expected)
+    path = tmp_path / "red.safetensors"
+    save_snapshot(model, path, ("actor",))
+    loaded = FrozenPolicy.load(path)
+    assert loaded.prior.residual_scale == 0.5 and np.array_equal(loaded.predict(obs)[0], expected)
+    unscaled = make_prior("intercept", config).over(obs, residual)
+    assert not np.array_equal(unscaled, expected)
+
+
+def test_a_bad_residual_scale_is_refused_by_name():
+    from policies.presets import PRESETS
+
+    import dataclasses
+
+    for bad in (0.0, -1.0, float("nan"), float("inf"), True, "half"):
+        with pytest.raises(ValueError, match="action_prior_scale"):
+            dataclasses.replace(PRESETS["maddpg"], action_prior="intercept", action_prior_scale=bad)
+    with pytest.raises(ValueError, match="action_prior_scale=0.5 scales the residual over a prior: it needs"):
+        dataclasses.replace(PRESETS["maddpg"], action_prior_scale=0.5)
+    with pytest.raises(ValueError, match="residual_scale"):
+        make_prior("intercept", UAVConfig(), 0.0)
+    assert dataclasses.replace(PRESETS["maddpg"], action_prior="intercept", action_prior_scale=0.5).action_prior_scale \
+        == 0.5

@@ -127,6 +127,7 @@ ADDED_KEYS = {"n_envs": 1, "scenario": UAV_SCENARIO, "opponents": "latest", "win
               "gate_criterion": "margin"}
 # AlgoPreset fields added after runs were written, with the value such runs had
 ADDED_PRESET_FIELDS = {"adam_fused": False, "actor_average_tau": None, "grad_clip_norm": None, "action_prior": None,
+                       "action_prior_scale": 1.0,
                        "actor_learning_rate": None, "critic_layer_norm": False}
 _PURPOSE = {"model": 0, "train": 1, "eval": 2, "noise": 3, "opponents": 4, "gate": 5, "gate_opponent": 6}
 OPPONENT_MODES = ("latest", "pool")
@@ -552,7 +553,8 @@ class League:
         if self.config.n_envs == 1:
             env = self._team_env(team, shaping_gamma=shaping, zero_sum=self.preset.zero_sum)
             # a residual over a scripted prior: the env flies clip(prior + action) (README, "Learning")
-            return env if self.preset.action_prior is None else PriorActionEnv(env, self.preset.action_prior)
+            return env if self.preset.action_prior is None else PriorActionEnv(env, self.preset.action_prior,
+                                                                                scale=self.preset.action_prior_scale)
         return VecMonitor(TeamVecEnv(team, "idle", num_envs=self.config.n_envs, config=self.env_config,
                                      shaping_gamma=shaping, zero_sum=self.preset.zero_sum))
 

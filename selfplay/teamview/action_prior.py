@@ -14,6 +14,8 @@ The only prior is ``intercept`` (:class:`~selfplay.teamview.opponents.InterceptT
 (``CentralCriticTD3Policy(action_prior=...)``, the preset field ``action_prior``), so its snapshots and
 :class:`~selfplay.teamview.opponents.FrozenPolicy` fly it over the same prior; ``benchmarks/bench_learning.py
 --action-prior intercept`` and the league's ``--preset action_prior=intercept`` train that way (README, "Learning").
+``action_prior_scale`` (the policy's, the preset's; default 1) scales the residual: ``clip(prior + scale * action,
+-1, 1)``, a smaller authority over the prior.
 """
 
 from __future__ import annotations
@@ -36,12 +38,14 @@ class PriorActionEnv(gym.Wrapper):
     :param env: a team env whose observation the prior reads (the ``extended`` UAV observation).
     :param prior: a prior name of :data:`ACTION_PRIORS`.
     :param config: the env's scenario (default: ``env.config``).
+    :param scale: the residual's factor, ``clip(prior + scale * action, -1, 1)`` (the policy's
+        ``action_prior_scale``; default 1).
     """
 
-    def __init__(self, env: gym.Env, prior: str, config: UAVConfig | None = None):
+    def __init__(self, env: gym.Env, prior: str, config: UAVConfig | None = None, scale: float = 1.0):
         super().__init__(env)
         self.prior_name = prior
-        self.prior = make_prior(prior, config if config is not None else env.unwrapped.config)
+        self.prior = make_prior(prior, config if config is not None else env.unwrapped.config, scale)
         self._obs: np.ndarray | None = None
 
     def reset(self, **kwargs: Any):

@@ -181,6 +181,8 @@ class InterceptTeam(SteeringTeam):
 
     name = "intercept"
     DEFAULT_RADIUS = 1.5
+    residual_scale = 1.0
+    """As a prior (:meth:`over`): the factor on the residual added to this team's action (:func:`make_prior`)."""
 
     def __init__(self, config: UAVConfig, intercept_radius: float | None = None):
         super().__init__(config)
@@ -221,10 +223,13 @@ class InterceptTeam(SteeringTeam):
 
     def over(self, observation: np.ndarray, residual: np.ndarray) -> np.ndarray:
         """This team as a prior: the joint action flown for a policy's ``residual`` (``(..., n * 3)``),
-        ``clip(own action + residual, -1, 1)`` as float32 (a policy's dtype), remembered as the last offsets."""
+        ``clip(own action + residual_scale * residual, -1, 1)`` as float32 (a policy's dtype), remembered as the
+        last offsets."""
         own = self.actions(observation)
-        total = np.clip(own.reshape(own.shape[:-2] + (-1,)) + np.asarray(residual, dtype=np.float64),
-                        -1.0, 1.0).astype(np.float32)
+        residual = np.asarray(residual, dtype=np.float64)
+        if self.residual_scale != 1.0:
+            residual = self.residual_scale * residual
+        total = np.clip(own.reshape(own.shape[:-2] + (-1,)) + residual, -1.0, 1.0).astype(np.float32)
         self.remember(total)
         return total
 
@@ -234,14 +239,21 @@ ACTION_PRIOR_TEAMS = {"intercept": InterceptTeam}
 :data:`policies.central_critic.ACTION_PRIORS`."""
 
 
-def make_prior(name: str, config: UAVConfig) -> InterceptTeam:
-    """A fresh prior (its own memory) by name, for ``config``'s drones and action limits.
+def make_prior(name: str, config: UAVConfig, residual_scale: float = 1.0) -> InterceptTeam:
+    """A fresh prior (its own memory) by name, for ``config``'s drones and action limits, that flies
+    ``clip(prior + residual_scale * residual, -1, 1)`` (the policy's ``action_prior_scale``).
 
-    :raises ValueError: for a name not in :data:`ACTION_PRIOR_TEAMS`.
+    :raises ValueError: for a name not in :data:`ACTION_PRIOR_TEAMS` or a ``residual_scale`` that is not a finite
+        number > 0.
     """
     if name not in ACTION_PRIOR_TEAMS:
         raise ValueError(f"unknown action prior {name!r}: use one of {tuple(ACTION_PRIOR_TEAMS)}")
-    return ACTION_PRIOR_TEAMS[name](config)
+    if not (isinstance(residual_scale, (int, float)) and not isinstance(residual_scale, bool)
+            and np.isfinite(residual_scale) and residual_scale > 0):
+        raise ValueError(f"residual_scale must be a finite number > 0, got {residual_scale!r}")
+    prior = ACTION_PRIOR_TEAMS[name](config)
+    prior.residual_scale = float(residual_scale)
+    return prior
 
 
 class PriorTeam:
@@ -306,7 +318,7 @@ class FrozenPolicy:
     A policy with an ``action_prior`` (a residual over a scripted prior) is flown over a fresh prior of that
     name (``self.prior``), built for ``prior_config`` (default: the scenario of its snapshot or model, else the
     default :class:`~envs.config.UAVConfig` with the policy's drone count): ``predict`` returns the joint action
-    flown, ``clip(prior + actor, -1, 1)``, as training flew it."""
+    flown, ``clip(prior + action_prior_scale * actor, -1, 1)``, as training flew it."""
 
     def __init__(self, policy: th.nn.Module, snapshot: Any = None, actor: str = "online",
                  prior_config: UAVConfig | None = None):
@@ -328,7 +340,8 @@ class FrozenPolicy:
             env_config = getattr(snapshot, "env_config", None)
             prior_config = (UAVConfig.from_dict(env_config) if isinstance(env_config, dict)
                             else UAVConfig(n_per_team=policy.n_agents))
-        self.prior = None if prior is None else make_prior(prior, prior_config)
+        self.prior = None if prior is None else make_prior(prior, prior_config,
+                                                           getattr(policy, "action_prior_scale", 1.0))
         """The scripted prior the actor's action is flown over, or None."""
 
     @classmethod
