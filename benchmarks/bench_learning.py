@@ -38,7 +38,8 @@ With ``--gate-every N --gate-episodes G`` (a gate, off by default; the league's 
 gate (step 0: the flow field), on the same seeds; a lower mean margin (``--gate-criterion wins``: fewer episodes
 won, or as many with a lower margin; ``confident``: a paired per-episode margin gain not positive at one-sided
 95 %; ``fights``: what ``wins`` reverts, or fewer kills per episode than the kept actor or than the flow field,
-idle flying the trained team's seat, on the same seeds) loads the kept weights back into the actor and its target actor in place, and training goes on from them
+idle flying the trained team's seat, on the same seeds) loads the kept weights back into the actor and its target
+actor in place, and training goes on from them
 (critic, replay buffer and optimizers keep what they learned). The run prints how many gates reverted and their validation env steps.
 
 With ``--action-prior intercept`` (the same as ``--preset action_prior=intercept``; off by default) the actor

@@ -227,7 +227,8 @@ def test_gate_decision_keeps_by_its_criterion(criterion, new, old, keep, gain):
 
 def test_the_fights_gate_keeps_a_win_only_with_as_many_kills_as_the_old_actor_and_the_flow_field():
     old, flow = GatePlay(1.0, 2, (), kills=1.5), GatePlay(-3.0, 1, (), kills=1.25)
-    assert gate_decision("fights", GatePlay(5.0, 3, (), kills=1.5), old, flow) == (True, 1.0)  # more wins, as many kills
+    # more wins, as many kills
+    assert gate_decision("fights", GatePlay(5.0, 3, (), kills=1.5), old, flow) == (True, 1.0)
     assert gate_decision("fights", GatePlay(5.0, 3, (), kills=1.4), old, flow) == (False, 1.0)  # wins bought by fights
     assert gate_decision("fights", GatePlay(0.5, 2, (), kills=2.0), old, flow) == (False, 0.0)  # the wins rule holds
     assert gate_decision("fights", GatePlay(1.0, 2, (), kills=1.5), old, flow) == (True, 0.0)

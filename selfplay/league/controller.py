@@ -32,9 +32,10 @@ round-start weights (all its actors, in place; critic, buffer and optimizer keep
 ``gate_criterion`` = ``wins`` the new actor must win at least as many gate episodes instead (equal counts: the
 margin decides); with ``confident`` its per-episode margin gain over the round-start actor, paired by seed, must
 be positive at one-sided 95 % (a Student-t test), so the gate reverts what the gate episodes cannot tell from
-noise; with ``fights`` (drone scenario only) it must pass the ``wins`` rule and destroy at least as many enemies per
-gate episode as the round-start actor and as the pure flow field (the ``idle`` team flying its drones on the same
-seeds and noise, G more episodes a gate), so training cannot buy wins by shedding fights. rounds.csv gains ``<team>_gate`` and ``<team>_gate_gain``.
+noise; with ``fights`` (drone scenario only) it must pass the ``wins`` rule and destroy at least as many enemies
+per gate episode as the round-start actor and as the pure flow field (the ``idle`` team flying its drones on the
+same seeds and noise, G more episodes a gate), so training cannot buy wins by shedding fights. rounds.csv gains
+``<team>_gate`` and ``<team>_gate_gain``.
 
 Repeated ``learn()`` calls behave like one long run: the timestep counter, the replay buffer, the
 action noise and ``learning_starts`` (applied once) carry over (``reset_num_timesteps=False``; see SB3
