@@ -61,14 +61,18 @@ ACTION_PRIORS = ("intercept",)
 :mod:`selfplay.teamview.action_prior`, which flies them)."""
 
 
+def check_residual_scale(value: Any, name: str = "residual_scale") -> None:
+    """Raise a ValueError naming ``name`` unless ``value`` is a finite number > 0 (a residual's factor)."""
+    if not (isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+
+
 def check_action_prior(action_prior: Any, action_prior_scale: Any = 1.0) -> None:
     """Raise a ValueError naming ``action_prior`` unless it is None or one of :data:`ACTION_PRIORS`, or naming
     ``action_prior_scale`` unless it is a finite number > 0 (and 1 without a prior)."""
     if action_prior is not None and action_prior not in ACTION_PRIORS:
         raise ValueError(f"action_prior must be None or one of {ACTION_PRIORS}, got {action_prior!r}")
-    if not (isinstance(action_prior_scale, numbers.Real) and not isinstance(action_prior_scale, bool)
-            and math.isfinite(action_prior_scale) and action_prior_scale > 0):
-        raise ValueError(f"action_prior_scale must be a finite number > 0, got {action_prior_scale!r}")
+    check_residual_scale(action_prior_scale, "action_prior_scale")
     if action_prior is None and action_prior_scale != 1.0:
         raise ValueError(f"action_prior_scale={action_prior_scale!r} scales the residual over a prior: it needs "
                          "an action_prior")

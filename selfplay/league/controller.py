@@ -659,12 +659,16 @@ class League:
         winner = "tie" if totals[first] == totals[second] else max(totals, key=totals.get)
         return {f"{first}_reward": totals[first], f"{second}_reward": totals[second], "winner": winner, **facts}
 
+    def _gate_env(self, team: str) -> TeamEnv:
+        """The plain-reward env the gate plays ``team``'s seat in (the evaluation env for the first team)."""
+        return self.eval_env if team == self.teams[0] else self.gate_env
+
     def _gate_play(self, team: str, player: FrozenPolicy, opponent: Any, round_index: int) -> GatePlay:
         """The gate episodes of ``player`` flying ``team`` against ``opponent``: paper reward, evaluation noise,
         the same seeds for every player of this round and team."""
         cfg = self.config
         sigma = cfg.resolved_eval_noise
-        env = self.eval_env if team == self.teams[0] else self.gate_env
+        env = self._gate_env(team)
         other = self.teams[1 - self.teams.index(team)]
         total = 0.0
         wins = 0
@@ -692,7 +696,7 @@ class League:
         name = self.config.gate_opponent
         if name == "latest":
             return trained_against
-        env = self.eval_env if team == self.teams[0] else self.gate_env
+        env = self._gate_env(team)
         seed = derive_seed(self.config.seed, _PURPOSE["gate_opponent"], round_index, self.teams.index(team))
         return make_opponent(name, env.enemy_action_dim, seed=seed, config=env.config)
 
@@ -711,7 +715,7 @@ class League:
             raise DivergenceError(f"the gate of round {round_index} produced a non-finite reward")
         flow_play = None
         if self.config.gate_criterion == "fights":  # the floor: the flow field's kills on the same seeds
-            env = self.eval_env if team == self.teams[0] else self.gate_env
+            env = self._gate_env(team)
             flow_play = self._gate_play(team, make_opponent("idle", env.action_space.shape[0]), opponent,
                                         round_index)
         keep, gain = gate_decision(self.config.gate_criterion, new_play, old_play, flow_play)

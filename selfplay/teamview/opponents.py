@@ -52,6 +52,7 @@ import torch as th
 
 from envs.config import UAVConfig
 from envs.observations import EXTENDED_ALIVE, EXTENDED_DONE, EXTENDED_STEPS_LEFT, obs_dim
+from policies.central_critic import check_residual_scale
 
 SCRIPTED_TEAMS = ("idle", "random", "pursuit", "evade", "intercept")
 UAV_SCRIPTED_TEAMS = ("pursuit", "evade", "intercept")
@@ -248,9 +249,7 @@ def make_prior(name: str, config: UAVConfig, residual_scale: float = 1.0) -> Int
     """
     if name not in ACTION_PRIOR_TEAMS:
         raise ValueError(f"unknown action prior {name!r}: use one of {tuple(ACTION_PRIOR_TEAMS)}")
-    if not (isinstance(residual_scale, (int, float)) and not isinstance(residual_scale, bool)
-            and np.isfinite(residual_scale) and residual_scale > 0):
-        raise ValueError(f"residual_scale must be a finite number > 0, got {residual_scale!r}")
+    check_residual_scale(residual_scale)
     prior = ACTION_PRIOR_TEAMS[name](config)
     prior.residual_scale = float(residual_scale)
     return prior
