@@ -31,7 +31,8 @@ from pathlib import Path
 import torch
 
 from envs.config import UAVConfig
-from selfplay.analysis.evaluation import episode_margins, evaluate_matchup, mean_interval, summarize_matches
+from selfplay.analysis.evaluation import (episode_kills, episode_margins, evaluate_matchup, mean_interval,
+                                         summarize_matches)
 from selfplay.analysis.replay import ReplayError, load_run_env
 from selfplay.teamview import snapshots
 from selfplay.teamview.opponents import IdleTeam
@@ -77,14 +78,16 @@ def strength(run_dir: Path, round_index: int | None, episodes: int, noise: float
     idle = IdleTeam(3 * config.n_per_team)
     rows = evaluate_matchup(idle, idle, config, seeds, noise)
     out = {"run": str(run_dir), "round": chosen, "config": run_facts(run_dir),
-           "idle": {**summarize_matches(rows), "episode_margins": episode_margins(rows, "red")}}
+           "idle": {**summarize_matches(rows), "episode_margins": episode_margins(rows, "red"),
+                    "episode_kills": {team: episode_kills(rows, team) for team in ("red", "blue")}}}
     for team in ("red", "blue"):
         if not snapshots.snapshot_path(run_dir, team, chosen).is_file():
             raise ValueError(f"{str(run_dir)!r} has no {team} snapshot of round {chosen}")
         player = snapshots.load(run_dir, team, chosen)
         pair = (player, idle) if team == "red" else (idle, player)
         rows = evaluate_matchup(*pair, config, seeds, noise)
-        out[team] = {**summarize_matches(rows, team=team), "episode_margins": episode_margins(rows, team)}
+        out[team] = {**summarize_matches(rows, team=team), "episode_margins": episode_margins(rows, team),
+                     "episode_kills": episode_kills(rows, team)}
     return out
 
 

@@ -17,7 +17,8 @@ both teams with evaluation noise ``--eval-noise`` (σ 0.1, as the league evaluat
   with a 95 % Student-t interval;
 * the win rate against idle with a 95 % Wilson interval (idle against idle, on the same seeds, is printed
   first: a coin flip up to the noise);
-* kills and losses per episode;
+* kills per episode with a 95 % t interval, and the trained team's kills minus idle's paired by evaluation seed
+  (``vs idle``, with its 95 % t interval; each point's ``episode_kills`` are stored), and losses per episode;
 * the share of saturated action entries (``|a| > 0.95``, deterministic actions).
 
 With ``--also-target`` every point also evaluates the target actor (the Polyak average, τ, of the actor that
@@ -68,7 +69,8 @@ import torch
 
 from envs.config import UAVConfig, parse_env_overrides
 from policies.presets import AlgoPreset, make_model
-from selfplay.analysis.evaluation import ActionRecorder, episode_margins, evaluate_matchup, summarize_matches
+from selfplay.analysis.evaluation import (ActionRecorder, episode_kills, episode_margins, evaluate_matchup,
+                                         mean_interval, summarize_matches)
 from selfplay.league import LeagueConfig, LeagueError
 from selfplay.league.controller import (GATE_CRITERIA, MIN_GATE_EPISODES, GatePlay, _parse_overrides,
                                        gate_decision)
@@ -101,7 +103,7 @@ def evaluate(player, config: UAVConfig, episodes: int, noise: float, steps: int,
     pair = (recorder, idle) if team == "red" else (idle, recorder)
     rows = evaluate_matchup(*pair, config, [seed_base + k for k in range(episodes)], noise)
     point = {"steps": steps, "seconds": seconds, **summarize_matches(rows, recorder, team=team),
-             "env_steps": int(sum(row["steps"] for row in rows))}
+             "env_steps": int(sum(row["steps"] for row in rows)), "episode_kills": tuple(episode_kills(rows, team))}
     if margins:
         point["episode_margins"] = tuple(episode_margins(rows, team))
     return point
@@ -177,10 +179,21 @@ class ActorGate:
         return False
 
 
+def kills_against_idle(point: dict, baseline: dict) -> dict:
+    """``point`` with its kills per episode minus idle's, paired by evaluation seed (the same initial state; both
+    flew the same seat against idle): ``kills_gain`` and its 95 % t interval ``kills_gain_low`` / ``_high``."""
+    gains = [own - idle for own, idle in zip(point["episode_kills"], baseline["episode_kills"], strict=True)]
+    gain, low, high = mean_interval(gains)
+    return {**point, "kills_gain": gain, "kills_gain_low": low, "kills_gain_high": high}
+
+
 def print_point(point: dict, label: str) -> None:
+    gain = (f" (vs idle {point['kills_gain']:+.2f} [{point['kills_gain_low']:+.2f}, {point['kills_gain_high']:+.2f}])"
+            if "kills_gain" in point else "")
     print(f"{label:>12}  margin {point['margin']:+8.1f} [{point['margin_low']:+7.1f}, {point['margin_high']:+7.1f}]"
           f"  win {100 * point['win_rate']:5.1f} % [{100 * point['win_rate_low']:4.1f}, "
-          f"{100 * point['win_rate_high']:4.1f}]  kills {point['kills']:.2f}  losses {point['losses']:.2f}"
+          f"{100 * point['win_rate_high']:4.1f}]  kills {point['kills']:.2f} [{point['kills_low']:.2f}, "
+          f"{point['kills_high']:.2f}]{gain}  losses {point['losses']:.2f}"
           f"  saturated {100 * point['saturated_share']:5.1f} %", flush=True)
 
 
@@ -307,8 +320,8 @@ def main(argv: list[str] | None = None) -> int:
 
     baseline = evaluate(IdleTeam(3 * n), config, args.eval_episodes, args.eval_noise, 0, 0.0, args.team)
     print_point(baseline, "idle")
-    points = [evaluate(FrozenPolicy.from_model(model), config, args.eval_episodes, args.eval_noise, 0, 0.0,
-                       args.team)]
+    points = [kills_against_idle(evaluate(FrozenPolicy.from_model(model), config, args.eval_episodes,
+                                          args.eval_noise, 0, 0.0, args.team), baseline)]
     print_point(points[0], "step 0")
     trained, seconds = 0, 0.0
     extra_actors = [actor for actor, asked in (("target", args.also_target), ("average", args.also_average)) if asked]
@@ -336,17 +349,18 @@ def main(argv: list[str] | None = None) -> int:
             gate.check(model)
         if trained % args.eval_every and trained != args.steps:
             continue
-        points.append(evaluate(FrozenPolicy.from_model(model), config, args.eval_episodes, args.eval_noise,
-                               trained, seconds, args.team))
+        points.append(kills_against_idle(evaluate(FrozenPolicy.from_model(model), config, args.eval_episodes,
+                                                  args.eval_noise, trained, seconds, args.team), baseline))
         print_point(points[-1], f"step {trained}")
         for actor in extra_actors:
-            extra_points[actor].append(evaluate(FrozenPolicy.from_model(model, actor=actor), config,
-                                                args.eval_episodes, args.eval_noise, trained, seconds, args.team))
+            extra_points[actor].append(kills_against_idle(evaluate(
+                FrozenPolicy.from_model(model, actor=actor), config, args.eval_episodes, args.eval_noise, trained,
+                seconds, args.team), baseline))
             print_point(extra_points[actor][-1], actor)
         if selection is not None:
             if kept_changed or not selected_points:
-                point = evaluate(selection.best, config, args.eval_episodes, args.eval_noise, trained, seconds,
-                                 args.team)
+                point = kills_against_idle(evaluate(selection.best, config, args.eval_episodes, args.eval_noise,
+                                                    trained, seconds, args.team), baseline)
             else:  # the same kept actor: the same evaluation
                 point = {**selected_points[-1], "steps": trained, "seconds": seconds}
             kept_changed = False

@@ -6,7 +6,10 @@ Usage::
 
 Reads each run's ``curve.json`` and prints, per evaluation step, every seed's win rate against idle and
 margin over idle, then their mean over the runs with a 95 % Student-t interval across seeds (each run is
-one sample: its own 100-episode figures). The runs must share their evaluation steps. ``--curve target``
+one sample: its own 100-episode figures). Runs that stored each episode's kills (``episode_kills``) also get a
+line per step with every seed's kills, its kills minus idle's paired by evaluation seed, their mean over the
+seeds with a 95 % t interval, and how many seeds are at least idle's and how many significantly below it (the
+seed's paired 95 % interval under zero). The runs must share their evaluation steps. ``--curve target``
 reads the target actor's points of runs made with ``bench_learning.py --also-target``, ``--curve average``
 the actor average's (``--also-average``), ``--curve selected`` the kept actor's of checkpoint selection
 (``--select-episodes``). Nothing is asserted.
@@ -45,6 +48,19 @@ def load_curves(runs: list[str], curve: str = "actor") -> list[dict]:
     return curves
 
 
+def kill_gains(curves: list[dict], k: int) -> list[tuple[float, float, float]] | None:
+    """Each run's kills per episode at point ``k`` minus idle's on the same evaluation seeds (paired by seed):
+    mean with a 95 % t interval per run; None when a run stored no per-episode kills (runs before they were
+    recorded)."""
+    gains = []
+    for curve in curves:
+        own, idle = curve["curve"][k].get("episode_kills"), curve["baseline"].get("episode_kills")
+        if own is None or idle is None:
+            return None
+        gains.append(mean_interval([a - b for a, b in zip(own, idle, strict=True)]))
+    return gains
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python benchmarks/summarize_learning.py",
                                      description=__doc__.split("\n")[0])
@@ -72,6 +88,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"step {point['steps']:>6}: win % {' '.join(f'{x:3.0f}' for x in wins)}  mean {w:5.1f} "
               f"[{w_low:5.1f}, {w_high:5.1f}]   margin mean {m:+6.1f} [{m_low:+6.1f}, {m_high:+6.1f}]"
               f"   kills {sum(kills) / len(kills):.2f} losses {sum(losses) / len(losses):.2f}")
+        gains = kill_gains(curves, k)
+        if gains is not None:
+            g, g_low, g_high = mean_interval([gain[0] for gain in gains])
+            print(f"{'':>13} kills {' '.join(f'{x:.2f}' for x in kills)}; vs idle, paired by seed: "
+                  f"{' '.join(f'{gain[0]:+.2f}' for gain in gains)}  mean {g:+.2f} [{g_low:+.2f}, {g_high:+.2f}]; "
+                  f"{sum(gain[0] >= 0 for gain in gains)} of {len(gains)} at least idle's, "
+                  f"{sum(gain[2] < 0 for gain in gains)} significantly below (95 %)")
     return 0
 
 

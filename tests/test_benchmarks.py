@@ -197,6 +197,13 @@ def test_bench_learning_trains_the_blue_team_from_its_side(tmp_path, capsys):
     # untrained (zero-action) blue team plays exactly as idle does
     assert baseline["own_reward"] != baseline["red_reward"]
     assert start["margin"] == baseline["margin"] and start["kills"] == baseline["kills"]
+    # every point stores each evaluation episode's kills; the zero-action start kills exactly as idle does, seed by
+    # seed, so its paired gain is zero with a zero-width interval
+    assert len(start["episode_kills"]) == 3 and start["episode_kills"] == baseline["episode_kills"]
+    assert sum(start["episode_kills"]) / 3 == pytest.approx(start["kills"])
+    assert (start["kills_gain"], start["kills_gain_low"], start["kills_gain_high"]) == (0.0, 0.0, 0.0)
+    trained = record["curve"][-1]
+    assert trained["kills_gain"] == pytest.approx(trained["kills"] - baseline["kills"])
     red_side = _load_learning().evaluate(_load_learning().IdleTeam(12), _load_learning().UAVConfig(max_steps=30),
                                          3, 0.1, 0, 0.0)
     assert baseline["margin"] == pytest.approx(-red_side["margin"])
@@ -296,6 +303,10 @@ def test_bench_league_strength_plays_both_teams_against_idle(tiny_league, tmp_pa
     # the episodes are stored, so each snapshot is also tested against idle paired by seed
     assert len(result["red"]["episode_margins"]) == len(result["idle"]["episode_margins"]) == 3
     assert sum(result["red"]["episode_margins"]) / 3 == pytest.approx(result["red"]["margin"])
+    for team in ("red", "blue"):  # and each episode's kills, idle's in both seats
+        assert sum(result[team]["episode_kills"]) / 3 == pytest.approx(result[team]["kills"])
+        assert sum(result["idle"]["episode_kills"][team]) / 3 == pytest.approx(
+            result["idle"]["kills"] if team == "red" else result["idle"]["losses"])
     assert out.count("advantage over idle in its seat") == 2
     module = _load_strength()
     mean, low, high = module.paired_against_idle(result, "blue")
@@ -511,6 +522,30 @@ def test_summarize_learning_averages_the_seeds(tmp_path, capsys):
     assert "win %  60  80  mean  70.0" in capsys.readouterr().out
     assert module.main([_curve_file(tmp_path / "c", 2, 0.5), "--curve", "target"]) == 2
     assert "no target curve" in capsys.readouterr().err
+
+
+def test_summarize_learning_pairs_the_kills_with_idles_seed_by_seed(tmp_path, capsys):
+    import json
+
+    module = load_script("summarize_learning")
+
+    def run(folder, seed, kills):
+        record = json.loads(pathlib.Path(_curve_file(tmp_path / folder, seed, 0.7), "curve.json").read_text())
+        record["baseline"]["episode_kills"] = [1, 2, 1, 2]
+        for point in record["curve"]:
+            point["episode_kills"] = kills
+        (tmp_path / folder / "curve.json").write_text(json.dumps(record))
+        return str(tmp_path / folder)
+
+    # seed 0 kills one more than idle on every seed (significantly above), seed 1 one fewer (significantly below)
+    runs = [run("a", 0, [2, 3, 2, 3]), run("b", 1, [0, 1, 0, 1])]
+    assert module.main(runs) == 0
+    out = capsys.readouterr().out
+    assert "vs idle, paired by seed: +1.00 -1.00  mean +0.00" in out
+    assert "1 of 2 at least idle's, 1 significantly below (95 %)" in out
+    # runs without per-episode kills print no paired line
+    assert module.main([_curve_file(tmp_path / "c", 2, 0.5)]) == 0
+    assert "paired by seed" not in capsys.readouterr().out
 
 
 def test_same_rounds_compares_grids_without_their_timings(tmp_path, capsys):

@@ -3,7 +3,8 @@
 :func:`evaluate_matchup` plays one episode per seed with :func:`selfplay.analysis.replay.play_match` (both teams
 with evaluation noise ``noise``, as the league's evaluation plays them, SPEC §8) and :func:`summarize_matches`
 turns the episodes into the figures a learning curve needs: the red − blue margin with a 95 % Student-t
-interval, red's win rate with a 95 % Wilson interval (a tie is no win), kills and losses per episode, and
+interval, red's win rate with a 95 % Wilson interval (a tie is no win), kills per episode with a 95 % Student-t
+interval, losses per episode, and
 the share of saturated actions (``|a| > 0.95`` before the noise) when red is an :class:`ActionRecorder`.
 """
 
@@ -88,6 +89,16 @@ def episode_margins(rows: Sequence[dict], team: str = "red") -> list[float]:
     return [row[f"{team}_reward"] - row[f"{enemy}_reward"] for row in rows]
 
 
+def episode_kills(rows: Sequence[dict], team: str = "red") -> list[int]:
+    """Each episode's enemy drones destroyed by ``team``, in the rows' order.
+
+    :raises ValueError: for an unknown team.
+    """
+    if team not in ("red", "blue"):
+        raise ValueError(f"team must be 'red' or 'blue', got {team!r}")
+    return [int(row[f"{team}_kills"]) for row in rows]
+
+
 def summarize_matches(rows: Sequence[dict], recorder: ActionRecorder | None = None,
                       team: str = "red") -> dict[str, Any]:
     """The figures of a set of evaluation episodes (see the module docstring), from ``team``'s side.
@@ -102,6 +113,7 @@ def summarize_matches(rows: Sequence[dict], recorder: ActionRecorder | None = No
         raise ValueError(f"team must be 'red' or 'blue', got {team!r}")
     enemy = "blue" if team == "red" else "red"
     margin = mean_interval(episode_margins(rows, team))
+    kills = mean_interval(episode_kills(rows, team))
     wins = sum(r["winner"] == team for r in rows)
     rate = win_rate_interval(wins, len(rows))
     out = {
@@ -109,7 +121,7 @@ def summarize_matches(rows: Sequence[dict], recorder: ActionRecorder | None = No
         "margin": margin[0], "margin_low": margin[1], "margin_high": margin[2],
         "win_rate": rate[0], "win_rate_low": rate[1], "win_rate_high": rate[2],
         "ties": sum(r["winner"] == "tie" for r in rows),
-        "kills": float(np.mean([r[f"{team}_kills"] for r in rows])),
+        "kills": kills[0], "kills_low": kills[1], "kills_high": kills[2],
         "losses": float(np.mean([r[f"{enemy}_kills"] for r in rows])),
         "red_reward": float(np.mean([r["red_reward"] for r in rows])),
         "own_reward": float(np.mean([r[f"{team}_reward"] for r in rows])),
@@ -119,5 +131,5 @@ def summarize_matches(rows: Sequence[dict], recorder: ActionRecorder | None = No
     return out
 
 
-__all__ = ["SATURATION", "ActionRecorder", "episode_margins", "evaluate_matchup", "mean_interval",
+__all__ = ["SATURATION", "ActionRecorder", "episode_kills", "episode_margins", "evaluate_matchup", "mean_interval",
            "summarize_matches", "win_rate_interval"]
