@@ -15,7 +15,9 @@ obstacle speed (from each run's ``config.json``, stored with each result), over 
 the mean advantage of a snapshot's margin over idle's own margin in the same seat, with a 95 % t interval
 across snapshots, its mean win rate, and how many snapshots are below idle (for results that store their
 episodes: how many are significantly below or above it, by a 95 % t interval of the snapshot's margin minus
-idle's, paired by evaluation seed, also printed per snapshot as ``advantage``). ``--from-json FILE ...`` prints that summary from earlier
+idle's, paired by evaluation seed, also printed per snapshot as ``advantage``; for results that store each
+episode's kills: the snapshots' kills minus idle's in the same seat, paired by seed, their mean with a 95 % t
+interval, and how many are at least idle's and significantly below it). ``--from-json FILE ...`` prints that summary from earlier
 ``--out`` files without playing; with ``--versus FILE ...`` also the paired differences (margin, win rate)
 against other ``--out`` files, snapshot by snapshot on the same seat, seed, mode, speed and round. Nothing
 is asserted.
@@ -101,6 +103,15 @@ def paired_against_idle(result: dict, team: str) -> tuple[float, float, float] |
     return mean_interval([a - b for a, b in zip(own, seat, strict=True)])
 
 
+def paired_kills_against_idle(result: dict, team: str) -> tuple[float, float, float] | None:
+    """The snapshot's kills per episode minus idle's own in the same seat, paired by evaluation seed: mean with a
+    95 % t interval; None for a result stored without each episode's kills."""
+    own, idle = result[team].get("episode_kills"), result["idle"].get("episode_kills")
+    if own is None or idle is None:
+        return None
+    return mean_interval([a - b for a, b in zip(own, idle[team], strict=True)])
+
+
 def summarize(results: list[dict]) -> list[dict]:
     """Per (mode, obstacle speed): every snapshot's margin minus idle's own margin in its seat."""
     groups: dict[tuple, list[dict]] = {}
@@ -111,7 +122,8 @@ def summarize(results: list[dict]) -> list[dict]:
             seat = result["idle"]["margin"] if team == "red" else -result["idle"]["margin"]
             groups.setdefault(key, []).append({"advantage": result[team]["margin"] - seat,
                                                "win_rate": result[team]["win_rate"],
-                                               "paired": paired_against_idle(result, team)})
+                                               "paired": paired_against_idle(result, team),
+                                               "kills": paired_kills_against_idle(result, team)})
     rows = []
     for (mode, speed, round_index, actor), snaps in sorted(groups.items(), key=lambda item: str(item[0])):
         advantage = mean_interval([s["advantage"] for s in snaps])
@@ -123,6 +135,11 @@ def summarize(results: list[dict]) -> list[dict]:
         if all(s["paired"] is not None for s in snaps):
             rows[-1]["significantly_below_idle"] = sum(s["paired"][2] < 0 for s in snaps)
             rows[-1]["significantly_above_idle"] = sum(s["paired"][1] > 0 for s in snaps)
+        if all(s["kills"] is not None for s in snaps):
+            gain = mean_interval([s["kills"][0] for s in snaps])
+            rows[-1].update(kills_gain=gain[0], kills_gain_low=gain[1], kills_gain_high=gain[2],
+                            kills_at_least_idle=sum(s["kills"][0] >= 0 for s in snaps),
+                            kills_significantly_below_idle=sum(s["kills"][2] < 0 for s in snaps))
     return rows
 
 
@@ -134,6 +151,10 @@ def print_summary(rows: list[dict]) -> None:
               f"mean win rate {100 * row['win_rate']:4.1f} %, {row['below_idle']} below idle" + (
                   f" ({row['significantly_below_idle']} significantly, {row['significantly_above_idle']} significantly "
                   "above: paired by seed, 95 %)" if "significantly_below_idle" in row else ""), flush=True)
+        if "kills_gain" in row:
+            print(f"{'':>4}kills minus idle's in the seat {row['kills_gain']:+.2f} [{row['kills_gain_low']:+.2f}, "
+                  f"{row['kills_gain_high']:+.2f}]: {row['kills_at_least_idle']} of {row['snapshots']} at least idle's, "
+                  f"{row['kills_significantly_below_idle']} significantly below (paired by seed, 95 %)", flush=True)
 
 
 def paired_differences(results: list[dict], baseline: list[dict]) -> dict[str, tuple[float, float, float]]:
@@ -207,8 +228,9 @@ def main(argv: list[str] | None = None) -> int:
             for team in ("red", "blue"):
                 print_point(result[team], f"{team} snapshot vs idle")
                 mean, low, high = paired_against_idle(result, team)
-                print(f"{'':>28}  advantage over idle in its seat {mean:+7.1f} [{low:+7.1f}, {high:+7.1f}] "
-                      "(paired by seed)", flush=True)
+                kills = paired_kills_against_idle(result, team)
+                print(f"{'':>28}  advantage over idle in its seat {mean:+7.1f} [{low:+7.1f}, {high:+7.1f}], kills "
+                      f"{kills[0]:+.2f} [{kills[1]:+.2f}, {kills[2]:+.2f}] (paired by seed)", flush=True)
             results.append(result)
         if len(results) > 1:
             print_summary(summarize(results))

@@ -307,6 +307,10 @@ def test_bench_league_strength_plays_both_teams_against_idle(tiny_league, tmp_pa
         assert sum(result[team]["episode_kills"]) / 3 == pytest.approx(result[team]["kills"])
         assert sum(result["idle"]["episode_kills"][team]) / 3 == pytest.approx(
             result["idle"]["kills"] if team == "red" else result["idle"]["losses"])
+        gain, low, high = _load_strength().paired_kills_against_idle(result, team)
+        idle_kills = result["idle"]["kills"] if team == "red" else result["idle"]["losses"]
+        assert gain == pytest.approx(result[team]["kills"] - idle_kills) and low <= gain <= high
+    assert "kills minus idle's in the seat" in summary
     assert out.count("advantage over idle in its seat") == 2
     module = _load_strength()
     mean, low, high = module.paired_against_idle(result, "blue")
