@@ -310,7 +310,8 @@ def main(argv: list[str] | None = None) -> int:
     n, local, _ = team_layout(config)
     opponent = (NoisyTeam(IdleTeam(3 * n), args.train_opponent_noise, seed=args.seed)
                 if args.train_opponent_noise > 0 else "idle")
-    env = TeamEnv(args.team, opponent, config=config, shaping_gamma=shaping, zero_sum=preset.zero_sum)
+    env = TeamEnv(args.team, opponent, config=config, shaping_gamma=shaping, zero_sum=preset.zero_sum,
+                  attack_bonus=preset.attack_bonus)
     if preset.action_prior is not None:
         env = PriorActionEnv(env, preset.action_prior, config, preset.action_prior_scale)
     model = make_model(preset, env, n_agents=n, local_obs_dim=local, seed=args.seed,

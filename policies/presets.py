@@ -34,6 +34,7 @@ from stable_baselines3 import TD3
 from stable_baselines3.common.noise import ActionNoise, NormalActionNoise, OrnsteinUhlenbeckActionNoise
 from stable_baselines3.common.type_aliases import GymEnv
 
+from envs.rewards import check_attack_bonus
 from policies.central_critic import CentralCriticTD3Policy, check_action_prior
 from policies.fast_update import (CentralCriticDDPG, CentralCriticTD3, check_actor_learning_rate,
                                   check_grad_clip_norm)
@@ -126,6 +127,9 @@ class AlgoPreset:
     the league's ``--snapshot-actor average``); no loss reads it, so training is the same with or without it."""
     zero_sum: bool = False
     """Train on the margin (own team reward minus the enemy's, ``TeamEnv(zero_sum=True)``); the league applies it."""
+    attack_bonus: float = 0.0
+    """Training reward only: the own drones' hits pay ``(1 + attack_bonus) r_hit`` (``TeamEnv(attack_bonus=...)``;
+    the UAVs only; the paper's reward is still what is reported); the league applies it."""
     potential_shaping: bool = True
     """Train on the potential-shaped team reward (``TeamEnv(shaping_gamma=gamma)``); the league applies it."""
     grad_clip_norm: float | None = None
@@ -170,6 +174,7 @@ class AlgoPreset:
         check_grad_clip_norm(self.grad_clip_norm)
         check_actor_learning_rate(self.actor_learning_rate)
         check_action_prior(self.action_prior, self.action_prior_scale)
+        check_attack_bonus(self.attack_bonus)
         if self.output_init_scale is not None and not (
                 isinstance(self.output_init_scale, numbers.Real) and self.output_init_scale >= 0.0):
             raise ValueError(f"output_init_scale must be None or >= 0, got {self.output_init_scale!r}")

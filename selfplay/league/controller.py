@@ -128,7 +128,7 @@ ADDED_KEYS = {"n_envs": 1, "scenario": UAV_SCENARIO, "opponents": "latest", "win
               "gate_criterion": "margin"}
 # AlgoPreset fields added after runs were written, with the value such runs had
 ADDED_PRESET_FIELDS = {"adam_fused": False, "actor_average_tau": None, "grad_clip_norm": None, "action_prior": None,
-                       "action_prior_scale": 1.0,
+                       "action_prior_scale": 1.0, "attack_bonus": 0.0,
                        "actor_learning_rate": None, "critic_layer_norm": False}
 _PURPOSE = {"model": 0, "train": 1, "eval": 2, "noise": 3, "opponents": 4, "gate": 5, "gate_opponent": 6}
 OPPONENT_MODES = ("latest", "pool")
@@ -372,6 +372,9 @@ class LeagueConfig:
         if preset.action_prior is not None and not self.is_uav:
             raise LeagueError(f"--preset action_prior={preset.action_prior} flies drones: it needs {UAV_SCENARIO!r}, "
                               f"not {self.scenario!r}")
+        if preset.attack_bonus and not self.is_uav:
+            raise LeagueError(f"--preset attack_bonus={preset.attack_bonus} pays the drones' hits: it needs "
+                              f"{UAV_SCENARIO!r}, not {self.scenario!r}")
         if preset.action_prior is not None and self.n_envs != 1:
             raise LeagueError(f"--preset action_prior={preset.action_prior} trains in one arena: use --n-envs 1 "
                               f"(got {self.n_envs})")
@@ -552,12 +555,19 @@ class League:
         """One TeamEnv (SB3 wraps it in Monitor and DummyVecEnv) or, with n_envs > 1 (the UAVs only), a
         TeamVecEnv of that many arenas in SB3's VecMonitor (the same episode records for the logs)."""
         if self.config.n_envs == 1:
-            env = self._team_env(team, shaping_gamma=shaping, zero_sum=self.preset.zero_sum)
+            env = self._team_env(team, shaping_gamma=shaping, zero_sum=self.preset.zero_sum,
+                                 **self._attack_bonus_option())
             # a residual over a scripted prior: the env flies clip(prior + action) (README, "Learning")
             return env if self.preset.action_prior is None else PriorActionEnv(env, self.preset.action_prior,
                                                                                 scale=self.preset.action_prior_scale)
         return VecMonitor(TeamVecEnv(team, "idle", num_envs=self.config.n_envs, config=self.env_config,
-                                     shaping_gamma=shaping, zero_sum=self.preset.zero_sum))
+                                     shaping_gamma=shaping, zero_sum=self.preset.zero_sum,
+                                     **self._attack_bonus_option()))
+
+    def _attack_bonus_option(self) -> dict[str, float]:
+        """The preset's training-reward bonus on hits, passed only where set (the UAVs only: the config refuses
+        it on another scenario)."""
+        return {"attack_bonus": self.preset.attack_bonus} if self.preset.attack_bonus else {}
 
     def _team_env(self, team: str, **options: Any) -> TeamEnv:
         if isinstance(self.env_config, UAVConfig):
