@@ -42,12 +42,12 @@ def two_threads():
 
 
 @pytest.mark.parametrize("name", sorted(BEFORE))
-def test_one_arena_gives_the_rounds_csv_of_before(name, tmp_path, two_threads):
+def test_one_arena_gives_the_rounds_csv_of_before(name, tmp_path, two_threads, matches_fixture):
     out = tmp_path / name
     assert main(TINY + BEFORE[name] + ["--n-envs", "1", "--out", str(out)]) == 0
     expected = _rows(DATA / f"{name}.csv")
     assert any(int(row["gradient_steps"]) for row in expected)  # the runs train, not only warm up
-    assert _rows(out / "rounds.csv") == expected
+    matches_fixture(_rows(out / "rounds.csv"), expected)
 
 
 def test_several_arenas_train_and_resume(tmp_path):

@@ -87,7 +87,7 @@ def test_pool_league_records_its_draws_and_resumes_exactly(tmp_path):
                                                                              "--resume"]) == 2
 
 
-def test_latest_is_the_default_and_leaves_rounds_csv_unchanged(tmp_path):
+def test_latest_is_the_default_and_leaves_rounds_csv_unchanged(tmp_path, matches_fixture):
     threads = th.get_num_threads()
     th.set_num_threads(2)  # the fixture's thread count
     try:
@@ -100,7 +100,7 @@ def test_latest_is_the_default_and_leaves_rounds_csv_unchanged(tmp_path):
     finally:
         th.set_num_threads(threads)
     assert (out / "rounds.csv").read_text().splitlines()[0] == (DATA / "semi_maddpg.csv").read_text().splitlines()[0]
-    assert _rows(out / "rounds.csv") == _rows(DATA / "semi_maddpg.csv")
+    matches_fixture(_rows(out / "rounds.csv"), _rows(DATA / "semi_maddpg.csv"))
     assert json.loads((out / "config.json").read_text())["opponents"] == "latest"
 
 

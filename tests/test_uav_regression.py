@@ -1,12 +1,16 @@
-"""The UAV league's numbers are pinned: ``rounds.csv`` of tiny leagues, timing columns left out, must equal
-the fixtures in ``tests/data/uav_rounds/`` digit for digit.
+"""The UAV league's numbers are pinned: ``rounds.csv`` of tiny leagues, timing columns left out, and the team
+view's per-step numbers must equal the fixtures in ``tests/data/uav_rounds/``: integers and text exactly,
+floats to a relative 1e-7 (``conftest.FIXTURE_REL``).
 
 The fixtures were written by the code of commit e5a9eb1 (before the scenario layer of issue 11) with
 ``python3 tests/test_uav_regression.py --regenerate``; any later change that moves a UAV number fails here.
 Regenerate only for a change that is meant to change the numbers, and say so in the README.
 
-Bit-exactness holds for the same package versions and torch thread count (the test pins 1 thread); another
-CPU's kernels could round differently, as the README says of the league.
+On the machine that wrote them, with the same package versions and torch thread count (the test pins 1
+thread), the numbers are the same to the last bit; another CPU's kernels round differently in the last bits
+(SIMD width, BLAS dispatch), hence the tolerance on floats. The rounds' CSVs are of an Intel AVX-512 machine;
+the team-view traces were rewritten with e5a9eb1's code on an AMD (AVX2) one when the traces changed from
+digests to numbers.
 """
 
 from __future__ import annotations
@@ -63,11 +67,11 @@ def run_case(case: str, out: Path) -> Path:
 
 
 @pytest.mark.parametrize("case", sorted(CASES))
-def test_uav_rounds_csv_is_unchanged(case, tmp_path):
+def test_uav_rounds_csv_is_unchanged(case, tmp_path, matches_fixture):
     expected_fields, expected = rows_without_timing(FIXTURES / f"{case}.csv")
     fields, rows = rows_without_timing(run_case(case, tmp_path / case))
     assert fields == expected_fields
-    assert rows == expected
+    matches_fixture(rows, expected)
 
 
 TEAM_ENV_CASES = {
@@ -77,11 +81,10 @@ TEAM_ENV_CASES = {
 }
 
 
-def team_env_trace(case: str) -> dict[str, str]:
-    """Digests of one 120-step episode of the UAV team view under seeded random actions: observations,
-    rewards, ``info`` (every key, every step) and the episode's end facts."""
-    import hashlib
-
+def team_env_trace(case: str) -> dict:
+    """One 120-step episode of the UAV team view under seeded random actions, step by step: the reward, the
+    observation's sum and sum of squares, the sum of every ``info`` value (every key, every step), and the
+    episode's end facts."""
     import numpy as np
 
     from selfplay.teamview.team_env import TeamEnv
@@ -90,34 +93,46 @@ def team_env_trace(case: str) -> dict[str, str]:
     env = TeamEnv(spec["team"], spec["opponent"], max_steps=120, **spec["kwargs"])
     rng = np.random.default_rng(7)
     obs, info = env.reset(seed=11)
-    digests = {"obs": hashlib.sha256(), "reward": hashlib.sha256(), "info": hashlib.sha256()}
+    trace: dict = {"obs": [], "reward": [], "info": [], "info_keys": sorted(info)}
 
-    def feed_info(info: dict) -> None:
-        for key in sorted(info):
-            digests["info"].update(key.encode())
-            digests["info"].update(np.asarray(info[key], dtype=np.float64).tobytes())
+    def record(obs: np.ndarray, info: dict) -> None:
+        values = np.asarray(obs, dtype=np.float64)
+        trace["obs"].append([float(values.sum()), float((values * values).sum())])
+        trace["info"].append([float(np.sum(np.asarray(info[key], dtype=np.float64))) for key in sorted(info)])
 
-    digests["obs"].update(obs.tobytes())
-    feed_info(info)
+    record(obs, info)
     done, steps = False, 0
     while not done:
         obs, reward, terminated, truncated, info = env.step(rng.uniform(-1, 1, env.action_space.shape))
-        digests["obs"].update(obs.tobytes())
-        digests["reward"].update(repr(float(reward)).encode())
-        feed_info(info)
+        trace["reward"].append(float(reward))
+        record(obs, info)
         done, steps = terminated or truncated, steps + 1
-    out = {k: v.hexdigest() for k, v in digests.items()}
-    out["steps"] = str(steps)
-    out["obs_shape"] = str(env.observation_space.shape)
-    out["end"] = json.dumps({k: repr(info[k]) for k in ("kills", "losses", "arrivals", "enemy_arrivals",
-                                                        "episode_reward")})
-    return out
+    trace["steps"] = steps
+    trace["obs_shape"] = list(env.observation_space.shape)
+    trace["end"] = {k: info[k] for k in ("kills", "losses", "arrivals", "enemy_arrivals", "episode_reward")}
+    return trace
 
 
 @pytest.mark.parametrize("case", sorted(TEAM_ENV_CASES))
-def test_uav_team_view_trace_is_unchanged(case):
+def test_uav_team_view_trace_is_unchanged(case, matches_fixture):
     expected = json.loads((FIXTURES / "team_env_traces.json").read_text())[case]
-    assert team_env_trace(case) == expected
+    trace = team_env_trace(case)
+    assert trace.keys() == expected.keys()
+    for key in expected:
+        matches_fixture(trace[key], expected[key])
+
+
+def test_the_fixture_comparison_allows_rounding_only(matches_fixture):
+    row = {"round": "3", "winner": "red", "red_reward": "-672.6873027250978"}
+    matches_fixture([{**row, "red_reward": "-672.6873048320917"}], [row])  # another CPU's last bits
+    for changed in ({"red_reward": "-672.70"}, {"round": "4"}, {"winner": "blue"}):
+        with pytest.raises(AssertionError, match="item 0 differs"):
+            matches_fixture([{**row, **changed}], [row])
+    matches_fixture({"reward": [1.0, -2.5]}, {"reward": [1.0 + 1e-12, -2.5]})
+    with pytest.raises(AssertionError):
+        matches_fixture({"reward": [1.0, -2.5]}, {"reward": [1.0, -2.5, 0.0]})
+    with pytest.raises(AssertionError):
+        matches_fixture({"kills": 1}, {"kills": 2})
 
 
 def regenerate() -> None:
@@ -133,7 +148,7 @@ def regenerate() -> None:
             writer.writerows(rows)
         print(f"wrote {FIXTURES / f'{case}.csv'} ({len(rows)} rounds)")
     traces = {case: team_env_trace(case) for case in sorted(TEAM_ENV_CASES)}
-    (FIXTURES / "team_env_traces.json").write_text(json.dumps(traces, indent=1) + "\n")
+    (FIXTURES / "team_env_traces.json").write_text(json.dumps(traces) + "\n")
     print(f"wrote {FIXTURES / 'team_env_traces.json'}")
 
 
