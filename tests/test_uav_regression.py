@@ -8,8 +8,8 @@ Regenerate only for a change that is meant to change the numbers, and say so in 
 
 On the machine that wrote them, with the same package versions and torch thread count (the test pins 1
 thread), the numbers are the same to the last bit; another CPU's kernels round differently in the last bits
-(SIMD width, BLAS dispatch), hence the tolerance on floats. The rounds' CSVs are of an Intel AVX-512 machine;
-the team-view traces were rewritten with e5a9eb1's code on an AMD (AVX2) one when the traces changed from
+(SIMD width, BLAS dispatch), hence the tolerance on floats. The rounds' CSVs are of the machine of earlier stops; the
+team-view traces were rewritten with e5a9eb1's code on an AMD EPYC (AVX2) one when the traces changed from
 digests to numbers.
 """
 
