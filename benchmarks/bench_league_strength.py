@@ -17,10 +17,10 @@ across snapshots, its mean win rate, and how many snapshots are below idle (for 
 episodes: how many are significantly below or above it, by a 95 % t interval of the snapshot's margin minus
 idle's, paired by evaluation seed, also printed per snapshot as ``advantage``; for results that store each
 episode's kills: the snapshots' kills minus idle's in the same seat, paired by seed, their mean with a 95 % t
-interval, and how many are at least idle's and significantly below it). ``--from-json FILE ...`` prints that summary from earlier
-``--out`` files without playing; with ``--versus FILE ...`` also the paired differences (margin, win rate)
-against other ``--out`` files, snapshot by snapshot on the same seat, seed, mode, speed and round. Nothing
-is asserted.
+interval, and how many are at least idle's and significantly below it). ``--from-json FILE ...`` prints that
+summary from earlier ``--out`` files without playing; with ``--versus FILE ...`` also the paired differences
+(margin, win rate) against other ``--out`` files, snapshot by snapshot on the same seat, seed, mode, speed and
+round. Nothing is asserted.
 """
 
 from __future__ import annotations
@@ -153,7 +153,8 @@ def print_summary(rows: list[dict]) -> None:
                   "above: paired by seed, 95 %)" if "significantly_below_idle" in row else ""), flush=True)
         if "kills_gain" in row:
             print(f"{'':>4}kills minus idle's in the seat {row['kills_gain']:+.2f} [{row['kills_gain_low']:+.2f}, "
-                  f"{row['kills_gain_high']:+.2f}]: {row['kills_at_least_idle']} of {row['snapshots']} at least idle's, "
+                  f"{row['kills_gain_high']:+.2f}]: {row['kills_at_least_idle']} of {row['snapshots']} at least "
+                  "idle's, "
                   f"{row['kills_significantly_below_idle']} significantly below (paired by seed, 95 %)", flush=True)
 
 

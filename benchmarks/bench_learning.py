@@ -72,7 +72,7 @@ from policies.presets import AlgoPreset, make_model
 from selfplay.analysis.evaluation import (ActionRecorder, episode_kills, episode_margins, evaluate_matchup,
                                          mean_interval, summarize_matches)
 from selfplay.league import LeagueConfig, LeagueError
-from selfplay.league.controller import (GATE_CRITERIA, MIN_GATE_EPISODES, GatePlay, _parse_overrides,
+from selfplay.league.controller import (GATE_CRITERIA, MIN_GATE_EPISODES, GatePlay, _parse_overrides, machine_facts,
                                        gate_decision)
 from selfplay.teamview.opponents import (FrozenPolicy, IdleTeam, NoisyTeam, copy_actor_weights,
                                          restore_actor_weights)
@@ -382,7 +382,8 @@ def main(argv: list[str] | None = None) -> int:
         writer.writeheader()
         for point in points:
             writer.writerow({k: point[k] for k in FIELDS})
-    record = {"args": vars(args), "preset": dataclasses.asdict(preset), "baseline": baseline, "curve": points}
+    record = {"args": vars(args), "preset": dataclasses.asdict(preset), "machine": machine_facts(),
+              "baseline": baseline, "curve": points}
     for actor in extra_actors:
         record[f"{actor}_curve"] = extra_points[actor]
     if selection is not None:

@@ -200,6 +200,7 @@ def test_bench_learning_trains_the_blue_team_from_its_side(tmp_path, capsys):
     # every point stores each evaluation episode's kills; the zero-action start kills exactly as idle does, seed by
     # seed, so its paired gain is zero with a zero-width interval
     assert len(start["episode_kills"]) == 3 and start["episode_kills"] == baseline["episode_kills"]
+    assert record["machine"]["machine"]  # the CPU it computed on
     assert sum(start["episode_kills"]) / 3 == pytest.approx(start["kills"])
     assert (start["kills_gain"], start["kills_gain_low"], start["kills_gain_high"]) == (0.0, 0.0, 0.0)
     trained = record["curve"][-1]

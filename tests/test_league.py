@@ -154,6 +154,8 @@ def test_run_directory_contents_and_summary_match_rounds_csv(tmp_path):
     config = json.loads((tmp_path / "config.json").read_text())
     assert config["mode"] == "semi-static" and config["eval_noise_used"] == pytest.approx(0.1)
     assert "torch" in config["package_versions"] and config["env_resolved"]["max_steps"] == 40
+    # the CPU the run computed on (its last bits depend on it)
+    assert config["machine"]["machine"] and config["machine"]["simd"] == th.backends.cpu.get_cpu_capability()
     _check_code_version(config["code_version"])
     assert len(rows_of(tmp_path)) == 4
     for team in ("red", "blue"):

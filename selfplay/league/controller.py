@@ -466,6 +466,21 @@ def package_versions() -> dict[str, str]:
             "stable_baselines3": stable_baselines3.__version__, "supersuit": supersuit.__version__}
 
 
+def machine_facts() -> dict[str, str]:
+    """The CPU the run computes on: the last bits of a run depend on it (numpy's and torch's kernels dispatch
+    by CPU; README, "Choices"). ``cpu`` is ``/proc/cpuinfo``'s model name where there is one, else
+    ``platform.processor()``; ``simd`` the highest of torch's CPU capability levels."""
+    cpu = platform.processor()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"machine": platform.machine(), "cpu": cpu, "simd": th.backends.cpu.get_cpu_capability()}
+
+
 def code_version() -> dict[str, Any] | None:
     """``{"commit", "dirty"}`` of the git checkout this code runs from (dirty: tracked files changed since
     the commit); ``None`` when it is not a git work tree or git is missing."""
@@ -938,6 +953,7 @@ def run_league(config: LeagueConfig, out: str | Path, resume: bool = False,
     record = config.to_dict()
     record["package_versions"] = package_versions()
     record["torch_threads"] = th.get_num_threads()  # results are bit-exact for the same thread count
+    record["machine"] = machine_facts()  # ... and the same CPU kind
     record["code_version"] = code_version()
     record["command"] = " ".join(sys.argv)
     atomic_write(out / "config.json", lambda tmp: Path(tmp).write_text(json.dumps(record, indent=2)))

@@ -27,8 +27,8 @@ S = 9 * 2n + 6 * K, 90 at 4v4); ``info`` holds the per-drone facts and, at the e
 ``arrivals``, ``enemy_arrivals``.
 
 Training-reward options: ``zero_sum=True`` pays own minus the enemy's team reward. ``attack_bonus=b`` (the
-UAVs only) adds ``b * Σ_own r_a``, so each hit of the team's drones pays ``(1 + b) r_hit`` in training. ``shaping_gamma=γ``
-(scenarios with a shaping level; the UAVs: Σ_own r_e) shapes by the potential
+UAVs only) adds ``b * Σ_own r_a``, so each hit of the team's drones pays ``(1 + b) r_hit`` in training.
+``shaping_gamma=γ`` (scenarios with a shaping level; the UAVs: Σ_own r_e) shapes by the potential
 ``Phi(s) = level(s) / (1 - γ)`` (``r + γ Phi(s') - Phi(s)``, ``Phi = 0`` at termination): the constant
 level of the distance term becomes the progress made toward the targets, and the optimal policy of the
 γ-discounted task stays the same. ``info["paper_reward"]`` always holds the untransformed reward.
