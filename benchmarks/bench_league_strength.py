@@ -34,7 +34,7 @@ import torch
 
 from envs.config import UAVConfig
 from selfplay.analysis.evaluation import (episode_kills, episode_margins, evaluate_matchup, mean_interval,
-                                         summarize_matches)
+                                         paired_interval, summarize_matches)
 from selfplay.analysis.replay import ReplayError, load_run_env
 from selfplay.teamview import snapshots
 from selfplay.teamview.opponents import IdleTeam
@@ -100,7 +100,7 @@ def paired_against_idle(result: dict, team: str) -> tuple[float, float, float] |
     if own is None or idle is None:
         return None
     seat = idle if team == "red" else [-m for m in idle]
-    return mean_interval([a - b for a, b in zip(own, seat, strict=True)])
+    return paired_interval(own, seat)
 
 
 def paired_kills_against_idle(result: dict, team: str) -> tuple[float, float, float] | None:
@@ -109,7 +109,7 @@ def paired_kills_against_idle(result: dict, team: str) -> tuple[float, float, fl
     own, idle = result[team].get("episode_kills"), result["idle"].get("episode_kills")
     if own is None or idle is None:
         return None
-    return mean_interval([a - b for a, b in zip(own, idle[team], strict=True)])
+    return paired_interval(own, idle[team])
 
 
 def summarize(results: list[dict]) -> list[dict]:

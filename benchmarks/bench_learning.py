@@ -70,7 +70,7 @@ import torch
 from envs.config import UAVConfig, parse_env_overrides
 from policies.presets import AlgoPreset, make_model
 from selfplay.analysis.evaluation import (ActionRecorder, episode_kills, episode_margins, evaluate_matchup,
-                                         mean_interval, summarize_matches)
+                                         paired_interval, summarize_matches)
 from selfplay.league import LeagueConfig, LeagueError
 from selfplay.league.controller import (GATE_CRITERIA, MIN_GATE_EPISODES, GatePlay, _parse_overrides, machine_facts,
                                        gate_decision)
@@ -182,8 +182,7 @@ class ActorGate:
 def kills_against_idle(point: dict, baseline: dict) -> dict:
     """``point`` with its kills per episode minus idle's, paired by evaluation seed (the same initial state; both
     flew the same seat against idle): ``kills_gain`` and its 95 % t interval ``kills_gain_low`` / ``_high``."""
-    gains = [own - idle for own, idle in zip(point["episode_kills"], baseline["episode_kills"], strict=True)]
-    gain, low, high = mean_interval(gains)
+    gain, low, high = paired_interval(point["episode_kills"], baseline["episode_kills"])
     return {**point, "kills_gain": gain, "kills_gain_low": low, "kills_gain_high": high}
 
 

@@ -22,7 +22,7 @@ import json
 import sys
 from pathlib import Path
 
-from selfplay.analysis.evaluation import mean_interval
+from selfplay.analysis.evaluation import mean_interval, paired_interval
 
 
 def load_curves(runs: list[str], curve: str = "actor") -> list[dict]:
@@ -57,7 +57,7 @@ def kill_gains(curves: list[dict], k: int) -> list[tuple[float, float, float]] |
         own, idle = curve["curve"][k].get("episode_kills"), curve["baseline"].get("episode_kills")
         if own is None or idle is None:
             return None
-        gains.append(mean_interval([a - b for a, b in zip(own, idle, strict=True)]))
+        gains.append(paired_interval(own, idle))
     return gains
 
 

@@ -403,6 +403,16 @@ def test_summaries_from_blue_side_flip_margin_wins_kills_and_losses():
         summarize_matches(rows, team="green")
 
 
+def test_paired_intervals_pair_item_by_item():
+    from selfplay.analysis.evaluation import paired_interval
+
+    mean, low, high = paired_interval([2, 3, 1, 4], [1, 2, 1, 2])  # differences 1, 1, 0, 2
+    assert mean == 1.0 and low < 1.0 < high
+    assert paired_interval([2, 3], [1, 2]) == (1.0, 1.0, 1.0)  # no spread, no width
+    with pytest.raises(ValueError):
+        paired_interval([1, 2], [1])
+
+
 def _load_mpe():
     return load_script("bench_mpe")
 

@@ -70,6 +70,16 @@ def mean_interval(values: Sequence[float], confidence: float = 0.95) -> tuple[fl
     return mean, mean - half, mean + half
 
 
+def paired_interval(values: Sequence[float], baseline: Sequence[float],
+                    confidence: float = 0.95) -> tuple[float, float, float]:
+    """(mean, low, high) of ``values[k] - baseline[k]``: two sets of episodes paired item by item (the same
+    evaluation seeds), with :func:`mean_interval`'s Student-t interval.
+
+    :raises ValueError: when the two have different lengths.
+    """
+    return mean_interval([a - b for a, b in zip(values, baseline, strict=True)], confidence)
+
+
 def win_rate_interval(wins: int, games: int, confidence: float = 0.95) -> tuple[float, float, float]:
     """(rate, low, high): the Wilson score interval of a win rate (``scipy.stats.binomtest``)."""
     if games < 1:
@@ -132,4 +142,5 @@ def summarize_matches(rows: Sequence[dict], recorder: ActionRecorder | None = No
 
 
 __all__ = ["SATURATION", "ActionRecorder", "episode_kills", "episode_margins", "evaluate_matchup", "mean_interval",
+           "paired_interval",
            "summarize_matches", "win_rate_interval"]
