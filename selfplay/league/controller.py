@@ -571,18 +571,13 @@ class League:
         TeamVecEnv of that many arenas in SB3's VecMonitor (the same episode records for the logs)."""
         if self.config.n_envs == 1:
             env = self._team_env(team, shaping_gamma=shaping, zero_sum=self.preset.zero_sum,
-                                 **self._attack_bonus_option())
+                                 attack_bonus=self.preset.attack_bonus)
             # a residual over a scripted prior: the env flies clip(prior + action) (README, "Learning")
             return env if self.preset.action_prior is None else PriorActionEnv(env, self.preset.action_prior,
                                                                                 scale=self.preset.action_prior_scale)
         return VecMonitor(TeamVecEnv(team, "idle", num_envs=self.config.n_envs, config=self.env_config,
                                      shaping_gamma=shaping, zero_sum=self.preset.zero_sum,
-                                     **self._attack_bonus_option()))
-
-    def _attack_bonus_option(self) -> dict[str, float]:
-        """The preset's training-reward bonus on hits, passed only where set (the UAVs only: the config refuses
-        it on another scenario)."""
-        return {"attack_bonus": self.preset.attack_bonus} if self.preset.attack_bonus else {}
+                                     attack_bonus=self.preset.attack_bonus))
 
     def _team_env(self, team: str, **options: Any) -> TeamEnv:
         if isinstance(self.env_config, UAVConfig):
