@@ -19,7 +19,7 @@ idle's, paired by evaluation seed, also printed per snapshot as ``advantage``; f
 episode's kills: the snapshots' kills minus idle's in the same seat, paired by seed, their mean with a 95 % t
 interval, and how many are at least idle's and significantly below it). ``--from-json FILE ...`` prints that
 summary from earlier ``--out`` files without playing; with ``--versus FILE ...`` also the paired differences
-(margin, win rate) against other ``--out`` files, snapshot by snapshot on the same seat, seed, mode, speed and
+(margin, win rate, kills) against other ``--out`` files, snapshot by snapshot on the same seat, seed, mode, speed and
 round. Nothing is asserted.
 """
 
@@ -161,7 +161,8 @@ def print_summary(rows: list[dict]) -> None:
 def paired_differences(results: list[dict], baseline: list[dict]) -> dict[str, tuple[float, float, float]]:
     """Each snapshot of ``results`` minus the baseline's snapshot of the same seat, mode, obstacle speed, seed
     and round (so two league settings are compared seat by seat on the same evaluation seeds): margin and win
-    rate, means with 95 % t intervals across the pairs. Raises ValueError when a snapshot has no partner."""
+    rate, kills per episode, means with 95 % t intervals across the pairs. Raises ValueError when a snapshot has no
+    partner."""
     def keyed(rows: list[dict]) -> dict[tuple, dict]:
         out = {}
         for result in rows:
@@ -174,7 +175,8 @@ def paired_differences(results: list[dict], baseline: list[dict]) -> dict[str, t
     missing = sorted(set(ours) - set(theirs), key=str)
     if missing:
         raise ValueError(f"--versus has no snapshot for (mode, obstacle speed, seed, round, team) {missing[0]}")
-    return {name: mean_interval([ours[k][name] - theirs[k][name] for k in ours]) for name in ("margin", "win_rate")}
+    return {name: mean_interval([ours[k][name] - theirs[k][name] for k in ours])
+            for name in ("margin", "win_rate", "kills")}
 
 
 def print_point(point: dict, label: str) -> None:
@@ -215,7 +217,8 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"paired, {len(results) * 2} snapshots: margin {diff['margin'][0]:+.1f} "
                       f"[{diff['margin'][1]:+.1f}, {diff['margin'][2]:+.1f}], win rate "
                       f"{100 * diff['win_rate'][0]:+.1f} [{100 * diff['win_rate'][1]:+.1f}, "
-                      f"{100 * diff['win_rate'][2]:+.1f}] points")
+                      f"{100 * diff['win_rate'][2]:+.1f}] points, kills {diff['kills'][0]:+.2f} "
+                      f"[{diff['kills'][1]:+.2f}, {diff['kills'][2]:+.2f}] a game")
             return 0
         if args.versus:
             raise ValueError("--versus needs --from-json")

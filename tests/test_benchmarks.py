@@ -332,8 +332,10 @@ def test_bench_league_strength_pairs_snapshots_seat_by_seat(tiny_league, tmp_pat
     target = tmp_path / "strength.json"
     assert _load_strength().main([str(tiny_league), "--episodes", "2", "--out", str(target)]) == 0
     (result,) = json.loads(target.read_text())
-    shifted = dict(result, red=dict(result["red"], margin=result["red"]["margin"] - 4.0, win_rate=0.25),
-                   blue=dict(result["blue"], margin=result["blue"]["margin"] - 2.0, win_rate=0.75))
+    shifted = dict(result, red=dict(result["red"], margin=result["red"]["margin"] - 4.0, win_rate=0.25,
+                                    kills=result["red"]["kills"] - 0.5),
+                   blue=dict(result["blue"], margin=result["blue"]["margin"] - 2.0, win_rate=0.75,
+                             kills=result["blue"]["kills"] + 0.25))
     baseline = tmp_path / "baseline.json"
     baseline.write_text(json.dumps([shifted]))
     capsys.readouterr()
@@ -341,6 +343,7 @@ def test_bench_league_strength_pairs_snapshots_seat_by_seat(tiny_league, tmp_pat
     out = capsys.readouterr().out
     win_gain = 100 * ((result["red"]["win_rate"] - 0.25) + (result["blue"]["win_rate"] - 0.75)) / 2
     assert "paired, 2 snapshots: margin +3.0" in out and f"win rate {win_gain:+.1f}" in out
+    assert "kills +0.12 [" in out  # (0.5 - 0.25) / 2
     other = dict(result, run=str(tmp_path / "elsewhere"), config=dict(result["config"], mode="simultaneous"))
     baseline.write_text(json.dumps([other]))
     assert _load_strength().main(["--from-json", str(target), "--versus", str(baseline)]) == 2
