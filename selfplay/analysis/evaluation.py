@@ -142,5 +142,4 @@ def summarize_matches(rows: Sequence[dict], recorder: ActionRecorder | None = No
 
 
 __all__ = ["SATURATION", "ActionRecorder", "episode_kills", "episode_margins", "evaluate_matchup", "mean_interval",
-           "paired_interval",
-           "summarize_matches", "win_rate_interval"]
+           "paired_interval", "summarize_matches", "win_rate_interval"]
