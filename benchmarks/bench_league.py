@@ -21,8 +21,11 @@ times, so the comparison is paired on the same machine load; the results are the
 ``lean`` (the default: the fast gradient step, hand-written backward, and the lean collection,
 ``policies.fast_update``), ``autograd`` (the same with autograd's backward, ``manual_backward=False``), ``fast-step``
 (the fast step with SB3's own collection, ``fast_collect=False``: the code before the lean collection) and
-``sb3`` (SB3's step and collection, ``fast_update=False, fast_collect=False``). With several paths the
-training rounds of all repeats are summarised per path at the end.
+``sb3`` (SB3's step and collection, ``fast_update=False, fast_collect=False``), and ``fast-arithmetic`` (the
+opt-in preset field ``fast_arithmetic``: the lean path with the fused Adam, the action-column input gradient and
+the one-call Polyak update, other last bits, so other rounds: its rounds are checked against its own first
+repeat, the others' against the first exact path's). With several paths the training rounds of all repeats are
+summarised per path at the end.
 """
 
 from __future__ import annotations
@@ -42,8 +45,10 @@ from selfplay.league import controller
 
 PAPER_SECONDS = {"semi-static": 13.1, "simultaneous": 22.4}
 PATH_OPTIONS = {"lean": {}, "autograd": {"manual_backward": False}, "fast-step": {"fast_collect": False},
-                "sb3": {"fast_collect": False, "fast_update": False}}
+                "sb3": {"fast_collect": False, "fast_update": False}, "fast-arithmetic": {"fast_arithmetic": True}}
 """The models' keyword arguments of each ``--paths`` choice."""
+OTHER_BITS = {"fast-arithmetic"}
+"""Paths with other floating-point results than SB3's (their rounds are checked only against themselves)."""
 
 
 @contextlib.contextmanager
@@ -109,7 +114,8 @@ def main(argv: list[str] | None = None) -> None:
     print(f"python {platform.python_version()}, torch {torch.__version__} ({torch.get_num_threads()} threads), "
           f"numpy {np.__version__}; {args.rounds} rounds per mode, preset maddpg, seed {args.seed}")
     training: dict[tuple[str, str], list[float]] = {}
-    first_rows: dict[str, list[dict]] = {}  # every path and repeat must give these rounds.csv rows (no timings)
+    # every exact path and repeat must give these rounds.csv rows (no timings); an other-bits path its own
+    first_rows: dict[tuple[str, str], list[dict]] = {}
     for repeat in range(1, args.repeats + 1):
         for path in args.paths:
             if len(args.paths) > 1 or args.repeats > 1:
@@ -119,7 +125,8 @@ def main(argv: list[str] | None = None) -> None:
                 results[mode] = m = measure(mode, args.rounds, args.seed, args.obstacle_speed, path)
                 report(mode, m)
                 training.setdefault((mode, path), []).extend(m["training_rounds"])
-                if m["rows"] != first_rows.setdefault(mode, m["rows"]):
+                arithmetic = path if path in OTHER_BITS else "exact"
+                if m["rows"] != first_rows.setdefault((mode, arithmetic), m["rows"]):
                     raise SystemExit(f"the {path} path played other {mode} rounds than the first run: a bug")
             if len(results) == 2:
                 semi, simul = results["semi-static"], results["simultaneous"]
@@ -129,7 +136,7 @@ def main(argv: list[str] | None = None) -> None:
         print("training rounds (train + eval), all repeats:")
         for (mode, path), seconds in training.items():
             if seconds:
-                print(f"  {mode:13s} {path:9s} {len(seconds):3d} rounds: {min(seconds):.3f} s min, "
+                print(f"  {mode:13s} {path:15s} {len(seconds):3d} rounds: {min(seconds):.3f} s min, "
                       f"{statistics.median(seconds):.3f} s median")
 
 

@@ -22,8 +22,10 @@ median and the min-max over the repeats, and ratios are taken repeat by repeat (
   512, foreach Adam) with the fast step (``policies.fast_update`` with the hand-written backward pass of
   ``policies.manual_step``, the default), the fast step with autograd's backward (``manual_backward=False``)
   and SB3's own ``TD3.train`` (``fast_update=False``), all three the same numbers, against stock SB3 DDPG and
-  TD3 with ``MlpPolicy`` of the same hidden sizes, and the fast step with the opt-in fused Adam
-  (``adam_fused``: other last bits); target: <= 0.5x stock.
+  TD3 with ``MlpPolicy`` of the same hidden sizes, the fast step with the opt-in fused Adam
+  (``adam_fused``: other last bits) and with the opt-in ``fast_arithmetic`` (the fused Adam, the actor loss's
+  critic input gradient at the action columns only, a one-call Polyak update: other last bits); target: <= 0.5x
+  stock.
 
 ``--clock cpu`` times by this process's CPU time instead of the wall clock: on a shared machine a spell
 where another process holds the core then does not count, and the repeats agree far better.
@@ -186,7 +188,7 @@ def _filled(model, transitions: int = 2000, seed: int = 0):
 def update_steppers(steps_per_call: int = 20) -> dict:
     """Contender name -> (step, gradient steps per call): the presets with the fast step (hand-written backward,
     and autograd's) and with SB3's, stock SB3 with the same nets, and the presets with fused Adam (opt-in
-    ``adam_fused``)."""
+    ``adam_fused``) and with the opt-in ``fast_arithmetic``."""
     from stable_baselines3 import DDPG, TD3
 
     from policies import make_model
@@ -211,6 +213,8 @@ def update_steppers(steps_per_call: int = 20) -> dict:
         "stock SB3 TD3": TD3("MlpPolicy", env, **stock_kwargs),
         "maddpg, fast, fused Adam": preset("maddpg", adam_fused=True),
         "matd3, fast, fused Adam": preset("matd3", adam_fused=True),
+        "maddpg, fast arithmetic": preset("maddpg", fast_arithmetic=True),
+        "matd3, fast arithmetic": preset("matd3", fast_arithmetic=True),
     }
     out = {}
     for name, model in models.items():

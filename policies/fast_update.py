@@ -55,6 +55,13 @@ replay buffer, parameters, optimizer state, generators and episode records are S
 ``fast_collect=False`` runs SB3's methods and SB3's ``DummyVecEnv``; ``VecNormalize``, a non-float32 or dict
 observation, or another policy also take SB3's methods.
 
+**Opt-in, other bits** (``fast_arithmetic=True``; the presets' ``fast_arithmetic`` field, which also picks the
+fused Adam): the same algorithm with less arithmetic, not SB3's floating-point results. The actor loss's
+backward multiplies the critic's upstream gradient by the first layer's action columns only (SB3's computes
+the gradient of every critic input, then keeps the action's columns: 12 of 226 for the paper's drones), and the
+Polyak update is one ``lerp`` per tensor (``target + tau (param - target)``), one multi-tensor call for both
+networks. ``tests/test_fast_update.py`` checks that it stays within rounding of the exact step.
+
 The fast step needs a plain :class:`~stable_baselines3.common.buffers.ReplayBuffer` (not n-step, not a dict
 buffer), no ``VecNormalize``, float32 observations and a :class:`~policies.central_critic.CentralCriticTD3Policy`;
 otherwise (or with ``fast_update=False``) ``train`` is SB3's. The presets build these classes
@@ -348,6 +355,9 @@ class _Updater:
         self.critic_params = list(self.critic.parameters())
         self.actor_target_params = list(self.actor_target.parameters())
         self.critic_target_params = list(self.critic_target.parameters())
+        # both networks' parameters and targets in one list each (fast_arithmetic's single Polyak call)
+        self.target_sources = self.critic_params + self.actor_params
+        self.targets = self.critic_target_params + self.actor_target_params
         self.actor_optimizer = self._lean(self.actor.optimizer)
         self.critic_optimizer = self._lean(self.critic.optimizer)
         self.manual: ManualStep | None = None
@@ -376,6 +386,13 @@ def _polyak(params: list[th.Tensor], target_params: list[th.Tensor], tau: float)
     with th.no_grad():
         th._foreach_mul_(target_params, 1 - tau)
         th._foreach_add_(target_params, params, alpha=tau)
+
+
+def _polyak_lerp(params: list[th.Tensor], target_params: list[th.Tensor], tau: float) -> None:
+    """The Polyak update as one ``lerp`` per tensor, ``target + tau (param - target)``: the same average up to
+    rounding, one multi-tensor call (``fast_arithmetic``; not SB3's bits)."""
+    with th.no_grad():
+        th._foreach_lerp_(target_params, params, tau)
 
 
 def _check_optional_positive(name: str, value: Any) -> None:
@@ -433,8 +450,13 @@ class FastUpdateMixin:
     :param grad_clip_norm: None, or the largest L2 norm of each parameter tensor's gradient (fast step only).
     :param actor_learning_rate: None (the actor follows ``learning_rate`` as in SB3), or the actor's own constant
         learning rate while the critic keeps ``learning_rate`` (two time scales, as the original DDPG's 1e-4 / 1e-3).
-    :raises ValueError: when ``fast_update``, ``fast_collect`` or ``manual_backward`` is not a bool, or on a bad
-        ``grad_clip_norm`` / ``actor_learning_rate``.
+    :param fast_arithmetic: opt-in, the fast step only: the actor loss's critic input gradient at the action's
+        columns only (``ManualStep.actor_loss_and_grads(action_columns_only=True)``) and the Polyak update as
+        one ``lerp`` per tensor (:func:`_polyak_lerp`): the same algorithm, less arithmetic, other last bits
+        than SB3's step from the first update on. The presets' ``fast_arithmetic`` also picks the fused Adam.
+    :raises ValueError: when ``fast_update``, ``fast_collect``, ``manual_backward`` or ``fast_arithmetic`` is not a
+        bool, on a bad ``grad_clip_norm`` / ``actor_learning_rate``, or for ``fast_arithmetic`` without
+        ``fast_update``.
     """
 
     fast_update: bool = True
@@ -442,13 +464,18 @@ class FastUpdateMixin:
     manual_backward: bool = True
     grad_clip_norm: float | None = None
     actor_learning_rate: float | None = None
+    fast_arithmetic: bool = False
 
     def __init__(self, *args: Any, fast_update: bool = True, fast_collect: bool = True, manual_backward: bool = True,
                  grad_clip_norm: float | None = None, actor_learning_rate: float | None = None,
-                 **kwargs: Any) -> None:
+                 fast_arithmetic: bool = False, **kwargs: Any) -> None:
         self.fast_update = _check_bool("fast_update", fast_update)
         self.fast_collect = _check_bool("fast_collect", fast_collect)
         self.manual_backward = _check_bool("manual_backward", manual_backward)
+        self.fast_arithmetic = _check_bool("fast_arithmetic", fast_arithmetic)
+        if fast_arithmetic and not fast_update:
+            raise ValueError("fast_arithmetic needs the fast gradient step (fast_update=True): SB3's TD3.train "
+                             "keeps its own arithmetic")
         check_actor_learning_rate(actor_learning_rate)
         self.actor_learning_rate = actor_learning_rate
         check_grad_clip_norm(grad_clip_norm)
@@ -549,6 +576,8 @@ class FastUpdateMixin:
         critic_optimizer, actor_optimizer = run.critic_optimizer, run.actor_optimizer
         sample = run.replay.sample
         clip = self.grad_clip_norm
+        columns_only = self.fast_arithmetic
+        polyak = _polyak_lerp if columns_only else _polyak
         with th.no_grad():
             for _ in range(gradient_steps):
                 self._n_updates += 1
@@ -563,13 +592,16 @@ class FastUpdateMixin:
                 critic_optimizer.step_with(critic_grads)
 
                 if self._n_updates % policy_delay == 0:
-                    actor_loss, actor_grads = manual.actor_loss_and_grads(observations)
+                    actor_loss, actor_grads = manual.actor_loss_and_grads(observations, columns_only)
                     actor_losses.append(actor_loss)
                     if clip is not None:
                         actor_grads = clip_by_norm(actor_grads, clip)
                     actor_optimizer.step_with(actor_grads)
-                    _polyak(run.critic_params, run.critic_target_params, tau)
-                    _polyak(run.actor_params, run.actor_target_params, tau)
+                    if columns_only:  # one multi-tensor call for both networks
+                        polyak(run.target_sources, run.targets, tau)
+                    else:
+                        polyak(run.critic_params, run.critic_target_params, tau)
+                        polyak(run.actor_params, run.actor_target_params, tau)
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         """SB3's ``TD3.train`` (``gradient_steps`` steps on minibatches of ``batch_size``), faster; then the
@@ -577,8 +609,9 @@ class FastUpdateMixin:
         updates_before = self._n_updates
         if self._fast_update_applies():
             self._fast_train(gradient_steps, batch_size)
-        elif self.grad_clip_norm is not None:
-            raise ValueError("grad_clip_norm needs the fast gradient step, which does not apply to this model "
+        elif self.grad_clip_norm is not None or self.fast_arithmetic:
+            option = "grad_clip_norm" if self.grad_clip_norm is not None else "fast_arithmetic"
+            raise ValueError(f"{option} needs the fast gradient step, which does not apply to this model "
                              "(fast_update, a plain ReplayBuffer of float32 arrays, no VecNormalize, this "
                              "project's policy, no batch norm)")
         else:
@@ -630,8 +663,11 @@ class FastUpdateMixin:
                 if self.grad_clip_norm is not None:
                     _clip_grads(run.actor_params, self.grad_clip_norm)
                 actor_optimizer.step()
-                _polyak(run.critic_params, run.critic_target_params, tau)
-                _polyak(run.actor_params, run.actor_target_params, tau)
+                if self.fast_arithmetic:
+                    _polyak_lerp(run.target_sources, run.targets, tau)
+                else:
+                    _polyak(run.critic_params, run.critic_target_params, tau)
+                    _polyak(run.actor_params, run.actor_target_params, tau)
 
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         if actor_losses:
@@ -659,8 +695,10 @@ class CentralCriticDDPG(FastUpdateMixin, DDPG):
     :param fast_update: the fast gradient step (default) or SB3's (``False``).
     :param fast_collect: the lean action sampling and transition storing (default) or SB3's (``False``).
     :param manual_backward: the fast step's hand-written backward pass (default) or autograd's (``False``).
+    :param fast_arithmetic: opt-in: the fast step with less arithmetic and other last bits (module docstring).
     :param kwargs: SB3 ``DDPG``'s keyword arguments.
-    :raises ValueError: when ``fast_update``, ``fast_collect`` or ``manual_backward`` is not a bool.
+    :raises ValueError: when ``fast_update``, ``fast_collect``, ``manual_backward`` or ``fast_arithmetic`` is not a
+        bool, or for ``fast_arithmetic`` without ``fast_update``.
     """
 
 
@@ -671,6 +709,8 @@ class CentralCriticTD3(FastUpdateMixin, TD3):
     :param fast_update: the fast gradient step (default) or SB3's (``False``).
     :param fast_collect: the lean action sampling and transition storing (default) or SB3's (``False``).
     :param manual_backward: the fast step's hand-written backward pass (default) or autograd's (``False``).
+    :param fast_arithmetic: opt-in: the fast step with less arithmetic and other last bits (module docstring).
     :param kwargs: SB3 ``TD3``'s keyword arguments.
-    :raises ValueError: when ``fast_update``, ``fast_collect`` or ``manual_backward`` is not a bool.
+    :raises ValueError: when ``fast_update``, ``fast_collect``, ``manual_backward`` or ``fast_arithmetic`` is not a
+        bool, or for ``fast_arithmetic`` without ``fast_update``.
     """

@@ -249,22 +249,34 @@ class ManualStep:
             self._mean_grads[batch] = grad
         return grad
 
-    def actor_loss_and_grads(self, observations: th.Tensor) -> tuple[th.Tensor, list[th.Tensor]]:
+    def actor_loss_and_grads(self, observations: th.Tensor,
+                             action_columns_only: bool = False) -> tuple[th.Tensor, list[th.Tensor]]:
         """The actor loss ``-Q_1(obs, actor(obs)).mean()`` and its gradient for every actor parameter (with
-        the pre-tanh penalty's), in ``actor.parameters()`` order."""
+        the pre-tanh penalty's), in ``actor.parameters()`` order.
+
+        :param action_columns_only: compute the critic's input gradient at the action's columns only (a product
+            with the first layer's action columns instead of the whole layer, then no slice): the same gradient
+            up to rounding, about 7 % of the step's arithmetic less, but not autograd's bits (the opt-in
+            ``fast_arithmetic`` of :mod:`policies.fast_update`).
+        """
         actions, saved = self._actor_forward(observations)
         net = self.critic_nets[0]
         q, inputs = self._critic_forward(net, self.q_input(observations, actions))
         loss = q.mean().neg()
         # the critic: only the gradient of its input
         g = self._mean_grad(q.shape[0])
+        start, stop = self.action_columns
         for i in range(len(net) - 1, -1, -1):
+            if i == 0 and action_columns_only:
+                g = th.mm(g, net[0][0][:, start:stop])
+                break
             g = th.mm(g, net[i][0])
             if i > 0:
                 g = _threshold_backward(g, inputs[i], 0)
-        start, stop = self.action_columns
+        else:
+            g = g[:, start:stop]
         batch, n = actions.shape[0], self.n_agents
-        g = g[:, start:stop].view(batch, n, -1)
+        g = g.reshape(batch, n, -1)
         per_drone, pre_tanh = saved[-1], saved[-2]
         g = _tanh_backward(g, per_drone)
         if self.penalty > 0.0:

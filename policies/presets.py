@@ -144,6 +144,10 @@ class AlgoPreset:
     adam_fused: bool = False
     """Opt-in: Adam's fused kernel (``torch.optim.Adam(fused=True)``) instead of the multi-tensor one. A faster
     update, but not the same floating-point arithmetic (results differ in the last bits from step one)."""
+    fast_arithmetic: bool = False
+    """Opt-in: the fastest gradient step, not SB3's floating-point arithmetic: the fused Adam (as ``adam_fused``),
+    the actor loss's critic input gradient at the action's columns only and a one-call Polyak update
+    (``policies.fast_update``); the same algorithm, other last bits from the first update on."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -162,7 +166,7 @@ class AlgoPreset:
             raise ValueError(f"gamma must be in [0, 1], got {self.gamma!r}")
         if not (isinstance(self.tau, numbers.Real) and 0.0 < self.tau <= 1.0):
             raise ValueError(f"tau must be in (0, 1], got {self.tau!r}")
-        for field_name in ("potential_shaping", "zero_sum", "adam_fused", "critic_layer_norm"):
+        for field_name in ("potential_shaping", "zero_sum", "adam_fused", "fast_arithmetic", "critic_layer_norm"):
             if not isinstance(getattr(self, field_name), bool):
                 raise ValueError(f"{field_name} must be a bool, got {getattr(self, field_name)!r}")
         if self.potential_shaping and self.gamma >= 1.0:
@@ -318,7 +322,7 @@ def make_model(
         net_arch=spec.net_arch(),
         n_critics=spec.n_critics,
         # Adam's multi-tensor path: the same update as the default one, fewer small ops; fused: opt-in, other bits
-        optimizer_kwargs={"fused": True} if spec.adam_fused else {"foreach": True},
+        optimizer_kwargs={"fused": True} if spec.adam_fused or spec.fast_arithmetic else {"foreach": True},
     )
     if spec.output_init_scale is not None:
         policy_kwargs["output_init_scale"] = spec.output_init_scale
@@ -354,6 +358,8 @@ def make_model(
         algo_kwargs["grad_clip_norm"] = spec.grad_clip_norm
     if spec.actor_learning_rate is not None:
         algo_kwargs["actor_learning_rate"] = spec.actor_learning_rate
+    if spec.fast_arithmetic:
+        algo_kwargs["fast_arithmetic"] = True
     if spec.algorithm == "TD3":
         algo_kwargs.update(
             policy_delay=spec.policy_delay,

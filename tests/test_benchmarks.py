@@ -254,13 +254,14 @@ def test_bench_league_builds_each_paths_models(tmp_path):
     bench = load_script("bench_league")
     from selfplay.league import League, LeagueConfig
 
-    for path, (fast_update, fast_collect) in {"lean": (True, True), "fast-step": (True, False),
-                                              "sb3": (False, False)}.items():
+    for path, flags in {"lean": (True, True, False), "fast-step": (True, False, False), "sb3": (False, False, False),
+                        "fast-arithmetic": (True, True, True)}.items():
         with bench.code_path(path):
             league = League(LeagueConfig(rounds=1, quiet=True, preset_overrides=dict(
                 actor_hidden=(8,), critic_hidden=(8,), buffer_size=100)), tmp_path)
         for model in league.models.values():
-            assert (model.fast_update, model.fast_collect) == (fast_update, fast_collect), path
+            assert (model.fast_update, model.fast_collect, model.fast_arithmetic) == flags, path
+            assert bool(model.actor.optimizer.param_groups[0]["fused"]) is flags[2], path
 
 
 @pytest.mark.parametrize("argv", [["--repeats", "0"], ["--paths", "fast"], ["--rounds", "0"]])
