@@ -278,6 +278,25 @@ def _global_module_hooks() -> bool:
                 or _torch_module._global_backward_hooks or _torch_module._global_backward_pre_hooks)
 
 
+def plain_mlp_layers(sequential: nn.Sequential, linear: type[nn.Module], output: type[nn.Module] | None) -> list[nn.Module] | None:
+    """The linear layers of ``[linear, ReLU] * k + [linear, output]`` (``output`` None: no output
+    activation), or None when ``sequential`` is anything else or has a hook."""
+    modules = list(sequential)
+    if _has_hooks(sequential) or any(_has_hooks(m) for m in modules):
+        return None
+    tail = [] if output is None else [output]
+    body = modules[:len(modules) - len(tail)]
+    if not body or len(body) % 2 != 1 or any(type(m) is not o for m, o in zip(modules[len(body):], tail)):
+        return None
+    linears = body[0::2]
+    activations = body[1::2]
+    if any(type(m) is not linear or m.bias is None for m in linears):
+        return None
+    if any(type(a) is not nn.ReLU or a.inplace for a in activations):
+        return None
+    return linears
+
+
 def _make_per_drone_mlp(
     n_groups: int, input_dim: int, output_dim: int, net_arch: list[int], activation_fn: type[nn.Module]
 ) -> nn.Sequential:
@@ -442,6 +461,59 @@ class DecentralizedActor(BasePolicy):
                 local = local.contiguous()
             per_drone = run_layers(self.mu, local)  # (batch, n, A)
         return per_drone.reshape(per_drone.shape[0], self.layout.action_dim)
+
+    def _play_plan(self, observations: th.Tensor) -> list[tuple[nn.Module, th.Tensor, th.Tensor]] | None:
+        """(layer, weight, bias) of each linear layer for :meth:`play`, or None where :meth:`forward` must run.
+
+        The layers' structure is read once and kept; each call checks that the same layers and parameter
+        tensors are still in place and that no hook was registered since."""
+        if not (observations.dtype == th.float32 and observations.dim() == 2
+                and observations.shape[1] == self.layout.obs_dim and not th.is_grad_enabled()
+                and not _global_module_hooks() and not _has_hooks(self)):
+            return None
+        modules = self._modules
+        extractor, mu = modules["features_extractor"], modules["mu"]
+        cached = self.__dict__.get("_play_cache")
+        if cached is None or cached[0] is not mu or cached[1] != tuple(mu._modules.values()):
+            linear = nn.Linear if self.share_actor_weights else BatchedLinear
+            layers = plain_mlp_layers(mu, linear, nn.Tanh)
+            plan = None if layers is None else [(m, m.weight, m.bias) for m in layers]
+            cached = (mu, tuple(mu._modules.values()), plan)
+            self.__dict__["_play_cache"] = cached
+        plan = cached[2]
+        if (plan is None or type(extractor) is not FlattenExtractor or _has_hooks(extractor) or _has_hooks(mu)
+                or any(_has_hooks(m) for m in cached[1])):
+            return None
+        for layer, weight, bias in plan:
+            parameters = layer._parameters
+            if parameters["weight"] is not weight or parameters["bias"] is not bias:
+                self.__dict__.pop("_play_cache")
+                return self._play_plan(observations)
+        return plan
+
+    def play(self, observations: th.Tensor) -> th.Tensor:
+        """:meth:`forward` for play, with autograd off (call it under ``th.inference_mode()`` or ``th.no_grad()``).
+
+        It makes the ATen calls :meth:`forward` makes on the same operands (the drones' slices copied contiguous,
+        then ``F.linear`` or the per-drone ``einsum`` and the activations), so the actions are the same bit for bit
+        (``tests/test_policies.py``), without the Python of the module calls, SB3's preprocessing and the
+        features extractor, which are the identity on a flat float32 observation: about a quarter of the time
+        at one row. Where that does not hold (another dtype or shape, grad mode on, a module hook, layers
+        other than linear / ReLU / tanh) it calls :meth:`forward`.
+        """
+        plan = self._play_plan(observations)
+        if plan is None:
+            return self(observations)
+        batch = observations.shape[0]
+        x = observations[:, :self.layout.local_block_dim].reshape(batch, self.n_agents, self.local_obs_dim).contiguous()
+        last = len(plan) - 1
+        for i, (_, weight, bias) in enumerate(plan):
+            if self.share_actor_weights:
+                x = F.linear(x, weight, bias)
+            else:  # BatchedLinear.forward
+                x = th.einsum("bni,nio->bno", x, weight) + bias
+            x = th.relu(x) if i < last else th.tanh(x)
+        return x.reshape(batch, self.layout.action_dim)
 
     def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
         # The TD3 actor is deterministic; ``deterministic`` is ignored as in SB3.

@@ -541,8 +541,8 @@ class FastUpdateMixin:
         if self.num_timesteps < learning_starts or not self._lean_collect_applies():
             return super()._sample_action(learning_starts, action_noise, n_envs)  # type: ignore[misc]
         policy = self.policy
-        with th.no_grad():
-            actions = self.actor(th.as_tensor(self._last_obs, device=self.device))
+        with th.inference_mode():
+            actions = self.actor.play(th.as_tensor(self._last_obs, device=self.device))
         actions = actions.cpu().numpy().reshape((-1, *self.action_space.shape))
         # BasePolicy.predict with squash_output (the actor's tanh), then OffPolicyAlgorithm._sample_action
         unscaled_action = policy.unscale_action(actions)

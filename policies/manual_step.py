@@ -49,7 +49,8 @@ import torch as th
 from torch import nn
 from torch.nn import functional as F
 
-from policies.central_critic import BatchedLinear, CentralizedCritic, DecentralizedActor, _global_module_hooks, _has_hooks
+from policies.central_critic import (BatchedLinear, CentralizedCritic, DecentralizedActor, _global_module_hooks,
+                                     _has_hooks, plain_mlp_layers as _layers)
 
 __all__ = ["ManualStep"]
 
@@ -58,25 +59,6 @@ _tanh_backward = th.ops.aten.tanh_backward.default
 _mse_loss_backward = th.ops.aten.mse_loss_backward.default
 _mse_loss = th._C._nn.mse_loss
 _MEAN = 1  # torch's Reduction::Mean
-
-
-def _layers(sequential: nn.Sequential, linear: type[nn.Module], output: type[nn.Module] | None) -> list[nn.Module] | None:
-    """The linear layers of ``[linear, ReLU] * k + [linear, output]`` (``output`` None: no output
-    activation), or None when ``sequential`` is anything else or has a hook."""
-    modules = list(sequential)
-    if _has_hooks(sequential) or any(_has_hooks(m) for m in modules):
-        return None
-    tail = [] if output is None else [output]
-    body = modules[:len(modules) - len(tail)]
-    if not body or len(body) % 2 != 1 or any(type(m) is not o for m, o in zip(modules[len(body):], tail)):
-        return None
-    linears = body[0::2]
-    activations = body[1::2]
-    if any(type(m) is not linear or m.bias is None for m in linears):
-        return None
-    if any(type(a) is not nn.ReLU or a.inplace for a in activations):
-        return None
-    return linears
 
 
 def _plain_parameters(module: nn.Module, layers: list[nn.Module]) -> bool:

@@ -490,3 +490,66 @@ def test_inference_forward_equals_the_training_forward_bit_for_bit(share_actor_w
             fast = actor(obs)
         trained = actor(obs).detach()
         assert th.equal(fast.view(th.int32), trained.view(th.int32)), batch
+
+
+def _paper_actor(share_actor_weights: bool, **overrides):
+    from selfplay.teamview.team_env import TeamEnv, team_layout
+
+    env = TeamEnv("red", "idle")
+    n, local, _ = team_layout(env.config)
+    model = make_model("maddpg", env, n_agents=n, local_obs_dim=local, seed=0,
+                       overrides={"output_init_scale": None, **overrides}, share_actor_weights=share_actor_weights)
+    return model.policy.actor, env.observation_space.shape[0]
+
+
+@pytest.mark.parametrize("share_actor_weights", [True, False])
+@pytest.mark.parametrize("hidden", [(256,), (16, 8)])
+def test_play_equals_the_module_forward_bit_for_bit(share_actor_weights: bool, hidden: tuple) -> None:
+    """``DecentralizedActor.play`` (the module calls' Python left out) gives ``forward``'s bits, under
+    ``inference_mode`` and ``no_grad``, at one row and at many."""
+    actor, obs_dim = _paper_actor(share_actor_weights, actor_hidden=hidden)
+    for batch in (1, 5, 64):
+        obs = th.as_tensor(np.random.default_rng(batch).normal(size=(batch, obs_dim)).astype(np.float32))
+        with th.inference_mode():
+            reference = actor(obs)
+            fast = actor.play(obs)
+        with th.no_grad():
+            no_grad = actor.play(obs)
+        assert fast.shape == reference.shape == (batch, actor.layout.action_dim)
+        for result in (fast, no_grad):
+            assert th.equal(result.view(th.int32), reference.view(th.int32)), batch
+
+
+def test_play_runs_the_modules_wherever_its_shortcut_does_not_hold(monkeypatch) -> None:
+    actor, obs_dim = _paper_actor(True)
+    calls = []
+    original = DecentralizedActor.forward
+    monkeypatch.setattr(DecentralizedActor, "forward", lambda self, obs: calls.append(1) or original(self, obs))
+    obs = th.randn(3, obs_dim)
+    with th.no_grad():
+        actor.play(obs)
+        assert calls == []
+        handle = actor.mu[0].register_forward_hook(lambda module, args, out: calls.append("hook"))
+        actor.play(obs)
+        assert calls == [1, "hook"]  # a hook added after the plan was cached is honoured
+        handle.remove()
+        calls.clear()
+        assert th.equal(actor.play(obs.double()), actor(obs.double()))  # float64: forward (SB3 casts it)
+        assert calls == [1, 1]
+    calls.clear()
+    actor.play(obs)  # grad mode on: the training forward (the pre-tanh penalty's hook path)
+    assert calls == [1]
+
+
+def test_play_follows_replaced_parameters() -> None:
+    """The cached plan notices a layer whose weight tensor was replaced (not only updated in place)."""
+    actor, obs_dim = _paper_actor(True)
+    obs = th.randn(2, obs_dim)
+    with th.no_grad():
+        actor.play(obs)
+        actor.mu[-2].weight = nn.Parameter(actor.mu[-2].weight * 2 + 0.1)
+        assert th.equal(actor.play(obs), actor(obs))
+        actor.mu[-2].weight.mul_(0.5)  # in place: the same tensor
+        assert th.equal(actor.play(obs), actor(obs))
+        actor.mu = nn.Sequential(*list(actor.mu))  # a new container of the same layers
+        assert th.equal(actor.play(obs), actor(obs))

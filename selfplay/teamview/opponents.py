@@ -378,7 +378,7 @@ class FrozenPolicy:
         single = obs.ndim == 1
         with th.inference_mode():
             tensor = th.as_tensor(obs[None] if single else obs, device=self.device)
-            actions = self.actor(tensor).cpu().numpy()
+            actions = self.actor.play(tensor).cpu().numpy()
         if self.squash_output:  # BasePolicy.unscale_action, same arithmetic
             actions = self._low + (0.5 * (actions + 1.0) * (self._high - self._low))
         actions = np.clip(actions, self._low, self._high)
