@@ -268,6 +268,31 @@ def test_a_fights_gated_league_plays_the_flow_field_as_its_floor_on_drones_only(
     assert "fights counts kills" in capsys.readouterr().err
 
 
+def test_the_confident_fights_gate_keeps_a_confident_gain_only_with_as_many_kills_as_the_old_actor():
+    old = GatePlay(0.0, 1, (0.0, 1.0, 2.0, 3.0), kills=1.5)
+    better = (4.0, 5.2, 5.9, 7.1)  # a gain of about 4 on every seed: confident
+    assert gate_decision("confident_fights", GatePlay(5.55, 3, better, kills=1.5), old) == (True, 5.55 - 0.0)
+    assert gate_decision("confident_fights", GatePlay(5.55, 3, better, kills=1.75), old)[0]
+    assert gate_decision("confident_fights", GatePlay(5.55, 3, better, kills=1.25), old) == (False, 5.55)
+    assert gate_decision("confident", GatePlay(5.55, 3, better, kills=1.25), old) == (True, 5.55)
+    noisy = (9.0, -8.0, 10.0, -5.0)  # a higher mean the four seeds cannot tell from noise
+    assert gate_decision("confident_fights", GatePlay(1.5, 2, noisy, kills=3.0), old) == (False, 1.5 - 0.0)
+    with pytest.raises(ValueError, match="'confident_fights' needs the kills of both plays"):
+        gate_decision("confident_fights", GatePlay(5.55, 3, better), old)
+
+
+def test_a_confident_fights_gated_league_runs_on_drones_only(tmp_path, capsys):
+    run_league(tiny(gate_episodes=2, gate_criterion="confident_fights", gate_opponent="idle", rounds=2),
+               tmp_path / "run")
+    rows = rows_of(tmp_path / "run")
+    assert {row["red_gate"] for row in rows} <= {"kept", "reverted"} and rows[1]["blue_gate"] in ("kept", "reverted")
+    with pytest.raises(LeagueError, match="needs --gate-episodes >= 2"):
+        tiny(gate_episodes=1, gate_criterion="confident_fights")
+    assert main(["--scenario", "mpe2_simple_tag", "--gate-episodes", "2", "--gate-criterion", "confident_fights",
+                 "--rounds", "1", "--quiet"]) == 2
+    assert "confident_fights counts kills" in capsys.readouterr().err
+
+
 def test_gate_decision_refuses_an_unknown_criterion():
     with pytest.raises(ValueError, match="gate criterion must be one of .*'draws'"):
         gate_decision("draws", GatePlay(0.0, 0, ()), GatePlay(0.0, 0, ()))

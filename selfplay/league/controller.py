@@ -34,8 +34,10 @@ margin decides); with ``confident`` its per-episode margin gain over the round-s
 be positive at one-sided 95 % (a Student-t test), so the gate reverts what the gate episodes cannot tell from
 noise; with ``fights`` (drone scenario only) it must pass the ``wins`` rule and destroy at least as many enemies
 per gate episode as the round-start actor and as the pure flow field (the ``idle`` team flying its drones on the
-same seeds and noise, G more episodes a gate), so training cannot buy wins by shedding fights. rounds.csv gains
-``<team>_gate`` and ``<team>_gate_gain``.
+same seeds and noise, G more episodes a gate), so training cannot buy wins by shedding fights; with
+``confident_fights`` (drone scenario only) it must pass the ``confident`` test and destroy at least as many enemies
+per gate episode as the round-start actor on the same seeds. rounds.csv gains ``<team>_gate`` and
+``<team>_gate_gain``.
 
 Repeated ``learn()`` calls behave like one long run: the timestep counter, the replay buffer, the
 action noise and ``learning_starts`` (applied once) carry over (``reset_num_timesteps=False``; see SB3
@@ -134,9 +136,11 @@ ADDED_PRESET_FIELDS = {"adam_fused": False, "fast_arithmetic": False, "actor_ave
 _PURPOSE = {"model": 0, "train": 1, "eval": 2, "noise": 3, "opponents": 4, "gate": 5, "gate_opponent": 6}
 OPPONENT_MODES = ("latest", "pool")
 GATE_OPPONENTS = ("latest", *SCRIPTED_TEAMS)
-GATE_CRITERIA = ("margin", "wins", "confident", "fights")
+GATE_CRITERIA = ("margin", "wins", "confident", "fights", "confident_fights")
+KILL_CRITERIA = ("fights", "confident_fights")  # the criteria that count kills (drones only)
 GATE_CONFIDENCE = 0.95  # the one-sided level of the ``confident`` gate's paired test
-MIN_GATE_EPISODES = {"margin": 1, "wins": 1, "confident": 2, "fights": 1}  # a paired test needs two pairs
+MIN_GATE_EPISODES = {"margin": 1, "wins": 1, "confident": 2, "fights": 1,
+                     "confident_fights": 2}  # a paired test needs two pairs
 BUFFER_FOLDER = "buffers"  # inside checkpoint/: the replay buffers' incremental files
 
 
@@ -192,8 +196,11 @@ def gate_decision(criterion: str, new: GatePlay, old: GatePlay, flow: GatePlay |
     difference. ``fights``: keep if the ``wins`` rule keeps it and its kills per episode are at least the old
     actor's and those of ``flow``, the flow field's play (the ``idle`` team) on the same seeds: a floor that
     does not drift with the kept actor's measurement; the gain is the difference of the episodes won.
+    ``confident_fights``: keep if the ``confident`` test keeps it and its kills per episode are at least the old
+    actor's on the same seeds (a margin gain that does not cost fights); the gain is the margin difference.
 
-    :raises ValueError: for an unknown criterion, or ``fights`` without ``flow`` or without kill counts.
+    :raises ValueError: for an unknown criterion, ``fights`` without ``flow``, or a kill criterion without kill
+        counts.
     """
     margin_gain = new.margin - old.margin
     if criterion in ("wins", "fights"):
@@ -208,8 +215,14 @@ def gate_decision(criterion: str, new: GatePlay, old: GatePlay, flow: GatePlay |
         return wins_keep and new.kills >= max(old.kills, flow.kills), gain
     if criterion == "margin":
         return margin_gain >= 0.0, margin_gain
-    if criterion == "confident":
-        return paired_lower_bound(new.episode_margins, old.episode_margins) > 0.0, margin_gain
+    if criterion in ("confident", "confident_fights"):
+        confident = paired_lower_bound(new.episode_margins, old.episode_margins) > 0.0
+        if criterion == "confident":
+            return confident, margin_gain
+        if math.isnan(new.kills) or math.isnan(old.kills):
+            raise ValueError("gate criterion 'confident_fights' needs the kills of both plays (a scenario that "
+                             "counts kills)")
+        return confident and new.kills >= old.kills, margin_gain
     raise ValueError(f"gate criterion must be one of {GATE_CRITERIA}, got {criterion!r}")
 
 
@@ -362,8 +375,9 @@ class LeagueConfig:
         if self.snapshot_actor == "average" and preset.actor_average_tau is None:
             raise LeagueError("--snapshot-actor average needs an actor average: add --preset actor_average_tau=T "
                               "(e.g. 0.001)")
-        if not self.is_uav and self.gate_criterion == "fights":
-            raise LeagueError(f"--gate-criterion fights counts kills: it needs {UAV_SCENARIO!r}, not {self.scenario!r}")
+        if not self.is_uav and self.gate_criterion in KILL_CRITERIA:
+            raise LeagueError(f"--gate-criterion {self.gate_criterion} counts kills: it needs {UAV_SCENARIO!r}, not "
+                              f"{self.scenario!r}")
         if not self.is_uav and self.gate_opponent in UAV_SCRIPTED_TEAMS:
             raise LeagueError(f"--gate-opponent {self.gate_opponent} flies drones: it needs {UAV_SCENARIO!r}, not "
                               f"{self.scenario!r}")
@@ -1032,7 +1046,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="what the gate compares: margin (the mean own - enemy team reward) or wins (the gate "
                              "episodes won; equal counts: the margin decides) or confident (the per-episode margin gain, paired by "
                              "seed, positive at one-sided 95 %%; needs --gate-episodes >= 2) or fights (the wins rule "
-                             "and at least as many kills per episode; drones only); needs --gate-episodes")
+                             "and at least as many kills per episode; drones only) or confident_fights (the confident "
+                             "test and at least the round-start actor's kills per episode; drones only); needs "
+                             "--gate-episodes")
     parser.add_argument("--device", default="cpu", help="torch device")
     parser.add_argument("--threads", type=int, default=1,
                         help="torch CPU threads of this process (recorded in config.json as torch_threads; not part of "
