@@ -27,6 +27,10 @@ median and the min-max over the repeats, and ratios are taken repeat by repeat (
   critic input gradient at the action columns only, a one-call Polyak update: other last bits); target: <= 0.5x
   stock.
 
+* ``predict``: microseconds per call of a frozen paper-preset opponent's ``predict`` on one team observation
+  (``FrozenPolicy.predict``, which runs the actor's ``play``), against the same method calling the actor module
+  (the code before ``play``; the script checks the two actions are equal) and SB3's ``policy.predict``.
+
 ``--clock cpu`` times by this process's CPU time instead of the wall clock: on a shared machine a spell
 where another process holds the core then does not count, and the repeats agree far better.
 """
@@ -47,7 +51,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from envs import uav_confrontation_v0  # noqa: E402
 
-PARTS = ("env", "team", "update")
+PARTS = ("env", "team", "update", "predict")
 
 
 # ("wall", time.perf_counter) or ("cpu", time.process_time): what a rate is measured in (--clock)
@@ -172,6 +176,44 @@ def bench_team(arenas: list[int], seconds: float, repeats: int) -> None:
                  _rotate(team_steppers(arenas), seconds, repeats), "TeamEnv (DummyVecEnv)", "TeamEnv", 22)
 
 
+# ---------------------------------------------------------------------------------------------- predict
+def predict_steppers(seed: int = 0) -> dict:
+    """A frozen paper-preset opponent's ``predict`` on one team observation: ``FrozenPolicy.predict`` (the actor's
+    ``play``) against the same method with the actor module called instead (the code before ``play``), and
+    SB3's ``policy.predict`` of the model it was frozen from."""
+    from policies import make_model
+    from selfplay.teamview.opponents import FrozenPolicy
+    from selfplay.teamview.team_env import TeamEnv, team_layout
+
+    env = TeamEnv("red", "idle")
+    n, local, _ = team_layout(env.config)
+    model = make_model("maddpg", env, n_agents=n, local_obs_dim=local, seed=seed,
+                       overrides={"output_init_scale": None})
+    frozen = FrozenPolicy.from_model(model)
+    obs, _ = env.reset(seed=seed)
+
+    def module_predict():  # FrozenPolicy.predict with self.actor(tensor) for self.actor.play(tensor)
+        array = np.asarray(obs, dtype=np.float32)
+        with th.inference_mode():
+            actions = frozen.actor(th.as_tensor(array[None], device=frozen.device)).cpu().numpy()
+        actions = frozen._low + (0.5 * (actions + 1.0) * (frozen._high - frozen._low))
+        return np.clip(actions, frozen._low, frozen._high)[0]
+    if not np.array_equal(module_predict(), frozen.predict(obs)[0]):
+        raise SystemExit("FrozenPolicy.predict and the module path disagree: a bug")
+    return {"FrozenPolicy.predict (play)": (lambda: frozen.predict(obs), 1),
+            "the same, actor module called": (module_predict, 1),
+            "SB3 policy.predict": (lambda: model.policy.predict(obs, deterministic=True), 1)}
+
+
+def bench_predict(seconds: float, repeats: int) -> None:
+    rates = _rotate(predict_steppers(), seconds, repeats)
+    us = {name: [1e6 / r for r in values] for name, values in rates.items()}
+    baseline = us["the same, actor module called"]
+    print(f"frozen opponent's predict at one row, microseconds per call ({_CLOCK[0]} time; median [min, max])")
+    for name, values in us.items():
+        print(f"  {name:<32} {_summary(values).replace(',', '')}   / module path: {_summary(_ratios(values, baseline), 2)}")
+
+
 # ---------------------------------------------------------------------------------------------- update
 def _filled(model, transitions: int = 2000, seed: int = 0):
     rng = np.random.default_rng(seed)
@@ -274,6 +316,8 @@ def main(argv: list[str] | None = None) -> int:
         bench_team(args.arenas, args.seconds, args.repeats)
     if "update" in args.part:
         bench_update(args.seconds, args.repeats)
+    if "predict" in args.part:
+        bench_predict(args.seconds, args.repeats)
     return 0
 
 

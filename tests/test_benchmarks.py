@@ -226,7 +226,8 @@ def test_bench_throughput_prints_every_part(capsys):
     out = capsys.readouterr().out
     for label in ("mpe2 simple_tag", "vector_env B=4", "x mpe2", "TeamVecEnv B=4", "x TeamEnv",
                   "stock SB3 DDPG", "/ stock DDPG", "/ stock TD3", "maddpg, SB3 step", "/ SB3 step",
-                  "matd3, fast, fused Adam"):
+                  "matd3, fast, fused Adam", "maddpg, fast arithmetic", "FrozenPolicy.predict (play)",
+                  "/ module path", "SB3 policy.predict"):
         assert label in out, label
 
 
