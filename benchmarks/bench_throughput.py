@@ -211,7 +211,8 @@ def bench_predict(seconds: float, repeats: int) -> None:
     baseline = us["the same, actor module called"]
     print(f"frozen opponent's predict at one row, microseconds per call ({_CLOCK[0]} time; median [min, max])")
     for name, values in us.items():
-        print(f"  {name:<32} {_summary(values).replace(',', '')}   / module path: {_summary(_ratios(values, baseline), 2)}")
+        ratio = _summary(_ratios(values, baseline), 2)
+        print(f"  {name:<32} {_summary(values).replace(',', '')}   / module path: {ratio}")
 
 
 # ---------------------------------------------------------------------------------------------- update

@@ -278,7 +278,8 @@ def _global_module_hooks() -> bool:
                 or _torch_module._global_backward_hooks or _torch_module._global_backward_pre_hooks)
 
 
-def plain_mlp_layers(sequential: nn.Sequential, linear: type[nn.Module], output: type[nn.Module] | None) -> list[nn.Module] | None:
+def plain_mlp_layers(sequential: nn.Sequential, linear: type[nn.Module],
+                     output: type[nn.Module] | None) -> list[nn.Module] | None:
     """The linear layers of ``[linear, ReLU] * k + [linear, output]`` (``output`` None: no output
     activation), or None when ``sequential`` is anything else or has a hook."""
     modules = list(sequential)
@@ -497,9 +498,10 @@ class DecentralizedActor(BasePolicy):
         It makes the ATen calls :meth:`forward` makes on the same operands (the drones' slices copied contiguous,
         then ``F.linear`` or the per-drone ``einsum`` and the activations), so the actions are the same bit for bit
         (``tests/test_policies.py``), without the Python of the module calls, SB3's preprocessing and the
-        features extractor, which are the identity on a flat float32 observation: about a quarter of the time
-        at one row. Where that does not hold (another dtype or shape, grad mode on, a module hook, layers
-        other than linear / ReLU / tanh) it calls :meth:`forward`.
+        features extractor, which are the identity on a flat float32 observation (at one row that Python is
+        most of the call: ``benchmarks/bench_throughput.py --part predict``). Where that does not hold (another
+        dtype or shape, grad mode on, a module hook, layers other than linear / ReLU / tanh) it calls
+        :meth:`forward`.
         """
         plan = self._play_plan(observations)
         if plan is None:
