@@ -39,7 +39,8 @@ With ``--gate-every N --gate-episodes G`` (a gate, off by default; the league's 
 gate (step 0: the flow field), on the same seeds; a lower mean margin (``--gate-criterion wins``: fewer episodes
 won, or as many with a lower margin; ``confident``: a paired per-episode margin gain not positive at one-sided
 95 %; ``fights``: what ``wins`` reverts, or fewer kills per episode than the kept actor or than the flow field,
-idle flying the trained team's seat, on the same seeds) loads the kept weights back into the actor and its target
+idle flying the trained team's seat, on the same seeds; ``confident_fights``: what ``confident`` reverts, or fewer
+kills per episode than the kept actor on the same seeds) loads the kept weights back into the actor and its target
 actor in place, and training goes on from them
 (critic, replay buffer and optimizers keep what they learned). The run prints how many gates reverted and their validation env steps.
 
@@ -255,8 +256,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="gate: keep the trained actor on a margin at least the kept one's (margin), or on at least "
                              "as many validation episodes won, the margin breaking ties (wins), or on a per-episode "
                              "margin gain positive at one-sided 95 %% (confident), or on the wins rule and at least as "
-                             "many kills per episode as the kept actor and the flow field on the same seeds (fights; "
-                             "the league's --gate-criterion)")
+                             "many kills per episode as the kept actor and the flow field on the same seeds (fights), "
+                             "or on the confident test and at least the kept actor's kills (confident_fights; the "
+                             "league's --gate-criterion)")
     parser.add_argument("--action-prior", default=None, choices=ACTION_PRIORS,
                         help="train and evaluate the actor as a residual over this scripted prior (off by default; "
                              "the same as --preset action_prior=NAME)")

@@ -172,6 +172,15 @@ def test_bench_learning_gate_reverts_a_worse_actor_in_place(tmp_path, capsys):
     assert fights.check(model) is False  # as many as the kept actor, fewer than the flow field
     assert fights.check(model) is True and fights.reverted == 2
     assert players[:3] == ["IdleTeam", "FrozenPolicy", "FrozenPolicy"]
+    confident_fights = module.ActorGate(UAVConfig(max_steps=30), 3, 0.1, "red", model, criterion="confident_fights")
+    # per gate: the trained actor, the kept one (no flow-field episodes)
+    plays = iter([GatePlay(1.0, 1, (-1.0, 1.0, 3.0), 0.5), GatePlay(0.0, 1, (-2.0, 0.0, 2.0), 1.0),
+                  GatePlay(1.0, 1, (-1.0, 1.0, 3.0), 1.0), GatePlay(0.0, 1, (-2.0, 0.0, 2.0), 1.0)])
+    players.clear()
+    confident_fights._play = lambda player, seed_base: (players.append(type(player).__name__), next(plays))[1]
+    assert confident_fights.check(model) is False  # a steady margin gain bought with kills
+    assert confident_fights.check(model) is True and confident_fights.reverted == 1
+    assert players == ["FrozenPolicy"] * 4
     assert module.main([*argv, "--gate-criterion", "wins"]) == 0
     assert json.loads((tmp_path / "curve.json").read_text())["args"]["gate_criterion"] == "wins"
     assert module.main([*argv[:-4], "--gate-criterion", "wins"]) == 2  # a criterion needs a gate
