@@ -238,8 +238,8 @@ class ManualStep:
 
         :param action_columns_only: compute the critic's input gradient at the action's columns only (a product
             with the first layer's action columns instead of the whole layer, then no slice): the same gradient
-            up to rounding, about 7 % of the step's arithmetic less, but not autograd's bits (the opt-in
-            ``fast_arithmetic`` of :mod:`policies.fast_update`).
+            up to rounding and a smaller product, but not autograd's bits (the opt-in ``fast_arithmetic`` of
+            :mod:`policies.fast_update`).
         """
         actions, saved = self._actor_forward(observations)
         net = self.critic_nets[0]
