@@ -86,13 +86,13 @@ def test_frozen_policy_opponent_acts_in_one_batched_pass():
     source = _tiny_model(TeamEnv("red", "idle"))
     frozen = FrozenPolicy.from_model(source)
     calls = []
-    original = frozen.actor.forward
+    original = frozen.actor.play  # the actor's inference (DecentralizedActor.play: forward's ATen calls)
 
-    def counting_forward(obs, *args, **kwargs):
+    def counting_play(obs, *args, **kwargs):
         calls.append(obs.shape[0])
         return original(obs, *args, **kwargs)
 
-    frozen.actor.forward = counting_forward
+    frozen.actor.play = counting_play
     vec = TeamVecEnv("blue", frozen, num_envs=4)
     vec.seed(0)
     vec.reset()
