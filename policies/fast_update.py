@@ -60,7 +60,7 @@ fused Adam): the same algorithm with less arithmetic, not SB3's floating-point r
 backward multiplies the critic's upstream gradient by the first layer's action columns only (SB3's computes
 the gradient of every critic input, then keeps the action's columns: 12 of 226 for the paper's drones), and the
 Polyak update is one ``lerp`` per tensor (``target + tau (param - target)``), one multi-tensor call for both
-networks. ``tests/test_fast_update.py`` checks that it stays within rounding of the exact step.
+networks. ``tests/test_fast_arithmetic.py`` checks that it stays within rounding of the exact step.
 
 The fast step needs a plain :class:`~stable_baselines3.common.buffers.ReplayBuffer` (not n-step, not a dict
 buffer), no ``VecNormalize``, float32 observations and a :class:`~policies.central_critic.CentralCriticTD3Policy`;
@@ -395,6 +395,16 @@ def _polyak_lerp(params: list[th.Tensor], target_params: list[th.Tensor], tau: f
         th._foreach_lerp_(target_params, params, tau)
 
 
+def _update_targets(run: "_Updater", tau: float, lerp: bool) -> None:
+    """Both target networks' Polyak update: SB3's per network (:func:`_polyak`), or with ``lerp``
+    (``fast_arithmetic``) one :func:`_polyak_lerp` call for the two."""
+    if lerp:
+        _polyak_lerp(run.target_sources, run.targets, tau)
+    else:
+        _polyak(run.critic_params, run.critic_target_params, tau)
+        _polyak(run.actor_params, run.actor_target_params, tau)
+
+
 def _check_optional_positive(name: str, value: Any) -> None:
     """:raises ValueError: naming ``name`` unless ``value`` is None or a finite real number > 0."""
     if value is not None and not (isinstance(value, numbers.Real) and not isinstance(value, bool)
@@ -577,7 +587,6 @@ class FastUpdateMixin:
         sample = run.replay.sample
         clip = self.grad_clip_norm
         columns_only = self.fast_arithmetic
-        polyak = _polyak_lerp if columns_only else _polyak
         with th.no_grad():
             for _ in range(gradient_steps):
                 self._n_updates += 1
@@ -597,11 +606,7 @@ class FastUpdateMixin:
                     if clip is not None:
                         actor_grads = clip_by_norm(actor_grads, clip)
                     actor_optimizer.step_with(actor_grads)
-                    if columns_only:  # one multi-tensor call for both networks
-                        polyak(run.target_sources, run.targets, tau)
-                    else:
-                        polyak(run.critic_params, run.critic_target_params, tau)
-                        polyak(run.actor_params, run.actor_target_params, tau)
+                    _update_targets(run, tau, columns_only)
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         """SB3's ``TD3.train`` (``gradient_steps`` steps on minibatches of ``batch_size``), faster; then the
@@ -663,11 +668,7 @@ class FastUpdateMixin:
                 if self.grad_clip_norm is not None:
                     _clip_grads(run.actor_params, self.grad_clip_norm)
                 actor_optimizer.step()
-                if self.fast_arithmetic:
-                    _polyak_lerp(run.target_sources, run.targets, tau)
-                else:
-                    _polyak(run.critic_params, run.critic_target_params, tau)
-                    _polyak(run.actor_params, run.actor_target_params, tau)
+                _update_targets(run, tau, self.fast_arithmetic)
 
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         if actor_losses:

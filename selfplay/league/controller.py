@@ -130,8 +130,7 @@ ADDED_KEYS = {"n_envs": 1, "scenario": UAV_SCENARIO, "opponents": "latest", "win
               "gate_criterion": "margin"}
 # AlgoPreset fields added after runs were written, with the value such runs had
 ADDED_PRESET_FIELDS = {"adam_fused": False, "fast_arithmetic": False, "actor_average_tau": None, "grad_clip_norm": None,
-                       "action_prior": None,
-                       "action_prior_scale": 1.0, "attack_bonus": 0.0,
+                       "action_prior": None, "action_prior_scale": 1.0, "attack_bonus": 0.0,
                        "actor_learning_rate": None, "critic_layer_norm": False}
 _PURPOSE = {"model": 0, "train": 1, "eval": 2, "noise": 3, "opponents": 4, "gate": 5, "gate_opponent": 6}
 OPPONENT_MODES = ("latest", "pool")
