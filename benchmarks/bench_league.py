@@ -4,7 +4,7 @@ Usage::
 
     python benchmarks/bench_league.py [--rounds 6] [--seed 1] [--obstacle-speed 0.05] [--threads 1]
                                       [--modes semi-static simultaneous] [--paths lean autograd fast-step sb3]
-                                      [--repeats 1]
+                                      [--repeats 1] [--learners default bare]
 
 Runs ``--rounds`` rounds of the default league (preset ``maddpg``, full-length episodes, SPEC §8
 defaults) in semi-static and in simultaneous mode, one after the other in this process, into temporary
@@ -26,6 +26,11 @@ opt-in preset field ``fast_arithmetic``: the lean path with the fused Adam, the 
 the one-call Polyak update, other last bits, so other rounds: its rounds are checked against its own first
 repeat, the others' against the first exact path's). With several paths the training rounds of all repeats are
 summarised per path at the end.
+
+``--learners`` picks the league's learner, also measured in turn: ``default`` (the UAV scenario's training
+defaults: the residual over the intercept prior at scale 0.25, zero-sum; every step also computes the prior for
+the trained team and for a prior-flying opponent) and ``bare`` (``--preset action_prior=null --preset
+zero_sum=false``: the paper's bare actor over the flow field, the league's default before the training defaults).
 """
 
 from __future__ import annotations
@@ -47,6 +52,8 @@ PAPER_SECONDS = {"semi-static": 13.1, "simultaneous": 22.4}
 PATH_OPTIONS = {"lean": {}, "autograd": {"manual_backward": False}, "fast-step": {"fast_collect": False},
                 "sb3": {"fast_collect": False, "fast_update": False}, "fast-arithmetic": {"fast_arithmetic": True}}
 """The models' keyword arguments of each ``--paths`` choice."""
+LEARNERS = {"default": {}, "bare": {"action_prior": None, "zero_sum": False}}
+"""The league's preset overrides of each ``--learners`` choice."""
 OTHER_BITS = {"fast-arithmetic"}
 """Paths with other floating-point results than SB3's (their rounds are checked only against themselves)."""
 
@@ -66,8 +73,10 @@ def code_path(path: str):
         controller.make_model = original
 
 
-def measure(mode: str, rounds: int, seed: int, speed: float, path: str = "lean") -> dict[str, float]:
-    config = LeagueConfig(mode=mode, rounds=rounds, seed=seed, obstacle_speed=speed, quiet=True)
+def measure(mode: str, rounds: int, seed: int, speed: float, path: str = "lean",
+            learner: str = "default") -> dict[str, float]:
+    config = LeagueConfig(mode=mode, rounds=rounds, seed=seed, obstacle_speed=speed, quiet=True,
+                          preset_overrides=dict(LEARNERS[learner]))
     with tempfile.TemporaryDirectory() as out, code_path(path):
         league = League(config, out)
         rows, file_seconds = [], []
@@ -103,6 +112,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--paths", nargs="+", default=["lean"], choices=list(PATH_OPTIONS),
                         help="code paths, measured in turn in each repeat (module docstring)")
     parser.add_argument("--repeats", type=int, default=1, help="times each path is measured")
+    parser.add_argument("--learners", nargs="+", default=["default"], choices=list(LEARNERS),
+                        help="the league's learners, measured in turn in each repeat (module docstring)")
     args = parser.parse_args(argv)
     if args.threads < 1:
         parser.error(f"--threads must be >= 1, got {args.threads}")
@@ -113,30 +124,31 @@ def main(argv: list[str] | None = None) -> None:
     torch.set_num_threads(args.threads)
     print(f"python {platform.python_version()}, torch {torch.__version__} ({torch.get_num_threads()} threads), "
           f"numpy {np.__version__}; {args.rounds} rounds per mode, preset maddpg, seed {args.seed}")
-    training: dict[tuple[str, str], list[float]] = {}
+    training: dict[tuple[str, str, str], list[float]] = {}
     # every exact path and repeat must give these rounds.csv rows (no timings); an other-bits path its own
-    first_rows: dict[tuple[str, str], list[dict]] = {}
+    first_rows: dict[tuple[str, str, str], list[dict]] = {}
+    variants = [(learner, path) for learner in args.learners for path in args.paths]
     for repeat in range(1, args.repeats + 1):
-        for path in args.paths:
-            if len(args.paths) > 1 or args.repeats > 1:
-                print(f"path {path}, repeat {repeat}")
+        for learner, path in variants:
+            if len(variants) > 1 or args.repeats > 1:
+                print(f"learner {learner}, path {path}, repeat {repeat}")
             results = {}
             for mode in args.modes:
-                results[mode] = m = measure(mode, args.rounds, args.seed, args.obstacle_speed, path)
+                results[mode] = m = measure(mode, args.rounds, args.seed, args.obstacle_speed, path, learner)
                 report(mode, m)
-                training.setdefault((mode, path), []).extend(m["training_rounds"])
+                training.setdefault((mode, learner, path), []).extend(m["training_rounds"])
                 arithmetic = path if path in OTHER_BITS else "exact"
-                if m["rows"] != first_rows.setdefault((mode, arithmetic), m["rows"]):
+                if m["rows"] != first_rows.setdefault((mode, learner, arithmetic), m["rows"]):
                     raise SystemExit(f"the {path} path played other {mode} rounds than the first run: a bug")
             if len(results) == 2:
                 semi, simul = results["semi-static"], results["simultaneous"]
                 print(f"  training time semi-static / simultaneous = {semi['train'] / simul['train']:.2f} "
                       f"(paper, Table 4 mean: {13.1 / 22.4:.2f})")
-    if len(args.paths) > 1 or args.repeats > 1:
+    if len(variants) > 1 or args.repeats > 1:
         print("training rounds (train + eval), all repeats:")
-        for (mode, path), seconds in training.items():
+        for (mode, learner, path), seconds in training.items():
             if seconds:
-                print(f"  {mode:13s} {path:15s} {len(seconds):3d} rounds: {min(seconds):.3f} s min, "
+                print(f"  {mode:13s} {learner:8s} {path:15s} {len(seconds):3d} rounds: {min(seconds):.3f} s min, "
                       f"{statistics.median(seconds):.3f} s median")
 
 

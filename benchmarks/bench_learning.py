@@ -44,12 +44,16 @@ kills per episode than the kept actor on the same seeds) loads the kept weights 
 actor in place, and training goes on from them
 (critic, replay buffer and optimizers keep what they learned). The run prints how many gates reverted and their validation env steps.
 
-With ``--action-prior intercept`` (the same as ``--preset action_prior=intercept``; off by default) the actor
-learns a residual over the scripted ``intercept`` team (:mod:`selfplay.teamview.action_prior`): the training env
-flies ``clip(prior + action, -1, 1)``, and every evaluation, selection and gate flies the actor the same way
-(:class:`~selfplay.teamview.opponents.FrozenPolicy` adds the prior the policy records). Step 0 (action 0) is
-then the intercept team itself. ``--preset action_prior_scale=S`` gives the residual less (S < 1) or more
-authority: the env flies ``clip(prior + S * action, -1, 1)``.
+The preset is the league's: the named preset under the scenario's training defaults
+(:data:`selfplay.scenarios.uav.UAV_PRESET_DEFAULTS`), then ``--preset``. So by default the actor learns a residual
+over the scripted ``intercept`` team (:mod:`selfplay.teamview.action_prior`) at a quarter of the authority, on the
+zero-sum training reward: the training env flies ``clip(prior + 0.25 action, -1, 1)``, and every evaluation,
+selection and gate flies the actor the same way (:class:`~selfplay.teamview.opponents.FrozenPolicy` adds the
+prior the policy records). Step 0 (action 0) is then the intercept team itself. ``--preset action_prior_scale=S``
+gives the residual less (S < 1) or more authority; ``--preset action_prior=null --preset zero_sum=false`` trains
+the bare actor over the flow field (the default before the training defaults, and every run in
+``results/learning/`` whose ``curve.json`` preset has no prior). ``--action-prior NAME`` is ``--preset
+action_prior=NAME``.
 
 It writes ``curve.csv``, ``curve.json`` (with the run's arguments and preset) and ``curve.png`` into
 ``--out`` (default ``runs/bench_learning/<algo>_seed<seed>``). Nothing is asserted: the figures are measured.
@@ -260,8 +264,8 @@ def main(argv: list[str] | None = None) -> int:
                              "or on the confident test and at least the kept actor's kills (confident_fights; the "
                              "league's --gate-criterion)")
     parser.add_argument("--action-prior", default=None, choices=ACTION_PRIORS,
-                        help="train and evaluate the actor as a residual over this scripted prior (off by default; "
-                             "the same as --preset action_prior=NAME)")
+                        help="train and evaluate the actor as a residual over this scripted prior (the same as "
+                             "--preset action_prior=NAME; default: the scenario's training defaults, intercept)")
     parser.add_argument("--also-average", action="store_true",
                         help="also evaluate the actor average kept for play (needs --preset actor_average_tau=T)")
     args = parser.parse_args(argv)

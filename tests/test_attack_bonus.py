@@ -83,9 +83,7 @@ def test_the_league_trains_on_the_presets_bonus(tmp_path, n_envs):
                           preset_overrides={"attack_bonus": 2.0, "actor_hidden": (8,), "critic_hidden": (8,)})
     league = League(config, tmp_path)
     for team in ("red", "blue"):
-        env = league.train_envs[team]
-        inner = env if n_envs == 1 else env.venv
-        assert inner.attack_bonus == 2.0
+        assert league.train_envs[team].unwrapped.attack_bonus == 2.0  # the team view under the prior's wrapper
     assert league.eval_env.attack_bonus == 0.0  # the evaluation pays the paper's reward
     default = League(LeagueConfig(rounds=1, seed=1, quiet=True, env={"max_steps": 20}), tmp_path / "default")
-    assert default.train_envs["red"].attack_bonus == 0.0
+    assert default.train_envs["red"].unwrapped.attack_bonus == 0.0

@@ -3,6 +3,8 @@ prior that lets a learner fly a residual over it (:mod:`selfplay.teamview.action
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 import torch as th
@@ -178,9 +180,91 @@ def test_a_league_trains_residuals_over_the_prior_and_its_snapshots_fly_it(tmp_p
     snapshot = FrozenPolicy.load(snapshot_path(tmp_path / "run", "red", 2))
     assert isinstance(snapshot.prior, InterceptTeam) and snapshot.prior.config.max_steps == 40
     assert snapshot.prior.residual_scale == 0.5  # the league trained and saved the scaled residual
-    for bad in ({"n_envs": 2}, {"scenario": "mpe2_simple_tag", "env": {}}):
-        with pytest.raises(LeagueError, match="action_prior"):
-            LeagueConfig(**{**dict(mode="simultaneous", rounds=1, preset_overrides=preset, quiet=True), **bad})
+    with pytest.raises(LeagueError, match="action_prior"):
+        LeagueConfig(mode="simultaneous", rounds=1, preset_overrides=preset, quiet=True, scenario="mpe2_simple_tag",
+                     env={})
+
+
+# short episodes in a short arena, as tests/test_team_vec_env.py: episode ends and auto-resets within the test
+SHORT = dict(arena_x=4.0, obstacle_x=(2.0, 1.5, 2.5), p_hit=0.9, max_steps=70)
+
+
+def test_the_vectorized_prior_env_matches_single_prior_envs_through_auto_resets():
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from selfplay.teamview.action_prior import PriorActionVecEnv
+    from selfplay.teamview.team_vec_env import TeamVecEnv
+
+    config = UAVConfig(**SHORT)
+    vec = PriorActionVecEnv(TeamVecEnv("red", "random", num_envs=3, config=config, zero_sum=True), "intercept",
+                            scale=0.25)
+    dummy = DummyVecEnv([lambda: PriorActionEnv(TeamEnv("red", "random", config=config, zero_sum=True), "intercept",
+                                                scale=0.25) for _ in range(3)])
+    vec.seed(5)
+    dummy.seed(5)
+    np.testing.assert_array_equal(vec.reset(), dummy.reset())
+    rng = np.random.default_rng(0)
+    ended = steered = 0
+    for _ in range(200):
+        actions = rng.uniform(-1, 1, (3, 12)).astype(np.float32)
+        steered += np.count_nonzero(copy.deepcopy(vec.prior).actions(vec._obs))  # a copy: actions() remembers
+        obs_v, rew_v, done_v, info_v = vec.step(actions)
+        obs_d, rew_d, done_d, info_d = dummy.step(actions)
+        np.testing.assert_array_equal(obs_v, obs_d)
+        np.testing.assert_array_equal(rew_v, rew_d)
+        np.testing.assert_array_equal(done_v, done_d)
+        for iv, id_ in zip(info_v, info_d):
+            if "terminal_observation" in id_:
+                np.testing.assert_array_equal(iv["terminal_observation"], id_["terminal_observation"])
+                ended += 1
+    assert ended >= 6 and steered > 0  # several episodes ended in every arena, and the prior steered
+    with pytest.raises(RuntimeError, match="reset"):
+        PriorActionVecEnv(TeamVecEnv("red", num_envs=2, config=config), "intercept").step_async(np.zeros((2, 12)))
+
+
+def test_the_uav_league_trains_over_the_prior_by_default():
+    from selfplay.league import League, LeagueConfig
+    from selfplay.scenarios.uav import UAV_BARE_LEARNER, UAV_PRESET_DEFAULTS
+
+    preset = LeagueConfig().preset()
+    assert (preset.action_prior, preset.action_prior_scale, preset.zero_sum) == ("intercept", 0.25, True)
+    assert UAV_PRESET_DEFAULTS == {"action_prior": "intercept", "action_prior_scale": 0.25, "zero_sum": True}
+    bare = LeagueConfig(preset_overrides=dict(UAV_BARE_LEARNER)).preset()
+    assert (bare.action_prior, bare.action_prior_scale, bare.zero_sum) == (None, 1.0, False)  # the scale drops
+    assert LeagueConfig(preset_overrides={"action_prior_scale": 0.5}).preset().action_prior_scale == 0.5
+    other = LeagueConfig(scenario="mpe2_simple_tag").preset()  # the defaults are the scenario's
+    assert (other.action_prior, other.zero_sum) == (None, False)
+
+
+@pytest.mark.parametrize("n_envs", [1, 2])
+def test_a_fresh_default_league_team_is_the_intercept_team_and_trains_over_it(tmp_path, n_envs):
+    from selfplay.league import League, LeagueConfig
+    from selfplay.teamview.action_prior import PriorActionVecEnv
+    from selfplay.teamview.opponents import FrozenPolicy
+
+    config = LeagueConfig(rounds=2, seed=4, n_envs=n_envs, env=dict(SHORT), quiet=True,
+                          preset_overrides={"actor_hidden": [8], "critic_hidden": [8], "learning_starts": 20,
+                                            "buffer_size": 2000})
+    league = League(config, tmp_path)
+    wrapper = league.train_envs["red"] if n_envs == 1 else league.train_envs["red"].venv
+    assert isinstance(wrapper, PriorActionEnv if n_envs == 1 else PriorActionVecEnv)
+    assert wrapper.prior.residual_scale == 0.25 and league.train_envs["red"].unwrapped.zero_sum
+    env = TeamEnv("red", "random", **SHORT)
+    obs, _ = env.reset(seed=1)
+    fresh, intercept = FrozenPolicy.from_model(league.models["red"]), make_prior("intercept", UAVConfig(**SHORT), 0.25)
+    steered = 0
+    for _ in range(60):  # the presets' zero-initialised actor: a fresh team flies the prior (a zero residual)
+        action = fresh.predict(obs)[0]
+        expected = intercept.over(obs, np.zeros(12))
+        np.testing.assert_array_equal(action, expected)
+        steered += np.count_nonzero(expected)
+        obs, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            break
+    assert steered > 0
+    rows = [league.play_round(r) for r in (1, 2)]
+    assert sum(row["gradient_steps"] for row in rows) > 0
+    league.close()
 
 
 def test_a_scaled_residual_flies_prior_plus_scale_times_action_in_training_and_play(tmp_path):

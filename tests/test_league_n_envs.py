@@ -18,6 +18,7 @@ DATA = Path(__file__).parent / "data" / "rounds_before_issue14"
 TIMING = ("train_seconds", "eval_seconds")
 TINY = ["--preset", "actor_hidden=[16]", "--preset", "critic_hidden=[32]", "--preset", "learning_starts=100",
         "--preset", "batch_size=8", "--preset", "preactivation_penalty=1.0", "--preset", "potential_shaping=false",
+        "--preset", "action_prior=null", "--preset", "zero_sum=false",
         "--quiet"]  # the learner's values of commit e5a9eb1, pinned against later changes of the defaults
 BEFORE = {
     "semi_maddpg": ["--mode", "semi-static", "--algo", "maddpg", "--seed", "3", "--rounds", "6"],

@@ -95,7 +95,8 @@ def test_latest_is_the_default_and_leaves_rounds_csv_unchanged(tmp_path, matches
         assert main(["--mode", "semi-static", "--algo", "maddpg", "--seed", "3", "--rounds", "6", "--preset",
                      "actor_hidden=[16]", "--preset", "critic_hidden=[32]", "--preset", "learning_starts=100",
                      "--preset", "batch_size=8", "--preset", "preactivation_penalty=1.0", "--preset",
-                     "potential_shaping=false",  # the fixture's learner values (commit e5a9eb1)
+                     "potential_shaping=false", "--preset", "action_prior=null", "--preset", "zero_sum=false",
+                     # the fixture's learner values (commit e5a9eb1)
                      "--quiet", "--opponents", "latest", "--out", str(out)]) == 0
     finally:
         th.set_num_threads(threads)

@@ -15,7 +15,7 @@ from envs.config import UAVConfig
 from policies import make_model
 from policies.presets import PRESETS
 from selfplay.teamview import snapshots
-from selfplay.teamview.opponents import FrozenPolicy
+from selfplay.teamview.opponents import FrozenPolicy, make_prior
 from selfplay.teamview.snapshots import (
     SnapshotInfo,
     load_model,
@@ -367,7 +367,12 @@ def test_the_league_writes_described_safetensors_snapshots(league_run):
     assert red.snapshot.round == 2 and red.snapshot.team == "red"
     assert snapshots.load(league_run, "blue", round=1).snapshot.round == 1
     obs = TeamEnv("red", "idle", **config["env_resolved"]).reset(seed=0)[0]
-    assert np.array_equal(actions(red, obs), actions(load_policy(league_run / "snapshots/red/round_002.safetensors"), obs))
+    # the league's default learner flies a residual over the intercept prior; the bare policy gives the residual
+    preset = config["preset_resolved"]
+    assert (preset["action_prior"], preset["action_prior_scale"]) == ("intercept", 0.25)
+    prior = make_prior("intercept", UAVConfig.from_dict(config["env_resolved"]), 0.25)
+    residual = actions(load_policy(league_run / "snapshots/red/round_002.safetensors"), obs)
+    assert np.array_equal(actions(red, obs), prior.over(obs, residual))
     for bad, message in (({"team": "green"}, "no snapshots of team 'green'"), ({"team": "red", "round": 9},
                                                                                 "no round 9 snapshot of red"),
                          ({"team": "red", "round": "first"}, "round must be an integer or 'latest'")):

@@ -4,6 +4,8 @@ floats to a relative 1e-7 (``conftest.FIXTURE_REL``).
 
 The fixtures were written by the code of commit e5a9eb1 (before the scenario layer of issue 11) with
 ``python3 tests/test_uav_regression.py --regenerate``; any later change that moves a UAV number fails here.
+``semi_static_default_prior`` (the scenario's training defaults: the residual over the intercept prior,
+zero-sum) was added with ``--regenerate semi_static_default_prior`` by the commit that made them the default.
 Regenerate only for a change that is meant to change the numbers, and say so in the README.
 
 On the machine that wrote them, with the same package versions and torch thread count (the test pins 1
@@ -23,18 +25,24 @@ from pathlib import Path
 import pytest
 import torch as th
 
+from selfplay.scenarios.uav import UAV_BARE_LEARNER
+
 ROOT = Path(__file__).resolve().parent
 FIXTURES = ROOT / "data" / "uav_rounds"
 TIMING_COLUMNS = ("train_seconds", "eval_seconds")
 # the learner's values of the commit that wrote the fixtures, pinned: the fixtures check the code path, and a
-# change of the presets' defaults (README, "Learning") must not move them
+# change of the presets' or the scenario's training defaults (README, "Learning") must not move them
 PRESET = {"actor_hidden": [16], "critic_hidden": [32], "learning_starts": 10, "buffer_size": 5000,
-          "preactivation_penalty": 1.0, "potential_shaping": False}
+          "preactivation_penalty": 1.0, "potential_shaping": False, **UAV_BARE_LEARNER}
+# the scenario's training defaults (the residual over the intercept prior, zero-sum), pinned from the commit that
+# made them the default (its fixture written then; README "Choices")
+PRIOR_PRESET = {"actor_hidden": [16], "critic_hidden": [32], "learning_starts": 10, "buffer_size": 5000}
 CASES = {
     "semi_static_maddpg": dict(mode="semi-static", rounds=5, eval_noise=0.3),
     "simultaneous_matd3": dict(mode="simultaneous", rounds=3, algo="matd3"),
     "semi_static_shaped_zero_sum": dict(mode="semi-static", rounds=4, eval_episodes=2,
                                         preset_overrides=dict(PRESET, potential_shaping=True, zero_sum=True)),
+    "semi_static_default_prior": dict(mode="semi-static", rounds=5, preset_overrides=dict(PRIOR_PRESET)),
 }
 
 
@@ -135,11 +143,15 @@ def test_the_fixture_comparison_allows_rounding_only(matches_fixture):
         matches_fixture({"kills": 1}, {"kills": 2})
 
 
-def regenerate() -> None:
+def regenerate(cases: list[str] | None = None) -> None:
+    """Write the fixtures of ``cases`` (default: every league case and the team-view traces)."""
     import tempfile
 
     FIXTURES.mkdir(parents=True, exist_ok=True)
-    for case in sorted(CASES):
+    unknown = sorted(set(cases or ()) - set(CASES))
+    if unknown:
+        sys.exit(f"unknown case(s) {', '.join(unknown)}; known: {', '.join(sorted(CASES))}")
+    for case in sorted(cases or CASES):
         with tempfile.TemporaryDirectory() as tmp:
             fields, rows = rows_without_timing(run_case(case, Path(tmp) / case))
         with open(FIXTURES / f"{case}.csv", "w", newline="") as handle:
@@ -147,13 +159,15 @@ def regenerate() -> None:
             writer.writeheader()
             writer.writerows(rows)
         print(f"wrote {FIXTURES / f'{case}.csv'} ({len(rows)} rounds)")
+    if cases:
+        return
     traces = {case: team_env_trace(case) for case in sorted(TEAM_ENV_CASES)}
     (FIXTURES / "team_env_traces.json").write_text(json.dumps(traces) + "\n")
     print(f"wrote {FIXTURES / 'team_env_traces.json'}")
 
 
 if __name__ == "__main__":
-    if sys.argv[1:] != ["--regenerate"]:
-        sys.exit("usage: python3 tests/test_uav_regression.py --regenerate")
+    if sys.argv[1:2] != ["--regenerate"]:
+        sys.exit("usage: python3 tests/test_uav_regression.py --regenerate [CASE ...]")
     sys.path.insert(0, str(ROOT.parent))
-    regenerate()
+    regenerate(sys.argv[2:] or None)

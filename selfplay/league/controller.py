@@ -105,7 +105,7 @@ from selfplay.teamview.snapshots import (
     save_snapshot,
     snapshot_path,
 )
-from selfplay.teamview.action_prior import PriorActionEnv
+from selfplay.teamview.action_prior import PriorActionEnv, PriorActionVecEnv
 from selfplay.teamview.team_env import TEAMS, TeamEnv
 from selfplay.teamview.team_vec_env import TeamVecEnv
 
@@ -389,9 +389,6 @@ class LeagueConfig:
         if preset.attack_bonus and not self.is_uav:
             raise LeagueError(f"--preset attack_bonus={preset.attack_bonus} pays the drones' hits: it needs "
                               f"{UAV_SCENARIO!r}, not {self.scenario!r}")
-        if preset.action_prior is not None and self.n_envs != 1:
-            raise LeagueError(f"--preset action_prior={preset.action_prior} trains in one arena: use --n-envs 1 "
-                              f"(got {self.n_envs})")
         if not self.is_uav and self.obstacle_speed != LeagueConfig.obstacle_speed:
             raise LeagueError(f"--obstacle-speed applies to the UAV scenario only, not {self.scenario!r}")
         if not self.is_uav:
@@ -430,15 +427,23 @@ class LeagueConfig:
         return UAVConfig.from_dict(self.env, obstacle_max_speed=self.obstacle_speed)
 
     def preset(self) -> AlgoPreset:
-        """The validated algorithm preset with overrides applied. A scenario whose game defines no shaping
-        level (:attr:`selfplay.scenarios.Scenario.defines_shaping`) trains unshaped unless the overrides set
+        """The validated algorithm preset: the named preset, then the scenario's training defaults
+        (:attr:`selfplay.scenarios.Scenario.preset_defaults`; the UAVs: the residual over the intercept prior,
+        zero-sum; a default ``action_prior_scale`` is dropped where the overrides remove the prior), then the
+        overrides. A scenario whose game defines no shaping level
+        (:attr:`selfplay.scenarios.Scenario.defines_shaping`) trains unshaped unless the overrides set
         ``potential_shaping``."""
         fields = {f.name for f in dataclasses.fields(AlgoPreset)}
         unknown = sorted(set(self.preset_overrides) - fields)
         if unknown:
             raise ValueError(f"unknown preset field(s) {', '.join(unknown)}; valid: {', '.join(sorted(fields))}")
-        changes = {k: tuple(v) if isinstance(v, list) else v for k, v in self.preset_overrides.items()}
-        if "potential_shaping" not in changes and not scenarios.get(self.scenario).defines_shaping:
+        scenario = scenarios.get(self.scenario)
+        overrides = {k: tuple(v) if isinstance(v, list) else v for k, v in self.preset_overrides.items()}
+        defaults = dict(scenario.preset_defaults)
+        if overrides.get("action_prior", defaults.get("action_prior")) is None:
+            defaults.pop("action_prior_scale", None)  # a residual's scale means nothing without its prior
+        changes = {**defaults, **overrides}
+        if "potential_shaping" not in changes and not scenario.defines_shaping:
             changes["potential_shaping"] = False  # the presets shape by default; this scenario has no potential
         return dataclasses.replace(PRESETS[self.algo], **changes)
 
@@ -582,16 +587,19 @@ class League:
 
     def _make_train_env(self, team: str, shaping: float | None):
         """One TeamEnv (SB3 wraps it in Monitor and DummyVecEnv) or, with n_envs > 1 (the UAVs only), a
-        TeamVecEnv of that many arenas in SB3's VecMonitor (the same episode records for the logs)."""
+        TeamVecEnv of that many arenas in SB3's VecMonitor (the same episode records for the logs); under a
+        prior's wrapper where the preset has one."""
         if self.config.n_envs == 1:
             env = self._team_env(team, shaping_gamma=shaping, zero_sum=self.preset.zero_sum,
                                  attack_bonus=self.preset.attack_bonus)
             # a residual over a scripted prior: the env flies clip(prior + action) (README, "Learning")
             return env if self.preset.action_prior is None else PriorActionEnv(env, self.preset.action_prior,
                                                                                 scale=self.preset.action_prior_scale)
-        return VecMonitor(TeamVecEnv(team, "idle", num_envs=self.config.n_envs, config=self.env_config,
-                                     shaping_gamma=shaping, zero_sum=self.preset.zero_sum,
-                                     attack_bonus=self.preset.attack_bonus))
+        venv = TeamVecEnv(team, "idle", num_envs=self.config.n_envs, config=self.env_config,
+                          shaping_gamma=shaping, zero_sum=self.preset.zero_sum, attack_bonus=self.preset.attack_bonus)
+        if self.preset.action_prior is not None:
+            venv = PriorActionVecEnv(venv, self.preset.action_prior, scale=self.preset.action_prior_scale)
+        return VecMonitor(venv)
 
     def _team_env(self, team: str, **options: Any) -> TeamEnv:
         if isinstance(self.env_config, UAVConfig):
@@ -939,10 +947,20 @@ def prepare_run_dir(config: LeagueConfig, out: Path, resume: bool) -> None:
         # layer played the UAVs; one written before n_envs had one arena)
         if isinstance(stored.get("preset_resolved"), dict):
             stored["preset_resolved"] = {**ADDED_PRESET_FIELDS, **stored["preset_resolved"]}
-        mismatched = sorted(k for k, v in config.identity().items() if stored.get(k, ADDED_KEYS.get(k)) != v)
+        identity = config.identity()
+        mismatched = sorted(k for k, v in identity.items() if stored.get(k, ADDED_KEYS.get(k)) != v)
         if mismatched:
+            detail = ""
+            if "preset_resolved" in mismatched and isinstance(stored.get("preset_resolved"), dict):
+                fields = sorted(k for k, v in identity["preset_resolved"].items()
+                                if stored["preset_resolved"].get(k) != v)
+                detail = f" (preset fields: {', '.join(fields)}"
+                if set(fields) & set(scenarios.get(config.scenario).preset_defaults):
+                    detail += ("; a run written before the scenario's training defaults resumes with them overridden, "
+                               "e.g. --preset action_prior=null --preset zero_sum=false")
+                detail += ")"
             raise LeagueError(f"--resume: the config differs from the run in {str(out)!r} in: "
-                              f"{', '.join(mismatched)}")
+                              f"{', '.join(mismatched)}{detail}")
     elif resume:
         raise LeagueError(f"--resume: no run to resume in {str(out)!r} (no config.json)")
     elif out.is_dir() and any(out.iterdir()):

@@ -3,26 +3,30 @@
 A :class:`Scenario` names everything the team view, the league and the analysis need to know about a
 two-team env:
 
-=================  ======================================================================================
-``name``           the registry key (``--scenario NAME`` on the command lines)
-``teams``          the two team names, e.g. ``("red", "blue")`` or ``("adversary", "good")``
-``make_env``       ``make_env(**env_config) -> ParallelEnv``
-``team_of``        ``team_of(agent_name) -> team name``; a team's agents keep ``possible_agents``' order
-``map_action``     ``map_action(action, space)``: the policy's action in ``[-1, 1]^A`` onto the agent's
-                   action space (default :func:`box_action`, linear onto a ``Box``'s bounds)
-``fact_columns``   per-episode facts for ``rounds.csv``, in column order (e.g. ``("touches",)``)
-``step_facts``     ``step_facts(env, rewards) -> {column: number}``, summed over the episode
-``end_facts``      ``end_facts(env) -> {column: number}``, read at the episode's end
-``make_game``      ``make_game(scenario, **env_config) -> TeamGame``: a scenario that needs its own game
-                   (the UAVs: SPEC §7's team reward, shaping, the fast path) replaces the generic
-                   :class:`ParallelGame`
-``description``    one line for ``--help`` and the report
-``positions``      optional ``positions(env) -> {entity: position}``: where every agent (keyed by its
-                   agent name) and every other thing worth drawing (landmarks, obstacles: any other key)
-                   stands now, each a 1-D array of 2 or 3 coordinates (the first two are drawn). The replay
-                   (:mod:`selfplay.analysis.replay`) records and draws a scenario's episodes through it; a
-                   scenario without it plays, trains and is rated all the same, but cannot be replayed
-=================  ======================================================================================
+===================  ======================================================================================
+``name``             the registry key (``--scenario NAME`` on the command lines)
+``teams``            the two team names, e.g. ``("red", "blue")`` or ``("adversary", "good")``
+``make_env``         ``make_env(**env_config) -> ParallelEnv``
+``team_of``          ``team_of(agent_name) -> team name``; a team's agents keep ``possible_agents``' order
+``map_action``       ``map_action(action, space)``: the policy's action in ``[-1, 1]^A`` onto the agent's
+                     action space (default :func:`box_action`, linear onto a ``Box``'s bounds)
+``fact_columns``     per-episode facts for ``rounds.csv``, in column order (e.g. ``("touches",)``)
+``step_facts``       ``step_facts(env, rewards) -> {column: number}``, summed over the episode
+``end_facts``        ``end_facts(env) -> {column: number}``, read at the episode's end
+``make_game``        ``make_game(scenario, **env_config) -> TeamGame``: a scenario that needs its own game
+                     (the UAVs: SPEC §7's team reward, shaping, the fast path) replaces the generic
+                     :class:`ParallelGame`
+``description``      one line for ``--help`` and the report
+``positions``        optional ``positions(env) -> {entity: position}``: where every agent (keyed by its
+                     agent name) and every other thing worth drawing (landmarks, obstacles: any other key)
+                     stands now, each a 1-D array of 2 or 3 coordinates (the first two are drawn). The replay
+                     (:mod:`selfplay.analysis.replay`) records and draws a scenario's episodes through it; a
+                     scenario without it plays, trains and is rated all the same, but cannot be replayed
+``preset_defaults``  the algorithm preset's values that training in this scenario starts from (field names of
+                     :class:`policies.presets.AlgoPreset`; default none): the league and
+                     ``benchmarks/bench_learning.py`` apply them under the user's ``--preset`` overrides (the UAVs:
+                     the learner over the intercept prior, README "Learning")
+===================  ======================================================================================
 
 :class:`ParallelGame` is the generic game. A team's observation is its agents' local observations, each
 padded with zeros to the team's widest one (``L`` = that width), then the global state: ``env.state()``
@@ -259,6 +263,7 @@ class Scenario:
     make_game: Callable[..., TeamGame] | None = None
     description: str = ""
     positions: Callable[[Any], Mapping[str, np.ndarray]] | None = None
+    preset_defaults: Mapping[str, Any] = dataclasses.field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not _NAME.match(self.name):
@@ -284,6 +289,11 @@ class Scenario:
             raise ValueError(f"scenario {self.name!r}: fact_columns must be distinct lower-case names that are "
                              f"not rounds.csv's own columns, got {self.fact_columns!r}")
         object.__setattr__(self, "fact_columns", columns)
+        if not isinstance(self.preset_defaults, Mapping) or not all(
+                isinstance(key, str) and key.isidentifier() for key in self.preset_defaults):
+            raise ValueError(f"scenario {self.name!r}: preset_defaults must map preset field names to values, "
+                             f"got {self.preset_defaults!r}")
+        object.__setattr__(self, "preset_defaults", dict(self.preset_defaults))
 
     def game(self, **env_config: Any) -> TeamGame:
         """A new game of this scenario (``env_config`` goes to ``make_env``)."""
