@@ -117,6 +117,24 @@ def test_report_end_to_end(grid, tmp_path):
     assert "1/1/1 (56/44)" in md  # MADDPG seed 1: ours R/B/ties, paper R/B
     assert "21.34 s" in md and "-606.71" in md and fig.name in md
     assert "supported" in md
+    assert "Learner of every run: `maddpg`, the bare actor over the flow field, the team's own training reward." in md
+
+
+def test_the_report_names_each_learner(grid, tmp_path):
+    from selfplay.analysis.report import learner_label
+
+    config_path = grid / "speed0.05" / "semi-static" / "seed1" / "config.json"
+    config = json.loads(config_path.read_text())
+    config.update(preset_resolved={"action_prior": "intercept", "action_prior_scale": 0.25, "zero_sum": True},
+                  gate_episodes=20, gate_opponent="idle", gate_criterion="confident_fights")
+    config_path.write_text(json.dumps(config))
+    prior = ("`maddpg`, a residual over the `intercept` prior at scale 0.25, zero-sum training reward, gate: 20 "
+             "episodes against `idle`, criterion `confident_fights`")
+    assert learner_label(config) == prior
+    md = (tmp_path / "out" / "report.md")
+    write_report(grid, md.parent)
+    assert f"Learners: `maddpg`, the bare actor over the flow field, the team's own training reward (3 runs); " \
+           f"{prior} (1 run)." in md.read_text()
 
 
 def test_claims(grid, tmp_path):

@@ -282,6 +282,38 @@ def load_paper_table(path: str | os.PathLike[str] | None = None) -> dict[tuple[f
     return table
 
 
+def learner_label(config: Mapping[str, Any]) -> str:
+    """What trained in a run, in words, from its ``config.json``: the preset, the action prior and its scale, the
+    training reward, the episodes a round and the gate (a run written before a field existed reads as its
+    default then: no prior, the paper's reward, no gate)."""
+    preset = config.get("preset_resolved") if isinstance(config.get("preset_resolved"), Mapping) else {}
+    parts = [f"`{config.get('algo', 'maddpg')}`"]
+    prior = preset.get("action_prior")
+    if prior:
+        parts.append(f"a residual over the `{prior}` prior at scale {preset.get('action_prior_scale', 1.0):g}")
+    else:
+        parts.append("the bare actor over the flow field")
+    parts.append("zero-sum training reward" if preset.get("zero_sum") else "the team's own training reward")
+    episodes = config.get("episodes_per_round", 1)
+    if episodes != 1:
+        parts.append(f"{episodes} training episodes a round")
+    if config.get("gate_episodes"):
+        parts.append(f"gate: {config['gate_episodes']} episodes against `{config.get('gate_opponent', 'latest')}`, "
+                     f"criterion `{config.get('gate_criterion', 'margin')}`")
+    return ", ".join(parts)
+
+
+def _learners_line(runs: Sequence[RunInfo]) -> str:
+    counts: dict[str, int] = {}
+    for run in runs:
+        label = learner_label(run.config)
+        counts[label] = counts.get(label, 0) + 1
+    if len(counts) == 1:
+        return f"Learner of every run: {next(iter(counts))}."
+    ordered = sorted(counts.items(), key=lambda item: (-item[1], item[0]))  # the most common first
+    return "Learners: " + "; ".join(f"{label} ({n} run{'s' * (n != 1)})" for label, n in ordered) + "."
+
+
 def algorithm_label(algo: str, mode: str) -> str:
     """``MADDPG`` / ``S-MADDPG`` (or ``MATD3`` / ``S-MATD3``, …) for an algo and a league mode."""
     base = algo.upper()
@@ -671,6 +703,8 @@ def write_report(runs_dir: str | os.PathLike[str], out_dir: str | os.PathLike[st
             "`semi-static` (only the loser of the last evaluation trains). Wins are shown as R/B "
             "(a third number counts ties when there were any).",
             "",
+            _learners_line(runs),
+            "",
         ]
     else:
         md = [
@@ -679,6 +713,8 @@ def write_report(runs_dir: str | os.PathLike[str], out_dir: str | os.PathLike[st
             f"{len(runs)} run(s) found under `{runs_dir}`; metrics recomputed from each `rounds.csv`. "
             "MADDPG = `simultaneous` mode (both teams train every round), S-MADDPG = `semi-static` (only the "
             f"loser of the last evaluation trains). `{DASH}` = not available.",
+            "",
+            _learners_line(runs),
             "",
         ]
     table_rows: list[list[str]] = []
