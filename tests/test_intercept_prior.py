@@ -323,3 +323,19 @@ def test_a_bad_residual_scale_is_refused_by_name():
         make_prior("intercept", UAVConfig(), 0.0)
     assert dataclasses.replace(PRESETS["maddpg"], action_prior="intercept", action_prior_scale=0.5).action_prior_scale \
         == 0.5
+
+
+def test_a_run_of_the_bare_actor_resumes_only_with_its_flags(tmp_path, capsys):
+    from selfplay.league.controller import main
+
+    tiny = ["--preset", "actor_hidden=[8]", "--preset", "critic_hidden=[8]", "--preset", "learning_starts=20",
+            "--env", "max_steps=30", "--quiet", "--seed", "2"]
+    bare = ["--preset", "action_prior=null", "--preset", "zero_sum=false"]
+    out = tmp_path / "run"
+    assert main(tiny + bare + ["--rounds", "1", "--out", str(out)]) == 0
+    capsys.readouterr()
+    assert main(tiny + ["--rounds", "2", "--out", str(out), "--resume"]) == 2  # today's defaults: another learner
+    message = capsys.readouterr().err
+    assert "preset fields: action_prior, action_prior_scale, zero_sum" in message
+    assert "--preset action_prior=null --preset zero_sum=false" in message
+    assert main(tiny + bare + ["--rounds", "2", "--out", str(out), "--resume"]) == 0

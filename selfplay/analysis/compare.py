@@ -350,7 +350,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="scenario override for every run (repeatable), a field of envs.config.UAVConfig")
     parser.add_argument("--preset", action="append", default=[], metavar="KEY=VALUE",
                         help="algorithm preset override for every run (repeatable), a field of "
-                             "policies.presets.AlgoPreset")
+                             "policies.presets.AlgoPreset, over the scenario's training defaults (as the league's)")
     parser.add_argument("--equal-compute", action="store_true",
                         help="semi-static runs train 2 x --episodes-per-round episodes a round: as many gradient "
                              "steps as simultaneous play spends on its two teams (use its own --out)")

@@ -1041,7 +1041,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="env config (repeatable): a field of envs.config.UAVConfig for the UAVs, "
                              "the env's keyword for another scenario (e.g. max_cycles=25)")
     parser.add_argument("--preset", action="append", default=[], metavar="KEY=VALUE",
-                        help="algorithm preset override (repeatable), a field of policies.presets.AlgoPreset")
+                        help="algorithm preset override (repeatable), a field of policies.presets.AlgoPreset, over the "
+                             "scenario's training defaults (the UAVs: action_prior=intercept, action_prior_scale=0.25, "
+                             "zero_sum=true; action_prior=null zero_sum=false for the bare actor)")
     parser.add_argument("--opponents", default="latest",
                         help="latest: train against the other team as it stood at the round's start; pool: each "
                              "training episode meets it with probability --latest-ratio, else one of its last "
