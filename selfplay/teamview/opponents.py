@@ -194,25 +194,31 @@ class InterceptTeam(SteeringTeam):
         self._last: np.ndarray | None = None  # (..., n, 3): the last action of each drone
 
     def actions(self, observation: np.ndarray) -> np.ndarray:
+        # every step of a run over the prior calls this twice (the trainee's prior, a prior-flying opponent's): the
+        # components are read one by one and the angles computed only where a drone steers, with the arithmetic of
+        # np.linalg.norm and einsum kept (the same bits, tests/test_intercept_prior.py)
         obs = np.asarray(observation, dtype=np.float64)
         local = obs[..., : self.n_agents * self.local_obs_dim].reshape(obs.shape[:-1] + (self.n_agents, -1))
         shape = local.shape[:-1] + (3,)
         if self._last is None or self._last.shape != shape:
             self._last = np.zeros(shape)
-        last = np.where((local[..., EXTENDED_STEPS_LEFT] == 1.0)[..., None], 0.0, self._last)
-        target, velocity, enemy = local[..., 0:3], local[..., 9:12], local[..., 12:15]
-        distance = np.linalg.norm(enemy, axis=-1)
-        ahead = np.einsum("...i,...i->...", enemy[..., :2], target[..., :2]) > 0.0
+        fresh = local[..., EXTENDED_STEPS_LEFT] == 1.0  # a new episode: no offset remembered
+        last = np.where(fresh[..., None], 0.0, self._last) if fresh.any() else self._last
+        ex, ey, ez = local[..., 12], local[..., 13], local[..., 14]  # the nearest live enemy, relative
+        distance = np.sqrt(ex * ex + ey * ey + ez * ez)
+        ahead = ex * local[..., 0] + ey * local[..., 1] > 0.0  # toward the drone's target, in the horizontal plane
         steer = ((local[..., EXTENDED_ALIVE] > 0.5) & (local[..., EXTENDED_DONE] < 0.5) & (distance > 0.0)
                  & (distance < self.intercept_radius) & ahead)
-        flow_heading = np.arctan2(velocity[..., 1], velocity[..., 0]) - last[..., 1] * self.yaw_step
-        flow_pitch = np.arctan2(velocity[..., 2], np.hypot(velocity[..., 0], velocity[..., 1])) \
-            - last[..., 2] * self.max_pitch
-        want_heading = np.arctan2(enemy[..., 1], enemy[..., 0])
-        want_pitch = np.arctan2(enemy[..., 2], np.hypot(enemy[..., 0], enemy[..., 1]))
         actions = np.zeros(shape)
-        actions[..., 1] = np.where(steer, np.clip(_wrap(want_heading - flow_heading) / self.yaw_step, -1.0, 1.0), 0.0)
-        actions[..., 2] = np.where(steer, np.clip((want_pitch - flow_pitch) / self.max_pitch, -1.0, 1.0), 0.0)
+        if steer.any():
+            vx, vy, vz = local[..., 9], local[..., 10], local[..., 11]
+            flow_heading = np.arctan2(vy, vx) - last[..., 1] * self.yaw_step
+            flow_pitch = np.arctan2(vz, np.hypot(vx, vy)) - last[..., 2] * self.max_pitch
+            want_heading = np.arctan2(ey, ex)
+            want_pitch = np.arctan2(ez, np.hypot(ex, ey))
+            actions[..., 1] = np.where(steer, np.clip(_wrap(want_heading - flow_heading) / self.yaw_step, -1.0, 1.0),
+                                       0.0)
+            actions[..., 2] = np.where(steer, np.clip((want_pitch - flow_pitch) / self.max_pitch, -1.0, 1.0), 0.0)
         self._last = actions
         return actions
 
