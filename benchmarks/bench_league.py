@@ -47,12 +47,13 @@ import torch
 
 from selfplay.league import League, LeagueConfig
 from selfplay.league import controller
+from selfplay.scenarios.uav import UAV_BARE_LEARNER
 
 PAPER_SECONDS = {"semi-static": 13.1, "simultaneous": 22.4}
 PATH_OPTIONS = {"lean": {}, "autograd": {"manual_backward": False}, "fast-step": {"fast_collect": False},
                 "sb3": {"fast_collect": False, "fast_update": False}, "fast-arithmetic": {"fast_arithmetic": True}}
 """The models' keyword arguments of each ``--paths`` choice."""
-LEARNERS = {"default": {}, "bare": {"action_prior": None, "zero_sum": False}}
+LEARNERS = {"default": {}, "bare": dict(UAV_BARE_LEARNER)}
 """The league's preset overrides of each ``--learners`` choice."""
 OTHER_BITS = {"fast-arithmetic"}
 """Paths with other floating-point results than SB3's (their rounds are checked only against themselves)."""

@@ -3,7 +3,7 @@ measured in the same run (issue 14's targets).
 
 Usage::
 
-    python benchmarks/bench_throughput.py [--part env team update] [--seconds 1.0] [--repeats 5]
+    python benchmarks/bench_throughput.py [--part env team update predict prior] [--seconds 1.0] [--repeats 5]
                                           [--arenas 1 16 64 256] [--threads 1] [--clock wall|cpu]
 
 Every figure is a rate over about ``--seconds`` of work, taken ``--repeats`` times with the contenders in
@@ -31,6 +31,11 @@ median and the min-max over the repeats, and ratios are taken repeat by repeat (
   (``FrozenPolicy.predict``, which runs the actor's ``play``), against the same method calling the actor module
   (the code before ``play``; the script checks the two actions are equal) and SB3's ``policy.predict``.
 
+* ``prior``: microseconds per call of the intercept prior (``InterceptTeam.over`` at scale 0.25, one team
+  observation), which every step of the drones' default learner runs twice, cycling through the 300-odd
+  observations of one episode the prior flew against ``idle``: the lean rule against :func:`plain_intercept_actions`
+  (the rule written plainly, as it was before; the script checks they give the same actions).
+
 ``--clock cpu`` times by this process's CPU time instead of the wall clock: on a shared machine a spell
 where another process holds the core then does not count, and the repeats agree far better.
 """
@@ -51,7 +56,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from envs import uav_confrontation_v0  # noqa: E402
 
-PARTS = ("env", "team", "update", "predict")
+PARTS = ("env", "team", "update", "predict", "prior")
 
 
 # ("wall", time.perf_counter) or ("cpu", time.process_time): what a rate is measured in (--clock)
@@ -215,6 +220,80 @@ def bench_predict(seconds: float, repeats: int) -> None:
         print(f"  {name:<32} {_summary(values).replace(',', '')}   / module path: {ratio}")
 
 
+# ---------------------------------------------------------------------------------------------- prior
+def plain_intercept_actions(team, observation: np.ndarray, last: np.ndarray | None) -> np.ndarray:
+    """The intercept rule of :class:`selfplay.teamview.opponents.InterceptTeam` written plainly (np.linalg.norm,
+    einsum, every angle computed), as it was before ``InterceptTeam.actions`` was made lean: the baseline of part
+    ``prior``, and the reference ``tests/test_intercept_prior.py`` checks the lean rule's bits against. ``last`` is
+    the team's remembered offsets (``None``: none)."""
+    from envs.observations import EXTENDED_ALIVE, EXTENDED_DONE, EXTENDED_STEPS_LEFT
+    from selfplay.teamview.opponents import _wrap
+
+    obs = np.asarray(observation, dtype=np.float64)
+    local = obs[..., : team.n_agents * team.local_obs_dim].reshape(obs.shape[:-1] + (team.n_agents, -1))
+    shape = local.shape[:-1] + (3,)
+    last = np.zeros(shape) if last is None or last.shape != shape else last
+    last = np.where((local[..., EXTENDED_STEPS_LEFT] == 1.0)[..., None], 0.0, last)
+    target, velocity, enemy = local[..., 0:3], local[..., 9:12], local[..., 12:15]
+    distance = np.linalg.norm(enemy, axis=-1)
+    ahead = np.einsum("...i,...i->...", enemy[..., :2], target[..., :2]) > 0.0
+    steer = ((local[..., EXTENDED_ALIVE] > 0.5) & (local[..., EXTENDED_DONE] < 0.5) & (distance > 0.0)
+             & (distance < team.intercept_radius) & ahead)
+    flow_heading = np.arctan2(velocity[..., 1], velocity[..., 0]) - last[..., 1] * team.yaw_step
+    flow_pitch = np.arctan2(velocity[..., 2], np.hypot(velocity[..., 0], velocity[..., 1])) - last[..., 2] * team.max_pitch
+    want_heading = np.arctan2(enemy[..., 1], enemy[..., 0])
+    want_pitch = np.arctan2(enemy[..., 2], np.hypot(enemy[..., 0], enemy[..., 1]))
+    actions = np.zeros(shape)
+    actions[..., 1] = np.where(steer, np.clip(_wrap(want_heading - flow_heading) / team.yaw_step, -1.0, 1.0), 0.0)
+    actions[..., 2] = np.where(steer, np.clip((want_pitch - flow_pitch) / team.max_pitch, -1.0, 1.0), 0.0)
+    return actions
+
+
+def prior_steppers(seed: int = 0) -> dict:
+    """The intercept prior's ``over`` at scale 0.25 (lean rule) against the plain rule, each cycling through the
+    observations of one episode the prior flew against idle (the same observations, the same memory updates)."""
+    from selfplay.teamview.opponents import make_prior
+    from selfplay.teamview.team_env import TeamEnv
+
+    env = TeamEnv("red", "idle")
+    obs, _ = env.reset(seed=seed)
+    flyer, observations = make_prior("intercept", env.config, 0.25), [obs]
+    residual = np.zeros(env.action_space.shape, dtype=np.float32)
+    while True:
+        obs, _, terminated, truncated, _ = env.step(flyer.over(obs, residual))
+        if terminated or truncated:
+            break
+        observations.append(obs)
+    lean, plain = make_prior("intercept", env.config, 0.25), make_prior("intercept", env.config, 0.25)
+    for row in observations:  # the same actions, step by step
+        expected = plain_intercept_actions(plain, row, plain._last)
+        plain._last = expected
+        if not np.array_equal(lean.actions(row), expected):
+            raise SystemExit("the lean and the plain intercept rule disagree: a bug")
+    cursor = {"lean": 0, "plain": 0}
+
+    def lean_over():
+        i = cursor["lean"] = (cursor["lean"] + 1) % len(observations)
+        return lean.over(observations[i], residual)
+
+    def plain_over():  # InterceptTeam.over with the plain rule for its actions
+        i = cursor["plain"] = (cursor["plain"] + 1) % len(observations)
+        own = plain_intercept_actions(plain, observations[i], plain._last)
+        total = np.clip(own.reshape(-1) + plain.residual_scale * residual.astype(np.float64), -1.0, 1.0)
+        plain.remember(total.astype(np.float32))
+        return total
+    return {"InterceptTeam.over (lean rule)": (lean_over, 1), "the same, plain rule": (plain_over, 1)}
+
+
+def bench_prior(seconds: float, repeats: int) -> None:
+    rates = _rotate(prior_steppers(), seconds, repeats)
+    us = {name: [1e6 / r for r in values] for name, values in rates.items()}
+    baseline = us["the same, plain rule"]
+    print(f"intercept prior at one row, microseconds per call ({_CLOCK[0]} time; median [min, max])")
+    for name, values in us.items():
+        print(f"  {name:<32} {_summary(values).replace(',', '')}   / plain rule: {_summary(_ratios(values, baseline), 2)}")
+
+
 # ---------------------------------------------------------------------------------------------- update
 def _filled(model, transitions: int = 2000, seed: int = 0):
     rng = np.random.default_rng(seed)
@@ -319,6 +398,8 @@ def main(argv: list[str] | None = None) -> int:
         bench_update(args.seconds, args.repeats)
     if "predict" in args.part:
         bench_predict(args.seconds, args.repeats)
+    if "prior" in args.part:
+        bench_prior(args.seconds, args.repeats)
     return 0
 
 

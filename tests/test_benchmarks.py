@@ -236,7 +236,7 @@ def test_bench_throughput_prints_every_part(capsys):
     for label in ("mpe2 simple_tag", "vector_env B=4", "x mpe2", "TeamVecEnv B=4", "x TeamEnv",
                   "stock SB3 DDPG", "/ stock DDPG", "/ stock TD3", "maddpg, SB3 step", "/ SB3 step",
                   "matd3, fast, fused Adam", "maddpg, fast arithmetic", "FrozenPolicy.predict (play)",
-                  "/ module path", "SB3 policy.predict"):
+                  "/ module path", "SB3 policy.predict", "InterceptTeam.over (lean rule)", "/ plain rule"):
         assert label in out, label
 
 
@@ -258,6 +258,22 @@ def test_bench_league_measures_the_code_paths_in_turn_and_checks_they_play_the_s
     for label in ("path lean, repeat 1", "path fast-step, repeat 1", "path sb3, repeat 1", "semi-static   train"):
         assert label in out, label
     assert controller.make_model is make_model  # the league's model factory is restored
+
+
+def test_bench_league_measures_each_learner(capsys, monkeypatch):
+    bench = load_script("bench_league")
+    seen = []
+    measure = bench.measure
+
+    def spy(mode, rounds, seed, speed, path="lean", learner="default"):
+        seen.append(learner)
+        return measure(mode, rounds, seed, speed, path, learner)
+    monkeypatch.setattr(bench, "measure", spy)
+    bench.main(["--rounds", "1", "--modes", "semi-static", "--learners", "default", "bare"])
+    out = capsys.readouterr().out
+    assert seen == ["default", "bare"]
+    assert "learner default, path lean, repeat 1" in out and "learner bare, path lean, repeat 1" in out
+    assert bench.LEARNERS["bare"] == {"action_prior": None, "zero_sum": False}
 
 
 def test_bench_league_builds_each_paths_models(tmp_path):

@@ -341,33 +341,21 @@ def test_a_run_of_the_bare_actor_resumes_only_with_its_flags(tmp_path, capsys):
     assert main(tiny + bare + ["--rounds", "2", "--out", str(out), "--resume"]) == 0
 
 
-def _reference_intercept_actions(team: InterceptTeam, observation: np.ndarray, last: np.ndarray | None) -> np.ndarray:
-    """The intercept rule written plainly (np.linalg.norm, einsum, every angle computed), as it was before
-    :meth:`InterceptTeam.actions` was made lean."""
-    from envs.observations import EXTENDED_ALIVE, EXTENDED_DONE
-    from selfplay.teamview.opponents import _wrap
 
-    obs = np.asarray(observation, dtype=np.float64)
-    local = obs[..., : team.n_agents * team.local_obs_dim].reshape(obs.shape[:-1] + (team.n_agents, -1))
-    shape = local.shape[:-1] + (3,)
-    last = np.zeros(shape) if last is None or last.shape != shape else last
-    last = np.where((local[..., EXTENDED_STEPS_LEFT] == 1.0)[..., None], 0.0, last)
-    target, velocity, enemy = local[..., 0:3], local[..., 9:12], local[..., 12:15]
-    distance = np.linalg.norm(enemy, axis=-1)
-    ahead = np.einsum("...i,...i->...", enemy[..., :2], target[..., :2]) > 0.0
-    steer = ((local[..., EXTENDED_ALIVE] > 0.5) & (local[..., EXTENDED_DONE] < 0.5) & (distance > 0.0)
-             & (distance < team.intercept_radius) & ahead)
-    flow_heading = np.arctan2(velocity[..., 1], velocity[..., 0]) - last[..., 1] * team.yaw_step
-    flow_pitch = np.arctan2(velocity[..., 2], np.hypot(velocity[..., 0], velocity[..., 1])) - last[..., 2] * team.max_pitch
-    want_heading = np.arctan2(enemy[..., 1], enemy[..., 0])
-    want_pitch = np.arctan2(enemy[..., 2], np.hypot(enemy[..., 0], enemy[..., 1]))
-    actions = np.zeros(shape)
-    actions[..., 1] = np.where(steer, np.clip(_wrap(want_heading - flow_heading) / team.yaw_step, -1.0, 1.0), 0.0)
-    actions[..., 2] = np.where(steer, np.clip((want_pitch - flow_pitch) / team.max_pitch, -1.0, 1.0), 0.0)
-    return actions
+def _plain_rule():
+    """``plain_intercept_actions`` of ``benchmarks/bench_throughput.py`` (the rule written plainly, as it was
+    before the lean one: the benchmark's baseline)."""
+    import importlib.util
+    from pathlib import Path
 
+    spec = importlib.util.spec_from_file_location(
+        "bench_throughput", Path(__file__).resolve().parents[1] / "benchmarks" / "bench_throughput.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.plain_intercept_actions
 
 def test_the_lean_intercept_rule_gives_the_plain_rules_bits():
+    _reference_intercept_actions = _plain_rule()
     config = UAVConfig()
     steered = 0
     batch = []
