@@ -210,14 +210,19 @@ def predict_steppers(seed: int = 0) -> dict:
             "SB3 policy.predict": (lambda: model.policy.predict(obs, deterministic=True), 1)}
 
 
-def bench_predict(seconds: float, repeats: int) -> None:
-    rates = _rotate(predict_steppers(), seconds, repeats)
+def _print_microseconds(title: str, contenders: dict, seconds: float, repeats: int, baseline: str, label: str) -> None:
+    """Rotate ``contenders`` (name -> (call, 1)) and print each one's microseconds per call and its ratio to
+    ``baseline``'s, paired repeat by repeat (printed as ``/ label``)."""
+    rates = _rotate(contenders, seconds, repeats)
     us = {name: [1e6 / r for r in values] for name, values in rates.items()}
-    baseline = us["the same, actor module called"]
-    print(f"frozen opponent's predict at one row, microseconds per call ({_CLOCK[0]} time; median [min, max])")
+    print(f"{title}, microseconds per call ({_CLOCK[0]} time; median [min, max])")
     for name, values in us.items():
-        ratio = _summary(_ratios(values, baseline), 2)
-        print(f"  {name:<32} {_summary(values).replace(',', '')}   / module path: {ratio}")
+        print(f"  {name:<32} {_summary(values).replace(',', '')}   / {label}: {_summary(_ratios(values, us[baseline]), 2)}")
+
+
+def bench_predict(seconds: float, repeats: int) -> None:
+    _print_microseconds("frozen opponent's predict at one row", predict_steppers(), seconds, repeats,
+                        "the same, actor module called", "module path")
 
 
 # ---------------------------------------------------------------------------------------------- prior
@@ -286,12 +291,8 @@ def prior_steppers(seed: int = 0) -> dict:
 
 
 def bench_prior(seconds: float, repeats: int) -> None:
-    rates = _rotate(prior_steppers(), seconds, repeats)
-    us = {name: [1e6 / r for r in values] for name, values in rates.items()}
-    baseline = us["the same, plain rule"]
-    print(f"intercept prior at one row, microseconds per call ({_CLOCK[0]} time; median [min, max])")
-    for name, values in us.items():
-        print(f"  {name:<32} {_summary(values).replace(',', '')}   / plain rule: {_summary(_ratios(values, baseline), 2)}")
+    _print_microseconds("intercept prior at one row", prior_steppers(), seconds, repeats, "the same, plain rule",
+                        "plain rule")
 
 
 # ---------------------------------------------------------------------------------------------- update
