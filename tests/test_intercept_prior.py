@@ -223,7 +223,7 @@ def test_the_vectorized_prior_env_matches_single_prior_envs_through_auto_resets(
 
 
 def test_the_uav_league_trains_over_the_prior_by_default():
-    from selfplay.league import League, LeagueConfig
+    from selfplay.league import LeagueConfig
     from selfplay.scenarios.uav import UAV_BARE_LEARNER, UAV_PRESET_DEFAULTS
 
     preset = LeagueConfig().preset()
@@ -355,7 +355,7 @@ def _plain_rule():
     return module.plain_intercept_actions
 
 def test_the_lean_intercept_rule_gives_the_plain_rules_bits():
-    _reference_intercept_actions = _plain_rule()
+    plain_rule = _plain_rule()
     config = UAVConfig()
     steered = 0
     batch = []
@@ -366,7 +366,7 @@ def test_the_lean_intercept_rule_gives_the_plain_rules_bits():
         rng = np.random.default_rng(seed)
         for _ in range(400):
             last = None if prior._last is None else prior._last.copy()
-            expected = _reference_intercept_actions(prior, obs, last)
+            expected = plain_rule(prior, obs, last)
             got = prior.actions(obs)
             assert np.array_equal(got, expected)
             steered += np.count_nonzero(got)
@@ -377,4 +377,4 @@ def test_the_lean_intercept_rule_gives_the_plain_rules_bits():
                 break
     assert steered > 20  # the rule turned drones often enough to test the angles
     rows = np.stack(batch[:200])
-    assert np.array_equal(InterceptTeam(config).actions(rows), _reference_intercept_actions(InterceptTeam(config), rows, None))
+    assert np.array_equal(InterceptTeam(config).actions(rows), plain_rule(InterceptTeam(config), rows, None))
