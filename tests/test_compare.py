@@ -292,3 +292,33 @@ def test_snapshot_actor_reaches_every_run_of_the_grid():
     assert {c.snapshot_actor for c in compare.configs_from_args(args)} == {"target"}
     default = compare.build_parser().parse_args(["--seeds", "2", *TINY])
     assert {c.snapshot_actor for c in compare.configs_from_args(default)} == {"online"}
+
+
+def test_longest_first_orders_runs_by_the_work_left(tmp_path):
+    configs = compare.grid_configs([1, 2], [0.05], list(MODES), rounds=10, env=dict(TINY_ENV),
+                                   preset_overrides=dict(TINY_PRESET), quiet=True)
+    plan = compare.plan_grid(configs, tmp_path)
+    assert [p.config.mode for p in plan] == ["semi-static", "semi-static", "simultaneous", "simultaneous"]
+    ordered = compare.longest_first(plan)
+    # simultaneous rounds train two teams: those runs go first, each mode in the plan's order
+    assert [p.config.run_name for p in ordered] == [plan[2].config.run_name, plan[3].config.run_name,
+                                                    plan[0].config.run_name, plan[1].config.run_name]
+    # a resumed simultaneous run with one round left comes after the fresh semi-static ones
+    (plan[2].run_dir / "checkpoint").mkdir(parents=True)
+    (plan[2].run_dir / "checkpoint" / "LATEST").write_text("round_009")
+    resumed = compare.GridRun(plan[2].config, plan[2].run_dir, "resume")
+    assert compare.expected_cost(resumed) == 1 * (2 + 1)
+    assert compare.expected_cost(plan[0]) == 10 * (1 + 1)
+    assert compare.longest_first([resumed, plan[0], plan[1]])[-1] is resumed
+
+
+def test_the_local_backend_starts_the_longest_runs_first(tmp_path):
+    out = tmp_path / "out"
+    seen: list[str] = []
+    configs = compare.grid_configs([2], [0.05], list(MODES), rounds=1, env=dict(TINY_ENV),
+                                   preset_overrides=dict(TINY_PRESET), quiet=True)
+    records = compare.run_grid(compare.plan_grid(configs, out), workers=1,
+                               report=lambda record: seen.append(record["run_name"]))
+    assert seen == ["simultaneous_maddpg_v0.05_seed2", "semi-static_maddpg_v0.05_seed2"]  # one worker: in turn
+    assert [r["run_name"] for r in records] == ["semi-static_maddpg_v0.05_seed2", "simultaneous_maddpg_v0.05_seed2"]
+    assert all(r["status"] == "done" for r in records)

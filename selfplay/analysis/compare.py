@@ -23,6 +23,10 @@ other league flags apply to every run. Backends:
   instance of ``--workers`` CPUs is started (and shut down after); a Ray instance already initialised in
   the calling process is used as it is.
 
+Both backends start the runs costliest first (:func:`longest_first`: simultaneous runs train two teams a round,
+resumed runs have fewer rounds left), so the workers finish close together; the report and ``compare.json`` keep
+the plan's order.
+
 Restarting the same command continues the grid: a finished run (``rounds.csv`` has ``--rounds`` rows and
 ``checkpoint/LATEST`` names the last round) is not redone, a partly finished one is resumed from its
 checkpoint (``run_league(..., resume=True)``), so raising ``--rounds`` extends every run. A run that fails
@@ -211,6 +215,24 @@ def run_one(config: LeagueConfig, run_dir: str, torch_threads: int | None = None
     return record
 
 
+def expected_cost(item: GridRun) -> float:
+    """A rough measure of the work left in ``item``, for ordering a grid: the rounds still to play times the
+    episodes a round plays (each training team's ``episodes_per_round`` x ``n_envs``, two teams in simultaneous
+    mode, plus the evaluation episodes). Only its order matters."""
+    config = item.config
+    done = _latest_round(item.run_dir) if item.state == "resume" else 0
+    rounds_left = max(config.rounds - (done or 0), 0)
+    training_teams = 2 if config.mode == "simultaneous" else 1
+    return rounds_left * (training_teams * config.episodes_per_round * config.n_envs + config.eval_episodes)
+
+
+def longest_first(todo: Sequence[GridRun]) -> list[GridRun]:
+    """``todo`` with the costliest runs first (:func:`expected_cost`; ties keep the plan's order): workers that
+    take runs in this order finish close together (the longest-processing-time rule), where the plan's order
+    can leave one worker running a long simultaneous run alone at the end."""
+    return sorted(todo, key=expected_cost, reverse=True)
+
+
 def _failure(item: GridRun, exc: BaseException, what: str | None = None) -> dict[str, Any]:
     return {"run_name": item.config.run_name, "run_dir": str(item.run_dir), "status": "failed",
             "resumed": item.state == "resume", "rounds": _csv_rows(item.run_dir) or 0, "seconds": 0.0,
@@ -222,7 +244,7 @@ def _run_local(todo: list[GridRun], workers: int, threads: int | None,
                report: Callable[[dict[str, Any]], None]) -> None:
     context = multiprocessing.get_context("spawn")
     deaths = {item.run_dir: 0 for item in todo}
-    pending = list(todo)
+    pending = longest_first(todo)
     while pending:
         again: list[GridRun] = []
         with ProcessPoolExecutor(max_workers=min(workers, len(pending)), mp_context=context) as pool:
@@ -241,7 +263,7 @@ def _run_local(todo: list[GridRun], workers: int, threads: int | None,
                 except Exception as exc:  # noqa: BLE001 - e.g. a config that cannot be pickled
                     result = _failure(item, exc)
                 report(result)
-        pending = again
+        pending = longest_first(again)
 
 
 def _run_ray(todo: list[GridRun], workers: int, address: str | None, threads: int | None,
@@ -257,7 +279,7 @@ def _run_ray(todo: list[GridRun], workers: int, address: str | None, threads: in
         started = True
     try:
         task = ray.remote(num_cpus=1)(run_one)
-        refs = {task.remote(item.config, str(item.run_dir), threads): item for item in todo}
+        refs = {task.remote(item.config, str(item.run_dir), threads): item for item in longest_first(todo)}
         remaining = list(refs)
         while remaining:
             done, remaining = ray.wait(remaining, num_returns=1)
