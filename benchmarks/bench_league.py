@@ -13,8 +13,13 @@ the mean training seconds per round, evaluation seconds per round, their sum aga
 mean env steps per training episode, and the paper's figures for scale (13.1 s per S-MADDPG round and
 22.4 s per MADDPG round, Table 4, on the paper's GPU machine). The first rounds only collect (the preset's
 2,000 warm-up steps per team, no gradient step); the rounds that train are reported apart (``training
-rounds``: seconds per round, min and median, and milliseconds per gradient step). ``--threads`` sets torch's
-threads (default 1, as the league's ``--threads``).
+rounds``: seconds per round, min and median, and milliseconds per gradient step). For those rounds it also
+prints a floor: the round's evaluation seconds per evaluation step times all the env steps of the round
+(training and evaluation), i.e. what the round would take if a training step cost no more than an evaluation
+step (which plays the same env, both teams' actors and priors, without the noise, SB3's loop and the replay
+buffer) and the gradient steps cost nothing; a floor above the 0.4 s target means the per-step path (env and
+actors) must get faster before any change to training can meet it. ``--threads`` sets torch's threads
+(default 1, as the league's ``--threads``).
 
 ``--paths`` picks the code paths the models take, each measured in turn within one repeat (``--repeats``
 times, so the comparison is paired on the same machine load; the results are the same numbers on every path):
@@ -80,15 +85,19 @@ def measure(mode: str, rounds: int, seed: int, speed: float, path: str = "lean",
                           preset_overrides=dict(LEARNERS[learner]))
     with tempfile.TemporaryDirectory() as out, code_path(path):
         league = League(config, out)
-        rows, file_seconds = [], []
+        eval_steps = _count_steps(league.eval_env)
+        rows, file_seconds, round_eval_steps = [], [], []
         for r in range(1, rounds + 1):
+            before = eval_steps[0]
             row = league.play_round(r)
+            round_eval_steps.append(eval_steps[0] - before)
             start = time.perf_counter()
             league.write_round_files(row)
             file_seconds.append(time.perf_counter() - start)
             rows.append(row)
         league.close()
-    training_rounds = [row for row in rows if row["gradient_steps"] > 0]
+    training = [(row, steps) for row, steps in zip(rows, round_eval_steps) if row["gradient_steps"] > 0]
+    training_rounds = [row for row, _ in training]
     train = [row["train_seconds"] for row in rows]
     evaluation = [row["eval_seconds"] for row in rows]
     episodes = sum(len(row["trained"].split("+")) for row in rows)
@@ -98,8 +107,25 @@ def measure(mode: str, rounds: int, seed: int, speed: float, path: str = "lean",
         "train_per_episode": sum(train) / episodes, "trained_teams": episodes / rounds,
         "training_rounds": [row["train_seconds"] + row["eval_seconds"] for row in training_rounds],
         "ms_per_gradient_step": [1000 * row["train_seconds"] / row["gradient_steps"] for row in training_rounds],
+        # the round if every training step cost what an evaluation step did and gradient steps were free
+        "floor_rounds": [row["eval_seconds"] / steps * (row["env_steps"] + steps) for row, steps in training],
+        "eval_us_per_step": [1e6 * row["eval_seconds"] / steps for row, steps in training],
         "rows": [{k: v for k, v in row.items() if not k.endswith("_seconds")} for row in rows],
     }
+
+
+def _count_steps(env) -> list[int]:
+    """Count ``env.step`` calls (the evaluation episodes' steps) in a one-item list, through a wrapper on the
+    instance."""
+    count = [0]
+    step = env.step
+
+    def counted(action):
+        count[0] += 1
+        return step(action)
+
+    env.step = counted
+    return count
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -165,6 +191,10 @@ def report(mode: str, m: dict) -> None:
         print(f"    {len(rounds_s)} training rounds: {min(rounds_s):.3f} s min, {statistics.median(rounds_s):.3f} s "
               f"median per round (train + eval; target 0.4 s); {min(step_ms):.1f} ms min, "
               f"{statistics.median(step_ms):.1f} ms median of training seconds per gradient step")
+        floor, per_step = m["floor_rounds"], m["eval_us_per_step"]
+        print(f"    floor at the evaluation step's cost ({statistics.median(per_step):.0f} us median per evaluation "
+              f"step; training steps at that cost, gradient steps free): {min(floor):.3f} s min, "
+              f"{statistics.median(floor):.3f} s median per training round")
 
 
 if __name__ == "__main__":

@@ -276,6 +276,29 @@ def test_bench_league_measures_each_learner(capsys, monkeypatch):
     assert bench.LEARNERS["bare"] == {"action_prior": None, "zero_sum": False}
 
 
+def test_bench_league_counts_the_evaluation_steps_of_a_round(tmp_path):
+    bench = load_script("bench_league")
+    from selfplay.league import League, LeagueConfig
+
+    league = League(LeagueConfig(rounds=1, quiet=True, eval_episodes=2, env={"max_steps": 30},
+                                 preset_overrides=dict(actor_hidden=(8,), critic_hidden=(8,), buffer_size=100)),
+                    tmp_path)
+    count = bench._count_steps(league.eval_env)
+    steps, ends = [0], [0]
+    step = league.eval_env.step
+
+    def recorded(action):  # every step of the evaluation env, and its episode ends
+        steps[0] += 1
+        result = step(action)
+        ends[0] += bool(result[2] or result[3])
+        return result
+
+    league.eval_env.step = recorded
+    league.play_round(1)
+    league.close()
+    assert ends[0] == 2 and 2 <= count[0] == steps[0] <= 60  # two evaluation episodes of at most 30 steps
+
+
 def test_bench_league_builds_each_paths_models(tmp_path):
     bench = load_script("bench_league")
     from selfplay.league import League, LeagueConfig
