@@ -21,6 +21,12 @@ buffer) and the gradient steps cost nothing; a floor above the 0.4 s target mean
 actors) must get faster before any change to training can meet it. ``--threads`` sets torch's threads
 (default 1, as the league's ``--threads``).
 
+``--breakdown N`` also plays N evaluation episodes of a fresh league (round 0's policies: for the default learner
+the intercept prior with an untrained residual) and splits the evaluation step's microseconds into both teams'
+``FrozenPolicy.predict`` (the actor's forward pass and the prior), the game's step (``UAVGame.step``: the env's
+physics, observations and rewards) and the rest (the team view, the episode loop), each timed by a wrapper
+around those calls.
+
 ``--paths`` picks the code paths the models take, each measured in turn within one repeat (``--repeats``
 times, so the comparison is paired on the same machine load; the results are the same numbers on every path):
 ``lean`` (the default: the fast gradient step, hand-written backward, and the lean collection,
@@ -128,6 +134,49 @@ def _count_steps(env) -> list[int]:
     return count
 
 
+def evaluation_breakdown(seed: int, speed: float, episodes: int, learner: str = "default") -> dict[str, float]:
+    """Microseconds per evaluation step of a fresh league's evaluation episodes (``League.evaluate``, both teams
+    frozen, the paper preset), split into both teams' ``FrozenPolicy.predict`` (actor and prior), the game's step
+    (the env's physics, observations and rewards: ``UAVGame.step``) and the rest (the team view and the loop),
+    timed by wrappers around those calls."""
+    from selfplay.teamview.opponents import FrozenPolicy
+
+    config = LeagueConfig(seed=seed, obstacle_speed=speed, rounds=episodes, quiet=True,
+                          preset_overrides=dict(LEARNERS[learner]))
+    seconds = {"predict": 0.0, "game": 0.0}
+
+    def timed(part, call):
+        def wrapper(*args, **kwargs):
+            start = time.perf_counter()
+            try:
+                return call(*args, **kwargs)
+            finally:
+                seconds[part] += time.perf_counter() - start
+        return wrapper
+
+    with tempfile.TemporaryDirectory() as out:
+        league = League(config, out)
+        env = league.eval_env
+        steps = _count_steps(env)
+        env.game.step = timed("game", env.game.step)
+        predict = FrozenPolicy.predict
+        FrozenPolicy.predict = timed("predict", predict)
+        try:
+            league.evaluate(0)  # warm-up, not counted
+            steps[0], seconds["predict"], seconds["game"] = 0, 0.0, 0.0
+            start = time.perf_counter()
+            for episode in range(1, episodes + 1):
+                league.evaluate(episode)
+            total = time.perf_counter() - start
+        finally:
+            FrozenPolicy.predict = predict
+            league.close()
+    per_step = {part: 1e6 * value / steps[0] for part, value in seconds.items()}
+    whole = 1e6 * total / steps[0]
+    return {"step": whole, **per_step, "rest": whole - per_step["predict"] - per_step["game"],
+            "steps": steps[0] / episodes}
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--rounds", type=int, default=6)
@@ -141,7 +190,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--repeats", type=int, default=1, help="times each path is measured")
     parser.add_argument("--learners", nargs="+", default=["default"], choices=list(LEARNERS),
                         help="the league's learners, measured in turn in each repeat (module docstring)")
+    parser.add_argument("--breakdown", type=int, default=0, metavar="EPISODES",
+                        help="also time this many evaluation episodes of a fresh league, per step and by part "
+                             "(module docstring)")
     args = parser.parse_args(argv)
+    if args.breakdown < 0:
+        parser.error(f"--breakdown must be >= 0, got {args.breakdown}")
     if args.threads < 1:
         parser.error(f"--threads must be >= 1, got {args.threads}")
     if args.rounds < 1:
@@ -171,6 +225,13 @@ def main(argv: list[str] | None = None) -> None:
                 semi, simul = results["semi-static"], results["simultaneous"]
                 print(f"  training time semi-static / simultaneous = {semi['train'] / simul['train']:.2f} "
                       f"(paper, Table 4 mean: {13.1 / 22.4:.2f})")
+    if args.breakdown:
+        for learner in args.learners:
+            b = evaluation_breakdown(args.seed, args.obstacle_speed, args.breakdown, learner)
+            print(f"evaluation step, learner {learner} ({args.breakdown} episodes of {b['steps']:.0f} steps): "
+                  f"{b['step']:.0f} us = both teams' predict {b['predict']:.0f} us ({b['predict'] / b['step']:.0%}) "
+                  f"+ the game's step {b['game']:.0f} us ({b['game'] / b['step']:.0%}) + the rest {b['rest']:.0f} us "
+                  f"({b['rest'] / b['step']:.0%})")
     if len(variants) > 1 or args.repeats > 1:
         print("training rounds (train + eval), all repeats:")
         for (mode, learner, path), seconds in training.items():

@@ -299,6 +299,18 @@ def test_bench_league_counts_the_evaluation_steps_of_a_round(tmp_path):
     assert ends[0] == 2 and 2 <= count[0] == steps[0] <= 60  # two evaluation episodes of at most 30 steps
 
 
+def test_bench_league_breaks_the_evaluation_step_down_and_restores_predict():
+    bench = load_script("bench_league")
+    from selfplay.teamview.opponents import FrozenPolicy
+
+    predict = FrozenPolicy.predict
+    parts = bench.evaluation_breakdown(seed=1, speed=0.05, episodes=1)
+    assert FrozenPolicy.predict is predict
+    assert parts["predict"] > 0 and parts["game"] > 0 and 50 < parts["steps"] <= 400
+    assert parts["predict"] + parts["game"] + parts["rest"] == pytest.approx(parts["step"])
+    assert parts["predict"] + parts["game"] < parts["step"]  # the wrappers time parts of the step, not all of it
+
+
 def test_bench_league_builds_each_paths_models(tmp_path):
     bench = load_script("bench_league")
     from selfplay.league import League, LeagueConfig
