@@ -89,12 +89,14 @@ from stable_baselines3.common.vec_env.patch_gym import _patch_env
 from torch.nn import functional as F
 from torch.optim import optimizer as torch_optimizer
 
+from policies.action_scaling import is_unit_box, unit_rescale
 from policies.central_critic import CentralCriticTD3Policy
 from policies.manual_step import ManualStep
 
 __all__ = ["CentralCriticDDPG", "CentralCriticTD3", "FastUpdateMixin", "LeanDummyVecEnv"]
 
 _CACHE_ATTRIBUTE = "_fast_update_cache"
+_UNIT_BOX_ATTRIBUTE = "_unit_box_of"  # (action space, is_unit_box(it)): not saved with the model
 
 
 def _check_bool(name: str, value: Any) -> bool:
@@ -524,7 +526,7 @@ class FastUpdateMixin:
         return updater
 
     def _excluded_save_params(self) -> list[str]:
-        return super()._excluded_save_params() + [_CACHE_ATTRIBUTE]  # type: ignore[misc]
+        return super()._excluded_save_params() + [_CACHE_ATTRIBUTE, _UNIT_BOX_ATTRIBUTE]  # type: ignore[misc]
 
     # ------------------------------------------------------------------ collection
     def _lean_collect_applies(self) -> bool:
@@ -535,6 +537,13 @@ class FastUpdateMixin:
                 and last_obs.dtype == np.float32 and last_obs.ndim == 2
                 and isinstance(self.policy, CentralCriticTD3Policy) and not self.use_sde
                 and isinstance(self.action_space, spaces.Box))
+
+    def _unit_action_box(self) -> bool:
+        """:func:`~policies.action_scaling.is_unit_box` of the action space, worked out once per space object."""
+        cached = self.__dict__.get(_UNIT_BOX_ATTRIBUTE)
+        if cached is None or cached[0] is not self.action_space:
+            cached = self.__dict__[_UNIT_BOX_ATTRIBUTE] = (self.action_space, is_unit_box(self.action_space))
+        return cached[1]
 
     def _sample_action(self, learning_starts: int, action_noise: ActionNoise | None = None,
                        n_envs: int = 1) -> tuple[np.ndarray, np.ndarray]:
@@ -554,12 +563,15 @@ class FastUpdateMixin:
         with th.inference_mode():
             actions = self.actor.play(th.as_tensor(self._last_obs, device=self.device))
         actions = actions.cpu().numpy().reshape((-1, *self.action_space.shape))
-        # BasePolicy.predict with squash_output (the actor's tanh), then OffPolicyAlgorithm._sample_action
-        unscaled_action = policy.unscale_action(actions)
-        scaled_action = policy.scale_action(unscaled_action)
+        # BasePolicy.predict with squash_output (the actor's tanh), then OffPolicyAlgorithm._sample_action; on the
+        # unit box unscale_action and scale_action are one rounding pair each, bit for bit (policies.action_scaling)
+        unit = self._unit_action_box() and actions.dtype == self.action_space.dtype
+        unscale = unit_rescale if unit else policy.unscale_action
+        unscaled_action = unscale(actions)
+        scaled_action = unit_rescale(unscaled_action) if unit else policy.scale_action(unscaled_action)
         if action_noise is not None:
             scaled_action = np.clip(scaled_action + action_noise(), -1, 1)
-        return policy.unscale_action(scaled_action), scaled_action
+        return unscale(scaled_action), scaled_action
 
     def _store_transition(self, replay_buffer: ReplayBuffer, buffer_action: np.ndarray, new_obs: Any,
                           reward: np.ndarray, dones: np.ndarray, infos: list[dict[str, Any]]) -> None:

@@ -52,6 +52,7 @@ import torch as th
 
 from envs.config import UAVConfig
 from envs.observations import EXTENDED_ALIVE, EXTENDED_DONE, EXTENDED_STEPS_LEFT, obs_dim
+from policies.action_scaling import is_unit_box, unit_rescale
 from policies.central_critic import check_residual_scale
 
 SCRIPTED_TEAMS = ("idle", "random", "pursuit", "evade", "intercept")
@@ -236,8 +237,9 @@ class InterceptTeam(SteeringTeam):
         residual = np.asarray(residual, dtype=np.float64)
         if self.residual_scale != 1.0:
             residual = self.residual_scale * residual
-        total = np.clip(own.reshape(own.shape[:-2] + (-1,)) + residual, -1.0, 1.0).astype(np.float32)
-        self.remember(total)
+        # np.minimum(np.maximum()) is np.clip's arithmetic without its Python wrappers (NaN stays NaN)
+        total = np.minimum(np.maximum(own.reshape(own.shape[:-2] + (-1,)) + residual, -1.0), 1.0).astype(np.float32)
+        self._last = total.astype(np.float64).reshape(own.shape)  # remember(total), without its second copy
         return total
 
 
@@ -340,6 +342,8 @@ class FrozenPolicy:
         self.squash_output = policy.squash_output
         self._low = policy.action_space.low
         self._high = policy.action_space.high
+        # SB3's unscale_action and the clip to the bounds are one rounding pair on the unit box, bit for bit
+        self._unit_box = bool(policy.squash_output) and is_unit_box(policy.action_space)
         prior = getattr(policy, "action_prior", None)
         if prior is not None and prior_config is None:
             env_config = getattr(snapshot, "env_config", None)
@@ -385,9 +389,12 @@ class FrozenPolicy:
         with th.inference_mode():
             tensor = th.as_tensor(obs[None] if single else obs, device=self.device)
             actions = self.actor.play(tensor).cpu().numpy()
-        if self.squash_output:  # BasePolicy.unscale_action, same arithmetic
-            actions = self._low + (0.5 * (actions + 1.0) * (self._high - self._low))
-        actions = np.clip(actions, self._low, self._high)
+        if self._unit_box and actions.dtype == self._low.dtype:
+            actions = unit_rescale(actions)  # unscale_action and the clip, the same bits (policies.action_scaling)
+        else:
+            if self.squash_output:  # BasePolicy.unscale_action, same arithmetic
+                actions = self._low + (0.5 * (actions + 1.0) * (self._high - self._low))
+            actions = np.clip(actions, self._low, self._high)
         actions = actions[0] if single else actions
         if self.prior is not None:
             actions = self.prior.over(obs, actions)

@@ -1,0 +1,97 @@
+"""policies.action_scaling: SB3's unscale / scale on the unit box in two operations, bit for bit."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium import spaces
+from stable_baselines3.common.policies import BasePolicy
+
+from policies.action_scaling import is_unit_box, unit_rescale
+
+
+def _sb3(space: spaces.Box) -> SimpleNamespace:
+    return SimpleNamespace(action_space=space)
+
+
+def _float32_near(value: float, count: int) -> np.ndarray:
+    """``count`` consecutive float32 values on each side of ``value`` (the values themselves included)."""
+    bits = np.array(value, dtype=np.float32).view(np.int32)
+    below = np.arange(count, dtype=np.int32)
+    return np.concatenate([(bits + below).view(np.float32), (bits - below).view(np.float32)])
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_unit_rescale_is_sb3s_unscale_and_scale_bit_for_bit(dtype):
+    space = spaces.Box(-1.0, 1.0, shape=(12,), dtype=dtype)
+    rng = np.random.default_rng(0)
+    # a million random values, every float32 within 2**16 ulps of -1, -0.5, 0 and 1 (inside [-1, 1]), and 0, +-1
+    random = rng.uniform(-1.0, 1.0, size=1_000_000)
+    edges = np.concatenate([_float32_near(v, 1 << 16) for v in (-1.0, -0.5, 0.0, 0.5, 1.0)] + [[0.0, -1.0, 1.0]])
+    x = np.concatenate([random, edges.astype(np.float64)]).astype(dtype)
+    x = x[(x >= -1.0) & (x <= 1.0)]
+    x = x[: x.size // 12 * 12].reshape(-1, 12)
+    unscaled = BasePolicy.unscale_action(_sb3(space), x)
+    scaled = BasePolicy.scale_action(_sb3(space), x)
+    ours = unit_rescale(x)
+    assert ours.dtype == unscaled.dtype == scaled.dtype == dtype
+    np.testing.assert_array_equal(ours.view(np.uint8), unscaled.view(np.uint8))  # bits, signed zeros included
+    np.testing.assert_array_equal(ours.view(np.uint8), scaled.view(np.uint8))
+    assert ours.min() >= -1.0 and ours.max() <= 1.0  # so the clip to the bounds after it changes nothing
+    assert np.isnan(unit_rescale(np.array([np.nan], dtype=dtype)))[0]
+
+
+def test_is_unit_box():
+    assert is_unit_box(spaces.Box(-1.0, 1.0, shape=(12,), dtype=np.float32))
+    assert is_unit_box(spaces.Box(np.full(3, -1.0), np.ones(3), dtype=np.float64))
+    assert not is_unit_box(spaces.Box(0.0, 1.0, shape=(5,), dtype=np.float32))  # mpe2's continuous actions
+    assert not is_unit_box(spaces.Box(np.array([-1.0, -2.0], np.float32), np.ones(2, np.float32), dtype=np.float32))
+    assert not is_unit_box(spaces.Box(-1, 1, shape=(2,), dtype=np.int64))
+    assert not is_unit_box(spaces.Discrete(3))
+
+
+class _HalfBox(gym.ActionWrapper):
+    """The team view with actions in [0, 1] (a Box that is not the unit box), mapped onto its [-1, 1]."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        self.action_space = spaces.Box(0.0, 1.0, shape=env.action_space.shape, dtype=np.float32)
+
+    def action(self, action):
+        return 2.0 * np.asarray(action) - 1.0
+
+
+@pytest.mark.parametrize("unit", [True, False])
+def test_frozen_policy_predicts_sb3s_actions_on_either_box(unit):
+    import torch as th
+    from stable_baselines3 import TD3
+
+    from policies import CentralCriticTD3Policy
+    from selfplay.teamview.opponents import FrozenPolicy
+    from selfplay.teamview.team_env import TeamEnv, team_layout
+
+    team_env = TeamEnv("red", "idle")
+    env = team_env if unit else _HalfBox(team_env)
+    n, local, _ = team_layout(team_env.config)
+    model = TD3(CentralCriticTD3Policy, env, seed=0, device="cpu",
+                policy_kwargs=dict(net_arch=dict(pi=[8], qf=[8]), n_agents=n, local_obs_dim=local))
+    with th.no_grad():  # outputs across (-1, 1) and saturated at the bounds, where the rescaling rounds most
+        for parameter in model.policy.actor.parameters():
+            parameter.mul_(40.0)
+    frozen = FrozenPolicy.from_model(model, prior_config=team_env.config)
+    assert frozen._unit_box is unit
+    rng = np.random.default_rng(1)
+    observations = np.stack([env.observation_space.sample() for _ in range(64)])
+    observations *= rng.uniform(0.0, 1.0, size=(64, 1)).astype(np.float32)  # small inputs: unsaturated outputs
+    expected, _ = model.predict(observations, deterministic=True)
+    ours, _ = frozen.predict(observations)
+    assert ours.dtype == expected.dtype
+    np.testing.assert_array_equal(ours.view(np.uint8), expected.view(np.uint8))
+    for row in observations[:16]:  # one row at a time, as the league plays (a one-row product has its own bits)
+        np.testing.assert_array_equal(frozen.predict(row)[0].view(np.uint8),
+                                      model.predict(row, deterministic=True)[0].view(np.uint8))
+    bound = 1.0 if unit else 0.0
+    assert np.any(np.abs(expected) == 1.0) and np.any(np.abs(expected) < 1.0) and np.any(expected == -bound)
