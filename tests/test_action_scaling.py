@@ -84,14 +84,44 @@ def test_frozen_policy_predicts_sb3s_actions_on_either_box(unit):
     frozen = FrozenPolicy.from_model(model, prior_config=team_env.config)
     assert frozen._unit_box is unit
     rng = np.random.default_rng(1)
+    env.observation_space.seed(0)
     observations = np.stack([env.observation_space.sample() for _ in range(64)])
     observations *= rng.uniform(0.0, 1.0, size=(64, 1)).astype(np.float32)  # small inputs: unsaturated outputs
     expected, _ = model.predict(observations, deterministic=True)
     ours, _ = frozen.predict(observations)
     assert ours.dtype == expected.dtype
     np.testing.assert_array_equal(ours.view(np.uint8), expected.view(np.uint8))
+    assert observations[1].ctypes.data % 16 == 8  # odd rows start 8 bytes off a fresh array's alignment
     for row in observations[:16]:  # one row at a time, as the league plays (a one-row product has its own bits)
         np.testing.assert_array_equal(frozen.predict(row)[0].view(np.uint8),
                                       model.predict(row, deterministic=True)[0].view(np.uint8))
     bound = 1.0 if unit else 0.0
     assert np.any(np.abs(expected) == 1.0) and np.any(np.abs(expected) < 1.0) and np.any(expected == -bound)
+
+
+def test_an_observation_view_off_the_usual_alignment_gets_sb3s_bits():
+    """MKL's products depend on the input's alignment; FrozenPolicy.predict copies a view that is off it."""
+    import torch as th
+    from stable_baselines3 import TD3
+
+    from policies import CentralCriticTD3Policy
+    from selfplay.teamview.opponents import FrozenPolicy
+    from selfplay.teamview.team_env import TeamEnv, team_layout
+
+    env = TeamEnv("red", "idle")
+    n, local, _ = team_layout(env.config)
+    model = TD3(CentralCriticTD3Policy, env, seed=0, device="cpu",
+                policy_kwargs=dict(net_arch=dict(pi=[8], qf=[8]), n_agents=n, local_obs_dim=local))
+    with th.no_grad():
+        for parameter in model.policy.actor.parameters():
+            parameter.mul_(40.0)
+    frozen = FrozenPolicy.from_model(model)
+    checked = 0
+    for seed in range(5):  # 320 rows; before the copy, 2 of them flew other last bits than SB3's predict
+        env.observation_space.seed(seed)
+        batch = np.stack([env.observation_space.sample() for _ in range(64)])
+        for row in batch:  # odd rows are views 8 bytes off a fresh array's alignment
+            checked += row.ctypes.data % 16 == 8
+            np.testing.assert_array_equal(frozen.predict(row)[0].view(np.uint8),
+                                          model.predict(row, deterministic=True)[0].view(np.uint8))
+    assert checked == 5 * 32

@@ -56,6 +56,9 @@ from policies.action_scaling import is_unit_box, unit_rescale
 from policies.central_critic import check_residual_scale
 
 SCRIPTED_TEAMS = ("idle", "random", "pursuit", "evade", "intercept")
+_BLAS_ALIGNMENT = 16
+"""Bytes: the alignment of a fresh numpy array (malloc's on x86-64 Linux), which SB3's ``predict`` gives its input by
+copying it; MKL's float32 products were seen to round differently at 4-, 8- and 12-byte offsets from it."""
 UAV_SCRIPTED_TEAMS = ("pursuit", "evade", "intercept")
 """The scripted teams that read UAV observations (the others fit any scenario)."""
 
@@ -385,6 +388,10 @@ class FrozenPolicy:
         """The deterministic action, as SB3's ``policy.predict`` computes it (actor, then ``unscale_action``,
         then clipping to the action space), without its per-call overhead."""
         obs = np.asarray(observation, dtype=np.float32)
+        if obs.ctypes.data % _BLAS_ALIGNMENT:
+            # MKL's products round by the input's alignment (its "conditional numerical reproducibility"): a row
+            # view of a batch is copied to fresh memory, as SB3's predict copies every observation (np.array)
+            obs = obs.copy()
         single = obs.ndim == 1
         with th.inference_mode():
             tensor = th.as_tensor(obs[None] if single else obs, device=self.device)
