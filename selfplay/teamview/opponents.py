@@ -56,11 +56,11 @@ from policies.action_scaling import is_unit_box, unit_rescale
 from policies.central_critic import check_residual_scale
 
 SCRIPTED_TEAMS = ("idle", "random", "pursuit", "evade", "intercept")
+UAV_SCRIPTED_TEAMS = ("pursuit", "evade", "intercept")
+"""The scripted teams that read UAV observations (the others fit any scenario)."""
 _BLAS_ALIGNMENT = 16
 """Bytes: the alignment of a fresh numpy array (malloc's on x86-64 Linux), which SB3's ``predict`` gives its input by
 copying it; MKL's float32 products were seen to round differently at 4-, 8- and 12-byte offsets from it."""
-UAV_SCRIPTED_TEAMS = ("pursuit", "evade", "intercept")
-"""The scripted teams that read UAV observations (the others fit any scenario)."""
 
 
 class Opponent(Protocol):
