@@ -229,8 +229,8 @@ class InterceptTeam(SteeringTeam):
     def remember(self, actions: np.ndarray) -> None:
         """Take ``actions`` (the joint actions last flown, ``(..., n * 3)``) as the drones' last offsets instead
         of this team's own: for a prior whose output something else adds to (:meth:`over`)."""
-        actions = np.asarray(actions, dtype=np.float64)
-        self._last = actions.reshape(actions.shape[:-1] + (self.n_agents, 3)).copy()
+        actions = np.array(actions, dtype=np.float64)  # one copy, whatever the input's dtype
+        self._last = actions.reshape(actions.shape[:-1] + (self.n_agents, 3))
 
     def over(self, observation: np.ndarray, residual: np.ndarray) -> np.ndarray:
         """This team as a prior: the joint action flown for a policy's ``residual`` (``(..., n * 3)``),
@@ -242,7 +242,7 @@ class InterceptTeam(SteeringTeam):
             residual = self.residual_scale * residual
         # np.minimum(np.maximum()) is np.clip's arithmetic without its Python wrappers (NaN stays NaN)
         total = np.minimum(np.maximum(own.reshape(own.shape[:-2] + (-1,)) + residual, -1.0), 1.0).astype(np.float32)
-        self._last = total.astype(np.float64).reshape(own.shape)  # remember(total), without its second copy
+        self.remember(total)
         return total
 
 
