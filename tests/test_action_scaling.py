@@ -64,23 +64,32 @@ class _HalfBox(gym.ActionWrapper):
         return 2.0 * np.asarray(action) - 1.0
 
 
-@pytest.mark.parametrize("unit", [True, False])
-def test_frozen_policy_predicts_sb3s_actions_on_either_box(unit):
+def _sharp_model(env, team_env):
+    """A tiny CentralCriticTD3Policy TD3 model of ``env`` (``team_env``'s drones) with its actor's weights times 40,
+    so its outputs spread across (-1, 1) and saturate at the bounds, where the rescaling rounds most."""
     import torch as th
     from stable_baselines3 import TD3
 
     from policies import CentralCriticTD3Policy
-    from selfplay.teamview.opponents import FrozenPolicy
-    from selfplay.teamview.team_env import TeamEnv, team_layout
+    from selfplay.teamview.team_env import team_layout
 
-    team_env = TeamEnv("red", "idle")
-    env = team_env if unit else _HalfBox(team_env)
     n, local, _ = team_layout(team_env.config)
     model = TD3(CentralCriticTD3Policy, env, seed=0, device="cpu",
                 policy_kwargs=dict(net_arch=dict(pi=[8], qf=[8]), n_agents=n, local_obs_dim=local))
-    with th.no_grad():  # outputs across (-1, 1) and saturated at the bounds, where the rescaling rounds most
+    with th.no_grad():
         for parameter in model.policy.actor.parameters():
             parameter.mul_(40.0)
+    return model
+
+
+@pytest.mark.parametrize("unit", [True, False])
+def test_frozen_policy_predicts_sb3s_actions_on_either_box(unit):
+    from selfplay.teamview.opponents import FrozenPolicy
+    from selfplay.teamview.team_env import TeamEnv
+
+    team_env = TeamEnv("red", "idle")
+    env = team_env if unit else _HalfBox(team_env)
+    model = _sharp_model(env, team_env)
     frozen = FrozenPolicy.from_model(model, prior_config=team_env.config)
     assert frozen._unit_box is unit
     rng = np.random.default_rng(1)
@@ -101,23 +110,14 @@ def test_frozen_policy_predicts_sb3s_actions_on_either_box(unit):
 
 def test_an_observation_view_off_the_usual_alignment_gets_sb3s_bits():
     """MKL's products depend on the input's alignment; FrozenPolicy.predict copies a view that is off it."""
-    import torch as th
-    from stable_baselines3 import TD3
-
-    from policies import CentralCriticTD3Policy
     from selfplay.teamview.opponents import FrozenPolicy
-    from selfplay.teamview.team_env import TeamEnv, team_layout
+    from selfplay.teamview.team_env import TeamEnv
 
     env = TeamEnv("red", "idle")
-    n, local, _ = team_layout(env.config)
-    model = TD3(CentralCriticTD3Policy, env, seed=0, device="cpu",
-                policy_kwargs=dict(net_arch=dict(pi=[8], qf=[8]), n_agents=n, local_obs_dim=local))
-    with th.no_grad():
-        for parameter in model.policy.actor.parameters():
-            parameter.mul_(40.0)
+    model = _sharp_model(env, env)
     frozen = FrozenPolicy.from_model(model)
     checked = 0
-    for seed in range(5):  # 320 rows; before the copy, 2 of them flew other last bits than SB3's predict
+    for seed in range(5):  # 320 rows; without the copy some fly other last bits than SB3's predict
         env.observation_space.seed(seed)
         batch = np.stack([env.observation_space.sample() for _ in range(64)])
         for row in batch:  # odd rows are views 8 bytes off a fresh array's alignment

@@ -220,8 +220,8 @@ def expected_cost(item: GridRun) -> float:
     episodes a round plays (each training team's ``episodes_per_round`` x ``n_envs``, two teams in simultaneous
     mode, plus the evaluation episodes). Only its order matters."""
     config = item.config
-    done = _latest_round(item.run_dir) if item.state == "resume" else 0
-    rounds_left = max(config.rounds - (done or 0), 0)
+    done = (_latest_round(item.run_dir) or 0) if item.state == "resume" else 0
+    rounds_left = max(config.rounds - done, 0)
     training_teams = 2 if config.mode == "simultaneous" else 1
     return rounds_left * (training_teams * config.episodes_per_round * config.n_envs + config.eval_episodes)
 
