@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import json
 import pathlib
 
 import pytest
@@ -673,3 +674,24 @@ def test_gate_counts_reads_the_gate_columns_of_a_run(tmp_path, capsys):
             "steps); 1,520 training env steps") in out and "ungated" in out
     assert module.main([str(tmp_path / "missing")]) == 2
     assert "no rounds.csv" in capsys.readouterr().err
+
+
+def test_grid_schedule_reads_the_overhead_off_compare_json(tmp_path, capsys):
+    bench = load_script("grid_schedule")
+    runs = [{"run_name": "simultaneous_maddpg_v0.05_seed1", "status": "done", "seconds": 150.0},
+            {"run_name": "semi-static_maddpg_v0.05_seed1", "status": "done", "seconds": 90.0},
+            {"run_name": "semi-static_maddpg_v0.05_seed4", "status": "done", "seconds": 70.0},
+            {"run_name": "semi-static_maddpg_v0.05_seed5", "status": "skipped", "seconds": 0.0}]
+    (tmp_path / "compare.json").write_text(json.dumps({"seconds": 170.5, "workers": 2, "runs": runs}))
+    figures = bench.schedule(tmp_path)
+    assert figures["busy"] == pytest.approx(155.0) and figures["overhead"] == pytest.approx(170.5 / 155.0 - 1)
+    assert figures["mean semi-static"] == pytest.approx(80.0) and figures["mean simultaneous"] == pytest.approx(150.0)
+    assert bench.main([str(tmp_path)]) == 0 and "scheduling overhead 10.0 %" in capsys.readouterr().out
+    assert bench.main([str(tmp_path / "missing")]) == 2
+
+
+def test_mkl_alignment_compares_each_offset_with_the_aligned_product():
+    bench = load_script("mkl_alignment")
+    worst = bench.ulp_differences(rows=4, inputs=31, outputs=8, trials=2)
+    assert sorted(worst) == list(range(0, 64, 4)) and worst[0] == 0
+    assert all(isinstance(v, int) and v >= 0 for v in worst.values())
