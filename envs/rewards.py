@@ -2,16 +2,7 @@
 
 from __future__ import annotations
 
-import math
-import numbers
-
 import numpy as np
-
-
-def check_attack_bonus(value) -> None:
-    """Raise a ValueError naming ``attack_bonus`` unless it is a finite number >= 0 (a training-reward weight)."""
-    if not (isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value) and value >= 0):
-        raise ValueError(f"attack_bonus must be a finite number >= 0, got {value!r}")
 
 
 def collision_reward(entity_distance, contact, colliders, active, k_collision):

@@ -31,15 +31,15 @@ from typing import Any, Literal
 import numpy as np
 from gymnasium import spaces
 from stable_baselines3 import TD3
+from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.noise import ActionNoise, NormalActionNoise, OrnsteinUhlenbeckActionNoise
 from stable_baselines3.common.type_aliases import GymEnv
 
-from envs.rewards import check_attack_bonus
 from policies.central_critic import CentralCriticTD3Policy, check_action_prior
 from policies.fast_update import (CentralCriticDDPG, CentralCriticTD3, check_actor_learning_rate,
                                   check_grad_clip_norm)
 
-__all__ = ["PRESETS", "AlgoPreset", "make_action_noise", "make_model"]
+__all__ = ["PRESETS", "AlgoPreset", "applied_training", "make_action_noise", "make_model"]
 
 # SB3's DDPG / TD3 with the fast, arithmetic-preserving gradient step (policies.fast_update)
 _ALGORITHMS: dict[str, type[TD3]] = {"DDPG": CentralCriticDDPG, "TD3": CentralCriticTD3}
@@ -125,22 +125,9 @@ class AlgoPreset:
     actor_average_tau: float | None = None
     """None, or the Polyak coefficient of a running average of the actor kept for play (``policy.actor_average``;
     the league's ``--snapshot-actor average``); no loss reads it, so training is the same with or without it."""
-    zero_sum: bool = False
-    """Train on the margin (own team reward minus the enemy's, ``TeamEnv(zero_sum=True)``); the league applies it."""
-    attack_bonus: float = 0.0
-    """Training reward only: the own drones' hits pay ``(1 + attack_bonus) r_hit`` (``TeamEnv(attack_bonus=...)``;
-    the UAVs only; the paper's reward is still what is reported); the league applies it."""
-    potential_shaping: bool = True
-    """Train on the potential-shaped team reward (``TeamEnv(shaping_gamma=gamma)``); the league applies it."""
     grad_clip_norm: float | None = None
     """None, or the largest L2 norm of each parameter tensor's gradient before Adam's step, as the original
     MADDPG code clips each variable (``tf.clip_by_norm``, 0.5 there); needs the fast gradient step."""
-    action_prior: str | None = None
-    """None, or a scripted prior the actor learns a residual over (``policies.central_critic.ACTION_PRIORS``:
-    ``"intercept"``); the team then flies ``clip(prior + actor, -1, 1)`` in training and play (README, "Learning")."""
-    action_prior_scale: float = 1.0
-    """The residual's authority over the prior: the team flies ``clip(prior + scale * actor, -1, 1)`` (needs
-    ``action_prior``; 1: the plain residual)."""
     adam_fused: bool = False
     """Opt-in: Adam's fused kernel (``torch.optim.Adam(fused=True)``) instead of the multi-tensor one. A faster
     update, but not the same floating-point arithmetic (results differ in the last bits from step one)."""
@@ -166,19 +153,15 @@ class AlgoPreset:
             raise ValueError(f"gamma must be in [0, 1], got {self.gamma!r}")
         if not (isinstance(self.tau, numbers.Real) and 0.0 < self.tau <= 1.0):
             raise ValueError(f"tau must be in (0, 1], got {self.tau!r}")
-        for field_name in ("potential_shaping", "zero_sum", "adam_fused", "fast_arithmetic", "critic_layer_norm"):
+        for field_name in ("adam_fused", "fast_arithmetic", "critic_layer_norm"):
             if not isinstance(getattr(self, field_name), bool):
                 raise ValueError(f"{field_name} must be a bool, got {getattr(self, field_name)!r}")
-        if self.potential_shaping and self.gamma >= 1.0:
-            raise ValueError(f"potential_shaping needs gamma < 1, got gamma={self.gamma!r}")
         if self.actor_average_tau is not None and not (
                 isinstance(self.actor_average_tau, numbers.Real) and not isinstance(self.actor_average_tau, bool)
                 and 0.0 < self.actor_average_tau <= 1.0):
             raise ValueError(f"actor_average_tau must be None or in (0, 1], got {self.actor_average_tau!r}")
         check_grad_clip_norm(self.grad_clip_norm)
         check_actor_learning_rate(self.actor_learning_rate)
-        check_action_prior(self.action_prior, self.action_prior_scale)
-        check_attack_bonus(self.attack_bonus)
         if self.output_init_scale is not None and not (
                 isinstance(self.output_init_scale, numbers.Real) and self.output_init_scale >= 0.0):
             raise ValueError(f"output_init_scale must be None or >= 0, got {self.output_init_scale!r}")
@@ -257,6 +240,41 @@ def make_action_noise(spec: AlgoPreset, action_dim: int) -> ActionNoise:
     return NormalActionNoise(mean=mean, sigma=sigma)
 
 
+def _env_layers(env: Any):
+    """Each layer of an env stack, outermost first: SB3 vector-env wrappers, a one-env ``DummyVecEnv``'s env,
+    Gymnasium wrappers, down to the base env."""
+    seen = 0
+    while env is not None and seen < 64:
+        yield env
+        seen += 1
+        if hasattr(env, "venv"):
+            env = env.venv
+        elif hasattr(env, "envs") and len(getattr(env, "envs", ())) >= 1:
+            env = env.envs[0]
+        elif hasattr(env, "env"):
+            env = env.env
+        else:
+            return
+
+
+def applied_training(env: Any) -> dict[str, Any]:
+    """What an env stack applies to the learner's task: ``action_prior`` and ``action_prior_scale`` (a prior's
+    wrapper, :class:`selfplay.teamview.action_prior.PriorActionEnv`), ``zero_sum``, ``potential_shaping`` and
+    ``shaping_gamma`` (the team view's own settings); an env without them applies none."""
+    applied: dict[str, Any] = {"action_prior": None, "action_prior_scale": 1.0, "zero_sum": False,
+                               "potential_shaping": False, "shaping_gamma": None}
+    for layer in _env_layers(env):
+        if applied["action_prior"] is None and getattr(layer, "action_prior", None) is not None and \
+                not isinstance(layer, BasePolicy):
+            applied["action_prior"] = layer.action_prior
+            applied["action_prior_scale"] = float(getattr(layer, "action_prior_scale", 1.0))
+        if hasattr(layer, "shaping_gamma") and hasattr(layer, "zero_sum"):
+            applied["zero_sum"] = bool(layer.zero_sum)
+            applied["shaping_gamma"] = layer.shaping_gamma
+            applied["potential_shaping"] = layer.shaping_gamma is not None
+    return applied
+
+
 def make_model(
     preset: str | AlgoPreset,
     env: GymEnv,
@@ -267,6 +285,7 @@ def make_model(
     device: str = "cpu",
     tensorboard_log: str | None = None,
     overrides: dict[str, Any] | None = None,
+    training: Any = None,
     **policy_overrides: Any,
 ) -> TD3:
     """Build an SB3 DDPG/TD3 model with :class:`CentralCriticTD3Policy` from a preset.
@@ -283,11 +302,17 @@ def make_model(
     :param overrides: keyword overrides; keys that are :class:`AlgoPreset` fields replace the preset's
         value (e.g. ``{"batch_size": 8, "learning_starts": 10}``), any other key is passed to the
         SB3 algorithm constructor as is (e.g. ``{"verbose": 1}``).
+    :param training: the training settings the caller means the env to apply (a
+        :class:`selfplay.teamview.training.TrainingConfig` or a mapping of its fields), checked against what the
+        env does apply (:func:`applied_training`); ``None``: no check. The policy's action prior always comes from
+        the env, so a model cannot train one task and play another.
     :param policy_overrides: ``actor_hidden=(16,)`` / ``critic_hidden=(32,)`` override the preset's
         hidden sizes; anything else goes into ``policy_kwargs`` (e.g. ``share_actor_weights=False``,
         ``critic_uses_local_obs=False``, ``activation_fn=nn.Tanh``).
     :return: the model (a :class:`~stable_baselines3.TD3`; :class:`~stable_baselines3.DDPG` subclasses it).
-    :raises ValueError: on an unknown preset name, a bad preset value or a reserved policy keyword.
+    :raises ValueError: on an unknown preset name, a bad preset value, a reserved policy keyword, or a
+        ``training`` field the env does not apply (named), or an env that shapes with another discount than
+        ``gamma``.
     """
     spec = _resolve_preset(preset)
     field_names = {f.name for f in dataclasses.fields(AlgoPreset)}
@@ -309,6 +334,19 @@ def make_model(
     if preset_changes:
         spec = dataclasses.replace(spec, **preset_changes)
 
+    applied = applied_training(env)
+    if training is not None:
+        wanted = training.to_dict() if hasattr(training, "to_dict") else dict(training)
+        for key, value in wanted.items():
+            if key not in applied:
+                raise ValueError(f"training field {key!r} is not a training setting; known: {', '.join(applied)}")
+            if applied[key] != value:
+                raise ValueError(f"training field {key}={value!r} is not what the env applies ({key}="
+                                 f"{applied[key]!r}): build the env with "
+                                 "selfplay.teamview.training.make_training_env from the same settings")
+    if applied["shaping_gamma"] is not None and applied["shaping_gamma"] != spec.gamma:
+        raise ValueError(f"gamma={spec.gamma!r} differs from the discount the env shapes with "
+                         f"({applied['shaping_gamma']!r}): the shaped task's optimal policy is the one of its own gamma")
     action_space = env.action_space
     if not isinstance(action_space, spaces.Box) or len(action_space.shape) != 1:
         raise ValueError(f"env.action_space must be a flat 1-D Box, got {action_space!r}")
@@ -332,10 +370,11 @@ def make_model(
         policy_kwargs["actor_average_tau"] = spec.actor_average_tau
     if spec.critic_layer_norm:
         policy_kwargs["critic_layer_norm"] = True
-    if spec.action_prior is not None:
-        policy_kwargs["action_prior"] = spec.action_prior
-    if spec.action_prior_scale != 1.0:
-        policy_kwargs["action_prior_scale"] = spec.action_prior_scale
+    prior, prior_scale = applied["action_prior"], applied["action_prior_scale"]
+    if prior is not None:
+        policy_kwargs["action_prior"] = prior
+    if prior_scale != 1.0:
+        policy_kwargs["action_prior_scale"] = prior_scale
     policy_kwargs.update(policy_overrides)
 
     algo_kwargs: dict[str, Any] = dict(

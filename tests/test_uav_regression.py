@@ -33,7 +33,8 @@ TIMING_COLUMNS = ("train_seconds", "eval_seconds")
 # the learner's values of the commit that wrote the fixtures, pinned: the fixtures check the code path, and a
 # change of the presets' or the scenario's training defaults (README, "Learning") must not move them
 PRESET = {"actor_hidden": [16], "critic_hidden": [32], "learning_starts": 10, "buffer_size": 5000,
-          "preactivation_penalty": 1.0, "potential_shaping": False, **UAV_BARE_LEARNER}
+          "preactivation_penalty": 1.0}
+TRAINING = {"potential_shaping": False, **UAV_BARE_LEARNER}
 # the scenario's training defaults (the residual over the intercept prior, zero-sum), pinned from the commit that
 # made them the default (its fixture written then; README "Choices")
 PRIOR_PRESET = {"actor_hidden": [16], "critic_hidden": [32], "learning_starts": 10, "buffer_size": 5000}
@@ -41,8 +42,9 @@ CASES = {
     "semi_static_maddpg": dict(mode="semi-static", rounds=5, eval_noise=0.3),
     "simultaneous_matd3": dict(mode="simultaneous", rounds=3, algo="matd3"),
     "semi_static_shaped_zero_sum": dict(mode="semi-static", rounds=4, eval_episodes=2,
-                                        preset_overrides=dict(PRESET, potential_shaping=True, zero_sum=True)),
-    "semi_static_default_prior": dict(mode="semi-static", rounds=5, preset_overrides=dict(PRIOR_PRESET)),
+                                        training_overrides=dict(TRAINING, potential_shaping=True, zero_sum=True)),
+    "semi_static_default_prior": dict(mode="semi-static", rounds=5, preset_overrides=dict(PRIOR_PRESET),
+                                      training_overrides={}),
 }
 
 
@@ -51,7 +53,9 @@ def league_config(case: str):
 
     kwargs = dict(CASES[case])
     preset = kwargs.pop("preset_overrides", dict(PRESET))
-    return LeagueConfig(seed=3, env={"max_steps": 300}, preset_overrides=preset, quiet=True, **kwargs)
+    training = kwargs.pop("training_overrides", dict(TRAINING))
+    return LeagueConfig(seed=3, env={"max_steps": 300}, preset_overrides=preset, training_overrides=training,
+                        quiet=True, **kwargs)
 
 
 def rows_without_timing(path: Path) -> tuple[list[str], list[dict[str, str]]]:

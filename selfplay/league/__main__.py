@@ -1,7 +1,7 @@
-"""``python -m selfplay.league``: the league's command line (:func:`selfplay.league.controller.main`)."""
+"""``python -m selfplay.league``: the league's command line (:func:`selfplay.league.cli.main`)."""
 
 import sys
 
-from selfplay.league.controller import main
+from selfplay.league.cli import main
 
-sys.exit(main())
+sys.exit(main(prog="python -m selfplay.league"))

@@ -22,10 +22,10 @@ two-team env:
                      stands now, each a 1-D array of 2 or 3 coordinates (the first two are drawn). The replay
                      (:mod:`selfplay.analysis.replay`) records and draws a scenario's episodes through it; a
                      scenario without it plays, trains and is rated all the same, but cannot be replayed
-``preset_defaults``  the algorithm preset's values that training in this scenario starts from (field names of
-                     :class:`policies.presets.AlgoPreset`; default none): the league and
-                     ``benchmarks/bench_learning.py`` apply them under the user's ``--preset`` overrides (the UAVs:
-                     the learner over the intercept prior, README "Learning")
+``training_defaults`` the training settings a team of this scenario starts from (field names of
+                     :class:`selfplay.teamview.training.TrainingConfig`; default none): the league and
+                     :func:`selfplay.train_team` apply them under the user's ``--training`` overrides (the
+                     drones: the residual over the intercept prior, zero-sum)
 ===================  ======================================================================================
 
 :class:`ParallelGame` is the generic game. A team's observation is its agents' local observations, each
@@ -263,7 +263,7 @@ class Scenario:
     make_game: Callable[..., TeamGame] | None = None
     description: str = ""
     positions: Callable[[Any], Mapping[str, np.ndarray]] | None = None
-    preset_defaults: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    training_defaults: Mapping[str, Any] = dataclasses.field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not _NAME.match(self.name):
@@ -289,11 +289,11 @@ class Scenario:
             raise ValueError(f"scenario {self.name!r}: fact_columns must be distinct lower-case names that are "
                              f"not rounds.csv's own columns, got {self.fact_columns!r}")
         object.__setattr__(self, "fact_columns", columns)
-        if not isinstance(self.preset_defaults, Mapping) or not all(
-                isinstance(key, str) and key.isidentifier() for key in self.preset_defaults):
-            raise ValueError(f"scenario {self.name!r}: preset_defaults must map preset field names to values, "
-                             f"got {self.preset_defaults!r}")
-        object.__setattr__(self, "preset_defaults", dict(self.preset_defaults))
+        if not isinstance(self.training_defaults, Mapping) or not all(
+                isinstance(key, str) and key.isidentifier() for key in self.training_defaults):
+            raise ValueError(f"scenario {self.name!r}: training_defaults must map training field names to values, "
+                             f"got {self.training_defaults!r}")
+        object.__setattr__(self, "training_defaults", dict(self.training_defaults))
 
     def game(self, **env_config: Any) -> TeamGame:
         """A new game of this scenario (``env_config`` goes to ``make_env``)."""

@@ -18,11 +18,11 @@ UAVs had before the scenario layer, to the last bit (``tests/test_uav_regression
 Env config: every field of :class:`envs.config.UAVConfig`, or ``config=UAVConfig(...)``, plus
 ``render_mode``.
 
-Training defaults (:data:`UAV_PRESET_DEFAULTS`, the scenario's ``preset_defaults``): the actor learns a residual
-over the scripted ``intercept`` team at a quarter of the action's authority, on the zero-sum training reward
-(README, "Learning": the paper-budget league's round-100 snapshots then beat the flow field; the reported
-reward stays SPEC §7's). ``--preset action_prior=null --preset zero_sum=false`` trains the paper's bare actor
-over the flow field (the scale falls back to 1 without a prior).
+Training defaults (:data:`UAV_TRAINING_DEFAULTS`, the scenario's ``training_defaults``): the actor learns a
+residual over the scripted ``intercept`` team at a quarter of the action's authority, on the zero-sum training
+reward (the reported reward stays the paper's; ``docs/design.md#training-defaults``).
+``--training action_prior=null --training zero_sum=false`` trains the paper's bare actor over the flow field (the
+scale falls back to 1 without a prior).
 """
 
 from __future__ import annotations
@@ -38,12 +38,10 @@ from envs.world import TEAMS
 from selfplay.scenarios.registry import Scenario, StepOutcome, TeamGame, TeamLayoutSpec, register
 
 UAV_FACT_COLUMNS = ("red_kills", "blue_kills", "red_arrivals", "blue_arrivals")
-UAV_PRESET_DEFAULTS = {"action_prior": "intercept", "action_prior_scale": 0.25, "zero_sum": True}
-"""The preset values the UAV league and ``bench_learning.py`` train with unless ``--preset`` says otherwise
-(module docstring)."""
+UAV_TRAINING_DEFAULTS = {"action_prior": "intercept", "action_prior_scale": 0.25, "zero_sum": True}
+"""The training settings the drones train with unless ``--training`` says otherwise (module docstring)."""
 UAV_BARE_LEARNER = {"action_prior": None, "zero_sum": False}
-"""The preset overrides that undo :data:`UAV_PRESET_DEFAULTS`: the paper's bare actor over the flow field, the
-league's learner before the training defaults."""
+"""The training overrides that undo :data:`UAV_TRAINING_DEFAULTS`: the paper's bare actor over the flow field."""
 
 
 def team_observations(world, local: np.ndarray, own_index: np.ndarray, enemy_index: np.ndarray,
@@ -163,5 +161,5 @@ def _team_of(agent: str) -> str:
 
 UAV_CONFRONTATION = register(Scenario(
     name="uav_confrontation_v0", teams=TEAMS, make_env=_make_env, team_of=_team_of,
-    fact_columns=UAV_FACT_COLUMNS, make_game=UAVGame, preset_defaults=UAV_PRESET_DEFAULTS,
+    fact_columns=UAV_FACT_COLUMNS, make_game=UAVGame, training_defaults=UAV_TRAINING_DEFAULTS,
     description="S-MADDPG's drone confrontation: two equal drone teams in a 3D arena with moving cylinders"))

@@ -13,10 +13,10 @@ policy trained in it with the same prior. The prior is told the joint action the
 drones' last offsets), so training and play compute it alike.
 
 The only prior is ``intercept`` (:class:`~selfplay.teamview.opponents.InterceptTeam`). A policy records its prior
-(``CentralCriticTD3Policy(action_prior=...)``, the preset field ``action_prior``), so its snapshots and
-:class:`~selfplay.teamview.opponents.FrozenPolicy` fly it over the same prior; ``benchmarks/bench_learning.py
---action-prior intercept`` and the league's ``--preset action_prior=intercept`` train that way (README, "Learning").
-``action_prior_scale`` (the policy's, the preset's; default 1) scales the residual: ``clip(prior + scale * action,
+(``CentralCriticTD3Policy(action_prior=...)``, read by :func:`policies.presets.make_model` from the env), so its
+snapshots and :class:`~selfplay.teamview.opponents.FrozenPolicy` fly it over the same prior; the league's
+``--training action_prior=intercept`` trains that way (:mod:`selfplay.teamview.training`).
+``action_prior_scale`` (default 1) scales the residual: ``clip(prior + scale * action,
 -1, 1)``, a smaller authority over the prior.
 """
 
@@ -48,7 +48,8 @@ class PriorActionEnv(gym.Wrapper):
 
     def __init__(self, env: gym.Env, prior: str, config: UAVConfig | None = None, scale: float = 1.0):
         super().__init__(env)
-        self.prior_name = prior
+        self.prior_name = self.action_prior = prior  # action_prior(_scale): what the env applies, for make_model
+        self.action_prior_scale = float(scale)
         self.prior = make_prior(prior, config if config is not None else env.unwrapped.config, scale)
         self._obs: np.ndarray | None = None
 
@@ -80,7 +81,8 @@ class PriorActionVecEnv(VecEnvWrapper):
 
     def __init__(self, venv: VecEnv, prior: str, config: UAVConfig | None = None, scale: float = 1.0):
         super().__init__(venv)
-        self.prior_name = prior
+        self.prior_name = self.action_prior = prior  # action_prior(_scale): what the env applies, for make_model
+        self.action_prior_scale = float(scale)
         self.prior = make_prior(prior, config if config is not None else venv.unwrapped.config, scale)
         self._obs: np.ndarray | None = None
 

@@ -54,6 +54,7 @@ from envs.config import UAVConfig
 from envs.observations import EXTENDED_ALIVE, EXTENDED_DONE, EXTENDED_STEPS_LEFT, obs_dim
 from policies.action_scaling import is_unit_box, unit_rescale
 from policies.central_critic import check_residual_scale
+from selfplay.teamview.snapshots import LEGACY_SUFFIX, list_snapshots, load_policy_and_info, snapshot_path
 
 SCRIPTED_TEAMS = ("idle", "random", "pursuit", "evade", "intercept")
 UAV_SCRIPTED_TEAMS = ("pursuit", "evade", "intercept")
@@ -283,60 +284,21 @@ class PriorTeam:
         return self.prior.over(observation, residual), state
 
 
-ACTOR_MODULES = {"online": "actor", "target": "actor_target", "average": "actor_average"}
-"""The actors :class:`FrozenPolicy` can copy, and the policy module that holds each."""
-FROZEN_ACTORS = tuple(ACTOR_MODULES)
-"""Which of a model's actors :class:`FrozenPolicy` copies."""
-
-
-def actor_of(policy: th.nn.Module, actor: str) -> th.nn.Module:
-    """The actor module of ``policy`` that :data:`FROZEN_ACTORS` names.
-
-    :raises ValueError: for another name, or ``"average"`` where the policy keeps no ``actor_average``.
-    """
-    if actor not in FROZEN_ACTORS:
-        raise ValueError(f"actor must be one of {FROZEN_ACTORS}, got {actor!r}")
-    if actor == "average" and getattr(policy, "actor_average_tau", None) is None:
-        raise ValueError("actor='average' needs a policy that keeps an actor average "
-                         "(a preset with actor_average_tau set)")
-    return getattr(policy, ACTOR_MODULES[actor])
-
-
-def copy_actor_weights(policy: th.nn.Module, modules: tuple[str, ...] | None = None) -> dict[str, dict[str, th.Tensor]]:
-    """Detached copies of the weights of ``policy``'s actor modules ``modules`` (module names, e.g.
-    ``("actor", "actor_target")``; ``None``: every :data:`ACTOR_MODULES` module the policy has), for
-    :func:`restore_actor_weights`."""
-    names = tuple(name for name in ACTOR_MODULES.values() if hasattr(policy, name)) if modules is None else modules
-    return {name: {k: v.detach().clone() for k, v in getattr(policy, name).state_dict().items()} for name in names}
-
-
-def restore_actor_weights(policy: th.nn.Module, weights: dict[str, dict[str, th.Tensor]]) -> None:
-    """Load :func:`copy_actor_weights`' copies back into ``policy``'s modules in place (the same parameter
-    tensors: the optimizers and the fast gradient step keep their references)."""
-    with th.no_grad():
-        for name, state in weights.items():
-            getattr(policy, name).load_state_dict(state)
-
-
 class FrozenPolicy:
     """A private copy of an SB3 TD3/DDPG policy's actor, in eval mode, with gradients off: later training
     of the source model does not change it, and it cannot be trained. Its actions equal the source
-    policy's deterministic ``predict`` bit for bit. With ``actor="target"`` it copies the target actor
-    (the Polyak average the critic's targets use) instead, with ``actor="average"`` the policy's
-    ``actor_average`` (a longer Polyak average kept for play, ``actor_average_tau``).
+    policy's deterministic ``predict`` bit for bit.
 
     A policy with an ``action_prior`` (a residual over a scripted prior) is flown over a fresh prior of that
     name (``self.prior``), built for ``prior_config`` (default: the scenario of its snapshot or model, else the
     default :class:`~envs.config.UAVConfig` with the policy's drone count): ``predict`` returns the joint action
     flown, ``clip(prior + action_prior_scale * actor, -1, 1)``, as training flew it."""
 
-    def __init__(self, policy: th.nn.Module, snapshot: Any = None, actor: str = "online",
-                 prior_config: UAVConfig | None = None):
+    def __init__(self, policy: th.nn.Module, snapshot: Any = None, prior_config: UAVConfig | None = None):
         self.snapshot = snapshot
         """The :class:`~selfplay.teamview.snapshots.SnapshotInfo` it was loaded from, or None."""
-        source = actor_of(policy, actor)
         frozen = policy.make_actor(None)  # a fresh actor: no optimizer state rides along in the copy
-        frozen.load_state_dict(source.state_dict())
+        frozen.load_state_dict(policy.actor.state_dict())
         frozen.set_training_mode(False)
         for parameter in frozen.parameters():
             parameter.requires_grad_(False)
@@ -357,20 +319,14 @@ class FrozenPolicy:
         """The scripted prior the actor's action is flown over, or None."""
 
     @classmethod
-    def from_model(cls, model, actor: str = "online", prior_config: UAVConfig | None = None) -> "FrozenPolicy":
+    def from_model(cls, model, prior_config: UAVConfig | None = None) -> "FrozenPolicy":
         """Freeze a (live) SB3 model's policy (its ``action_prior`` built for ``prior_config``, default the
-        model's env's ``config``).
-
-        :param actor: ``"online"`` (the actor that trains, what ``model.predict`` uses), ``"target"`` (its
-            Polyak average, ``policy.actor_target``, the actor the critic's targets use) or ``"average"``
-            (``policy.actor_average``, kept where the policy was built with ``actor_average_tau``).
-        :raises ValueError: for another ``actor``, or ``"average"`` of a policy that keeps none.
-        """
+        model's env's ``config``)."""
         if prior_config is None and getattr(model.policy, "action_prior", None) is not None:
             env = model.get_env()
             config = env.get_attr("config")[0] if env is not None else None
             prior_config = config if isinstance(config, UAVConfig) else None
-        return cls(model.policy, actor=actor, prior_config=prior_config)
+        return cls(model.policy, prior_config=prior_config)
 
     @classmethod
     def load(cls, path: str | Path, device: str = "cpu", *, trust: bool = False) -> "FrozenPolicy":
@@ -379,9 +335,7 @@ class FrozenPolicy:
         :param trust: also load an older SB3 ``.zip``, which unpickles it (only for files you trust).
         :raises ValueError: for a file :func:`~selfplay.teamview.snapshots.load_policy` refuses.
         """
-        from selfplay.teamview.snapshots import _load
-
-        policy, info = _load(path, device, trust)
+        policy, info = load_policy_and_info(path, device, trust=trust)
         return cls(policy, snapshot=info)
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
@@ -410,6 +364,35 @@ class FrozenPolicy:
     def state_dict(self) -> dict[str, th.Tensor]:
         """The frozen actor's parameters (for frozen-ness checks)."""
         return {k: v.detach().clone() for k, v in self.actor.state_dict().items()}
+
+
+def load_snapshot(run_dir: str | Path, team: str, round: int | str = "latest", device: str = "cpu") -> FrozenPolicy:
+    """A run's snapshot as a player: a :class:`FrozenPolicy` with ``predict`` (an opponent for ``TeamEnv``, a side
+    in :func:`selfplay.teamview.match.play_match`, or called directly); its ``snapshot`` attribute is the
+    :class:`~selfplay.teamview.snapshots.SnapshotInfo`. No pickle is read.
+
+    :param team: one of the run's teams (``"red"`` or ``"blue"`` for the drones).
+    :param round: a round number, or ``"latest"`` (the team's highest round).
+    :raises ValueError: for an unknown team or round, or a file :func:`~selfplay.teamview.snapshots.load_policy` refuses.
+    """
+    entries = [e for e in list_snapshots(run_dir) if e.team == team]
+    if not entries:
+        teams = sorted({e.team for e in list_snapshots(run_dir)})
+        raise ValueError(f"{str(run_dir)!r} has no snapshots of team {team!r} (teams: {', '.join(teams) or 'none'})")
+    if round == "latest":
+        entry = entries[-1]
+    else:
+        if not isinstance(round, (int, np.integer)) or isinstance(round, bool):
+            raise ValueError(f"round must be an integer or 'latest', got {round!r}")
+        matching = [e for e in entries if e.round == int(round)]
+        legacy = snapshot_path(run_dir, team, int(round)).with_suffix(LEGACY_SUFFIX)
+        if not matching and legacy.is_file():
+            raise ValueError(f"{str(legacy)!r} is refused: {_ZIP_ADVICE}")
+        if not matching:
+            raise ValueError(f"{str(run_dir)!r} has no round {round} snapshot of {team} (rounds "
+                             f"{entries[0].round}-{entries[-1].round})")
+        entry = matching[0]
+    return FrozenPolicy.load(entry.path, device=device)
 
 
 class NoisyTeam:

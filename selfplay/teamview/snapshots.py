@@ -1,4 +1,4 @@
-"""Policy snapshots anyone can open safely, and the league's own resume checkpoints.
+"""Policy snapshots anyone can open safely: the snapshot format.
 
 Policy snapshots (what the league writes every round, what a user loads to play)
 ==================================================================================
@@ -17,10 +17,9 @@ Header             ``__metadata__["uav_selfplay"]``: a JSON object (format ``uav
                    ``action_space`` as numbers (``shape``, ``dtype``, ``low``, ``high``), ``env``
                    (``{"id": "uav_confrontation_v0", "revision": 2}``), ``scenario``, ``env_config`` (the
                    :class:`envs.config.UAVConfig` it was trained in, or null), ``parts``, ``team`` and
-                   ``round`` (league snapshots), ``actor_source`` (``online``; ``target`` where the stored
-                   actor is the model's Polyak-averaged target actor, ``average`` where it is the policy's
-                   ``actor_average``; absent in older files = online),
-                   ``written_by``.
+                   ``round`` (league snapshots), ``actor_source`` (``online``: the stored actor is the
+                   one that trained; older files may say ``target`` or ``average``, the actor they
+                   stored), ``written_by``.
 Integrity          ``__metadata__["content_sha256"]``: SHA-256 of the JSON text and of every tensor (name,
                    dtype, shape, bytes, in name order). A changed byte anywhere that matters is refused.
                    It detects corruption and edits, it is not a signature: safety comes from the format
@@ -35,19 +34,12 @@ Refusals           :class:`ValueError` naming the file and the problem: a trunca
 * :func:`save_snapshot` writes one (atomic); ``parts=("actor",)`` keeps what is needed to play (the league's
   per-round snapshots), the default keeps all four networks and round-trips exactly.
 * :func:`load_policy` rebuilds the SB3 policy, :func:`load_model` a full SB3 model (fresh optimizers, empty
-  replay buffer), :func:`read_info` only the header, :func:`load` / :func:`list_snapshots` (also named
-  ``list``) work on a league run directory and give a player with ``predict``.
+  replay buffer), :func:`read_info` only the header, :func:`load_policy_and_info` both; :func:`list_snapshots`
+  (also named ``list``) lists a league run directory's snapshots
+  (:func:`selfplay.teamview.opponents.load_snapshot` loads one as a player).
 * Older snapshots are SB3 ``.zip`` files whose ``data`` entry holds cloudpickled Python objects: loading
   one runs whatever code was put there. They are refused unless ``trust=True``;
   ``python -m selfplay.teamview.snapshots export PATH.zip|RUN_DIR --trust`` converts them once.
-
-Resume checkpoints (``checkpoint/`` of a run)
-=============================================
-
-The full models with their optimizers use SB3's own ``model.save`` (a ``.zip`` with cloudpickled objects),
-the replay buffers this module's compact :func:`save_replay_buffer` (``.npz``, no pickle). A checkpoint is
-a run's own file in its own run directory, read only by ``--resume``; **never resume from a checkpoint
-taken from someone else**: loading it unpickles, and so can run any code it holds.
 
 Every file is written to a temporary name in the same folder and renamed into place, so a reader never
 sees a half-written file.
@@ -79,12 +71,11 @@ from torch import nn
 
 from envs.uav_confrontation_v0 import ENV_NAME, ENV_REVISION
 from policies.central_critic import CentralCriticTD3Policy
-from selfplay.teamview.opponents import ACTOR_MODULES, FROZEN_ACTORS
 
 __all__ = ["ALGORITHMS", "FORMAT", "FORMAT_VERSION", "SUFFIX", "LEGACY_SUFFIX", "SNAPSHOT_PARTS", "SnapshotEntry",
-           "SnapshotInfo", "atomic_write", "save_snapshot", "read_info", "load_policy", "load_model", "load",
-           "list_snapshots", "export_zip", "export_run", "snapshot_path", "policy_parameters",
-           "save_replay_buffer", "load_replay_buffer", "main"]
+           "SnapshotInfo", "atomic_write", "save_snapshot", "read_info", "load_policy", "load_model",
+           "load_policy_and_info", "list_snapshots", "export_zip", "export_run", "snapshot_path", "policy_parameters",
+           "main"]
 
 ALGORITHMS = {"TD3": TD3, "DDPG": DDPG}
 FORMAT = "uav-selfplay-policy"
@@ -97,9 +88,6 @@ DEFAULT_SCENARIO = ENV_NAME
 """The scenario of every snapshot written before scenarios had names of their own."""
 SNAPSHOT_PARTS = ("actor", "actor_target", "critic", "critic_target", "actor_average")
 """The sub-networks a snapshot can hold (``actor_average`` only where the policy keeps one)."""
-ACTOR_SOURCES = FROZEN_ACTORS
-"""Which of the model's actors a snapshot stores as its ``actor`` (:func:`save_snapshot`): the ones a
-:class:`~selfplay.teamview.opponents.FrozenPolicy` can freeze."""
 
 _META_KEY = "uav_selfplay"
 _HASH_KEY = "content_sha256"
@@ -342,7 +330,7 @@ def _env_config_of(model) -> Any:
 
 def save_snapshot(model, path: str | Path, parts: tuple[str, ...] = SNAPSHOT_PARTS, *, preset: Any = None,
                   env_config: Any = None, scenario: str | None = None, team: str | None = None,
-                  round_index: int | None = None, actor_source: str = "online") -> None:
+                  round_index: int | None = None) -> None:
     """Write a weights-only snapshot of an SB3 TD3/DDPG model with a :class:`CentralCriticTD3Policy` (atomic).
 
     :param path: the file, ending in ``.safetensors``.
@@ -354,10 +342,7 @@ def save_snapshot(model, path: str | Path, parts: tuple[str, ...] = SNAPSHOT_PAR
     :param env_config: the :class:`envs.config.UAVConfig` it trains in (default: its env's, where it tells).
     :param scenario: the scenario's name (default ``uav_confrontation_v0``).
     :param team, round_index: recorded as they are (the league's snapshots name both).
-    :param actor_source: ``"online"`` stores the actor as it is; ``"target"`` stores the target actor (the
-        Polyak average) as the snapshot's ``actor``, the one a loaded snapshot plays, and ``"average"`` the
-        policy's ``actor_average`` (recorded as ``actor_source``; the league's ``snapshot_actor``).
-    :raises ValueError: for another suffix, unknown parts, another actor source, or a model this format
+    :raises ValueError: for another suffix, unknown parts, or a model this format
         cannot describe.
     """
     path = Path(path)
@@ -374,16 +359,8 @@ def save_snapshot(model, path: str | Path, parts: tuple[str, ...] = SNAPSHOT_PAR
         parts = tuple(p for p in parts if p != "actor_average")
     metadata = _describe(model.policy, model.policy_kwargs, algorithm, _algorithm_kwargs(algorithm, vars(model)),
                          parts, preset, env_config, scenario, team, round_index)
-    if actor_source not in ACTOR_SOURCES:
-        raise ValueError(f"actor_source must be one of {ACTOR_SOURCES}, got {actor_source!r}")
-    metadata["actor_source"] = actor_source
+    metadata["actor_source"] = "online"
     tensors = {k: v for k, v in state.items() if k.split(".")[0] in parts}
-    if actor_source != "online":
-        source = ACTOR_MODULES[actor_source] + "."
-        if not any(k.startswith(source) for k in state):
-            raise ValueError(f"actor_source {actor_source!r} needs a policy that keeps {source[:-1]} "
-                             "(a preset with actor_average_tau set)")
-        tensors.update({"actor." + k[len(source):]: v for k, v in state.items() if k.startswith(source)})
     _write(path, metadata, tensors)
 
 
@@ -581,7 +558,7 @@ def read_info(path: str | Path, *, trust: bool = False) -> SnapshotInfo:
     return SnapshotInfo(path, metadata)
 
 
-def _load(path: str | Path, device: str, trust: bool) -> tuple[CentralCriticTD3Policy, SnapshotInfo]:
+def load_policy_and_info(path: str | Path, device: str = "cpu", *, trust: bool = False) -> tuple[CentralCriticTD3Policy, SnapshotInfo]:
     path = _check_file(path)
     if _is_zip(path):
         if not trust:
@@ -604,7 +581,7 @@ def load_policy(path: str | Path, device: str = "cpu", *, trust: bool = False) -
         trust; :func:`export_zip` converts one for good).
     :raises ValueError: for a missing, truncated, changed or foreign file, or a ``.zip`` without ``trust``.
     """
-    return _load(path, device, trust)[0]
+    return load_policy_and_info(path, device, trust=trust)[0]
 
 
 def load_model(path: str | Path, env=None, device: str = "cpu", *, trust: bool = False):
@@ -833,132 +810,12 @@ def list_snapshots(run_dir: str | Path) -> builtins.list[SnapshotEntry]:
     return entries
 
 
-def load(run_dir: str | Path, team: str, round: int | str = "latest", device: str = "cpu"):
-    """A run's snapshot as a player: a :class:`~selfplay.teamview.opponents.FrozenPolicy` with ``predict``
-    (an opponent for ``TeamEnv``, a side in :func:`selfplay.analysis.replay.play_match`, or called directly);
-    its ``snapshot`` attribute is the :class:`SnapshotInfo`. No pickle is read.
-
-    :param team: ``"red"`` or ``"blue"``.
-    :param round: a round number, or ``"latest"`` (the team's highest round).
-    :raises ValueError: for an unknown team or round, or a file :func:`load_policy` refuses.
-    """
-    from selfplay.teamview.opponents import FrozenPolicy
-
-    entries = [e for e in list_snapshots(run_dir) if e.team == team]
-    if not entries:
-        teams = sorted({e.team for e in list_snapshots(run_dir)})
-        raise ValueError(f"{str(run_dir)!r} has no snapshots of team {team!r} (teams: {', '.join(teams) or 'none'})")
-    if round == "latest":
-        entry = entries[-1]
-    else:
-        if not isinstance(round, (int, np.integer)) or isinstance(round, bool):
-            raise ValueError(f"round must be an integer or 'latest', got {round!r}")
-        matching = [e for e in entries if e.round == int(round)]
-        legacy = snapshot_path(run_dir, team, int(round)).with_suffix(LEGACY_SUFFIX)
-        if not matching and legacy.is_file():
-            raise ValueError(f"{str(legacy)!r} is refused: {_ZIP_ADVICE}")
-        if not matching:
-            raise ValueError(f"{str(run_dir)!r} has no round {round} snapshot of {team} (rounds "
-                             f"{entries[0].round}-{entries[-1].round})")
-        entry = matching[0]
-    return FrozenPolicy.load(entry.path, device=device)
-
-
 list = list_snapshots  # noqa: A001  (the notebook API's short name; builtins.list is used inside this module)
 
 
 def policy_parameters(policy) -> dict[str, th.Tensor]:
     """A detached copy of every tensor in a policy's state dict (for exact comparisons)."""
     return {k: v.detach().clone().cpu() for k, v in policy.state_dict().items()}
-
-
-# ---------------------------------------------------------------------------------------------- replay buffers
-_BUFFER_ARRAYS = ("observations", "actions", "rewards", "dones", "timeouts")
-_NEXT_ROWS, _NEXT_VALUES = "next_observation_rows", "next_observations_at_rows"
-
-
-def _following_observations(observations: np.ndarray) -> np.ndarray:
-    """Each row's following row (circularly): what a row's next observation is inside an episode."""
-    return np.roll(observations, -1, axis=0)
-
-
-def filled_rows(buffer) -> int:
-    """How many rows of an SB3 replay buffer hold transitions (all of them once it has wrapped round)."""
-    return buffer.buffer_size if buffer.full else buffer.pos
-
-
-def save_replay_buffer(buffer, path: str | Path, start: int = 0) -> int:
-    """Write the filled part of an SB3 ``ReplayBuffer`` from row ``start`` on (compressed ``.npz``, atomic).
-
-    SB3's own ``save_replay_buffer`` pickles the whole preallocated buffer (1e6 rows at the paper preset,
-    gigabytes); this keeps only the rows written so far, so a resume checkpoint stays small. Every array the
-    buffer holds comes back exactly: observations, actions, rewards, dones, the timeouts that mark truncated
-    episodes and, for a buffer without ``optimize_memory_usage``, the next observations. Inside an episode a
-    row's next observation is the following row's observation, so only the rows where it is not (an
-    episode's last step, the file's last row) are written.
-
-    With ``start`` > 0 the file is one chunk of an incremental checkpoint: the rows ``start`` to the newest,
-    for a buffer whose rows before ``start`` are already on disk and unchanged (SB3 only appends until the
-    buffer wraps round). :func:`load_replay_buffer` loads the chunks in order.
-
-    :returns: the end of the rows written (the buffer's filled length).
-    :raises ValueError: if ``start`` is not within the filled rows, or is > 0 for a buffer that has wrapped
-        round (its older rows are overwritten in place, so it is written whole).
-    """
-    filled = filled_rows(buffer)
-    if not 0 <= start <= filled or (start > 0 and buffer.full):
-        raise ValueError(f"cannot write a replay buffer chunk from row {start}: the buffer holds {filled} rows"
-                         + (" and has wrapped round (write it whole, start=0)" if buffer.full else ""))
-    arrays: dict[str, Any] = {"pos": np.array(buffer.pos), "full": np.array(buffer.full), "start": np.array(start)}
-    for name in _BUFFER_ARRAYS:
-        end = filled
-        if name == "observations" and buffer.optimize_memory_usage and not buffer.full:
-            end = min(filled + 1, buffer.buffer_size)  # next_obs of the last row lives one row further
-        arrays[name] = getattr(buffer, name)[start:end]
-    if not buffer.optimize_memory_usage:
-        next_observations = buffer.next_observations[start:filled]
-        differs = next_observations != _following_observations(buffer.observations[start:filled])
-        rows = np.flatnonzero(differs.reshape(filled - start, -1).any(axis=1))
-        arrays[_NEXT_ROWS], arrays[_NEXT_VALUES] = rows, next_observations[rows]
-
-    def write(tmp: str) -> None:
-        with open(tmp, "wb") as handle:
-            np.savez_compressed(handle, **arrays)
-
-    atomic_write(path, write)
-    return filled
-
-
-def _restore(target: np.ndarray, rows: np.ndarray, name: str, start: int) -> None:
-    if rows.shape[1:] != target.shape[1:] or start + rows.shape[0] > target.shape[0]:
-        raise ValueError(f"replay buffer {name} of shape {rows.shape} from row {start} does not fit {target.shape}")
-    target[start: start + rows.shape[0]] = rows
-
-
-def load_replay_buffer(buffer, path: str | Path) -> tuple[int, int]:
-    """Restore rows written by :func:`save_replay_buffer` into a buffer of the same shape and kind; the
-    buffer's ``pos`` and ``full`` become the file's. Chunks of an incremental checkpoint load in order.
-
-    :returns: the file's rows, ``(start, end)``; files written without ``start`` start at row 0.
-    :raises ValueError: if an array does not fit, or the file and the buffer disagree on whether next
-        observations are stored apart (``optimize_memory_usage``).
-    """
-    with np.load(path) as data:
-        start = int(data["start"]) if "start" in data.files else 0
-        for name in _BUFFER_ARRAYS:
-            _restore(getattr(buffer, name), data[name], name, start)
-        has_next = _NEXT_ROWS in data.files
-        if has_next == buffer.optimize_memory_usage:
-            raise ValueError(f"replay buffer file {str(path)!r} {'holds' if has_next else 'lacks'} next "
-                             f"observations, the buffer has optimize_memory_usage={buffer.optimize_memory_usage}")
-        end = start + data["actions"].shape[0]
-        if has_next:
-            _restore(buffer.next_observations, _following_observations(data["observations"]), "next_observations",
-                     start)
-            buffer.next_observations[start + data[_NEXT_ROWS]] = data[_NEXT_VALUES]
-        buffer.pos = int(data["pos"])
-        buffer.full = bool(data["full"])
-    return start, end
 
 
 # ---------------------------------------------------------------------------------------------- CLI

@@ -26,9 +26,7 @@ the team's own view of :meth:`envs.world.World.state` (own drones first, mirrore
 S = 9 * 2n + 6 * K, 90 at 4v4); ``info`` holds the per-drone facts and, at the end, ``kills``, ``losses``,
 ``arrivals``, ``enemy_arrivals``.
 
-Training-reward options: ``zero_sum=True`` pays own minus the enemy's team reward. ``attack_bonus=b`` (the
-UAVs only) adds ``b * Σ_own r_a``, so each hit of the team's drones pays ``(1 + b) r_hit`` in training.
-``shaping_gamma=γ`` (scenarios with a shaping level; the UAVs: Σ_own r_e) shapes by the potential
+Training-reward options: ``zero_sum=True`` pays own minus the enemy's team reward. ``shaping_gamma=γ`` (scenarios with a shaping level; the UAVs: Σ_own r_e) shapes by the potential
 ``Phi(s) = level(s) / (1 - γ)`` (``r + γ Phi(s') - Phi(s)``, ``Phi = 0`` at termination): the constant
 level of the distance term becomes the progress made toward the targets, and the optimal policy of the
 γ-discounted task stays the same. ``info["paper_reward"]`` always holds the untransformed reward.
@@ -47,7 +45,6 @@ from types import SimpleNamespace
 import gymnasium as gym
 import numpy as np
 
-from envs.rewards import check_attack_bonus
 from envs.world import TEAMS
 from policies.central_critic import TeamObservationSpace
 from selfplay.scenarios import DEFAULT_SCENARIO, Scenario, get
@@ -84,7 +81,7 @@ class TeamEnv(gym.Env):
 
     def __init__(self, team: str, opponent: Any = "idle", config: Any = None, render_mode: str | None = None,
                  shaping_gamma: float | None = None, zero_sum: bool = False,
-                 scenario: str | Scenario = DEFAULT_SCENARIO, attack_bonus: float = 0.0, **env_config: Any):
+                 scenario: str | Scenario = DEFAULT_SCENARIO, **env_config: Any):
         if shaping_gamma is not None and not (isinstance(shaping_gamma, (int, float))
                                               and not isinstance(shaping_gamma, bool) and 0.0 <= shaping_gamma < 1.0):
             raise ValueError(f"shaping_gamma must be None or a number in [0, 1), got {shaping_gamma!r}")
@@ -94,11 +91,6 @@ class TeamEnv(gym.Env):
         self.zero_sum = zero_sum
         self._potential = 0.0
         self.scenario = get(scenario)
-        check_attack_bonus(attack_bonus)
-        if attack_bonus and self.scenario.name != DEFAULT_SCENARIO:
-            raise ValueError(f"attack_bonus pays the drones' hits: it needs the {DEFAULT_SCENARIO!r} scenario, "
-                             f"not {self.scenario.name!r}")
-        self.attack_bonus = float(attack_bonus)
         teams = self.scenario.teams
         if team not in teams:
             raise ValueError(f"team must be one of {teams}, got {team!r}")
@@ -145,10 +137,10 @@ class TeamEnv(gym.Env):
         resolved = make_opponent(opponent, self.enemy_action_dim, config=self.config)
         snapshot = getattr(resolved, "snapshot", None)
         if snapshot is not None:
-            snapshot.check_fits(self._enemy_view())
+            snapshot.check_fits(self.enemy_view())
         self.opponent = resolved
 
-    def _enemy_view(self) -> SimpleNamespace:
+    def enemy_view(self) -> SimpleNamespace:
         """The enemy team's side of this env, as a snapshot of the opponent must fit it."""
         layout = self.game.layouts[self.enemy]
         return SimpleNamespace(
@@ -200,8 +192,6 @@ class TeamEnv(gym.Env):
         info["paper_reward"] = reward
         if self.zero_sum:  # train on the margin the evaluation judges: own team reward minus the enemy's
             reward = reward - float(outcome.rewards[self.enemy])
-        if self.attack_bonus:  # the own drones' hits pay (1 + bonus) times r_a in training (README, "Learning")
-            reward = reward + self.attack_bonus * float(np.sum(info["r_attack"]))
         if self.shaping_gamma is not None:
             # potential-based shaping r + gamma Phi(s') - Phi(s) (Ng et al. 1999), Phi = 0 at termination, so the
             # optimal policy of the discounted task is unchanged; see the README, "Learning"
@@ -224,11 +214,3 @@ class TeamEnv(gym.Env):
     def close(self):
         self.game.close()
 
-
-def __getattr__(name: str):
-    # the batched team view lives in its own module, which imports this one: resolved lazily, no import cycle
-    if name == "TeamVecEnv":
-        from selfplay.teamview.team_vec_env import TeamVecEnv
-
-        return TeamVecEnv
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

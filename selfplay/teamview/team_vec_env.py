@@ -42,27 +42,21 @@ from envs import uav_confrontation_v0
 from envs.config import UAVConfig
 from envs.observations import observation_bound
 from envs.rewards import distance_reward
-from envs.rewards import check_attack_bonus
 from envs.world import TEAMS
-from selfplay.teamview.opponents import make_opponent
 from selfplay.scenarios.uav import distance_level, team_observations
+from selfplay.teamview.opponents import make_opponent
 from selfplay.teamview.team_env import team_layout
 
 
-
 def training_reward(team_reward: np.ndarray, r_distance: np.ndarray, terminated, potential, team_id: int,
-                    own_index: np.ndarray, enemy_index: np.ndarray, shaping_gamma: float | None, zero_sum: bool,
-                    r_attack: np.ndarray | None = None, attack_bonus: float = 0.0):
+                    own_index: np.ndarray, enemy_index: np.ndarray, shaping_gamma: float | None, zero_sum: bool):
     """(paper reward, training reward, next potential) of one step, for one arena or B (leading axes).
 
-    The paper reward is SPEC §7's team reward; the training reward subtracts the enemy's when zero-sum, adds
-    ``attack_bonus`` times the own drones' hit reward ``Σ_own r_a`` (``r_attack``, per drone) when the bonus is
-    not 0, and adds the shaping ``γ Phi(s') - Phi(s)`` (``Phi = 0`` at termination) when ``shaping_gamma`` is set.
+    The paper reward is SPEC §7's team reward; the training reward subtracts the enemy's when zero-sum and adds
+    the shaping ``γ Phi(s') - Phi(s)`` (``Phi = 0`` at termination) when ``shaping_gamma`` is set.
     """
     paper = team_reward[..., team_id]
     reward = paper - team_reward[..., 1 - team_id] if zero_sum else paper
-    if attack_bonus:
-        reward = reward + attack_bonus * r_attack[..., own_index].sum(axis=-1)
     next_potential = potential
     if shaping_gamma is not None:
         # potential-based shaping r + gamma Phi(s') - Phi(s) (Ng et al. 1999), Phi = 0 at termination, so the
@@ -85,7 +79,7 @@ class TeamVecEnv(VecEnv):
 
     def __init__(self, team: str, opponent: Any = "idle", num_envs: int = 1, config: UAVConfig | None = None,
                  shaping_gamma: float | None = None, zero_sum: bool = False, drone_facts: bool = False,
-                 attack_bonus: float = 0.0, **env_config: Any):
+                 **env_config: Any):
         if shaping_gamma is not None and not (isinstance(shaping_gamma, (int, float))
                                               and not isinstance(shaping_gamma, bool) and 0.0 <= shaping_gamma < 1.0):
             raise ValueError(f"shaping_gamma must be None or a number in [0, 1), got {shaping_gamma!r}")
@@ -96,8 +90,6 @@ class TeamVecEnv(VecEnv):
         self.enemy = TEAMS[1 - self.team_id]
         self.shaping_gamma = None if shaping_gamma is None else float(shaping_gamma)
         self.zero_sum = zero_sum
-        check_attack_bonus(attack_bonus)
-        self.attack_bonus = float(attack_bonus)
         self.drone_facts = bool(drone_facts)
         self.vector_env = uav_confrontation_v0.vector_env(num_envs, config=config, **env_config)
         self.config = self.vector_env.config
@@ -197,7 +189,7 @@ class TeamVecEnv(VecEnv):
         terminated, truncated = facts.terminated, facts.truncated
         paper, reward, self._potential = training_reward(
             facts.team_reward, facts.r_distance, terminated, self._potential, self.team_id, self.own_index,
-            self.enemy_index, self.shaping_gamma, self.zero_sum, facts.r_attack, self.attack_bonus)
+            self.enemy_index, self.shaping_gamma, self.zero_sum)
         self._episode_reward = self._episode_reward + paper
         obs, self._opponent_obs = self._observations()
         infos = [{"paper_reward": r, "TimeLimit.truncated": False} for r in paper.tolist()]  # ended: set below
