@@ -35,7 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from policies.presets import AlgoPreset, make_model  # noqa: E402
 from selfplay.league import LeagueConfig, LeagueError, run_league  # noqa: E402
-from selfplay.league.controller import _parse_overrides  # noqa: E402
+from selfplay.league.cli import parse_overrides as _parse_overrides  # noqa: E402
 from selfplay.league.metrics import t_interval  # noqa: E402
 from selfplay.teamview.opponents import FrozenPolicy, RandomTeam  # noqa: E402
 from selfplay.teamview.team_env import TeamEnv  # noqa: E402

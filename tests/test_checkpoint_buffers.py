@@ -13,8 +13,8 @@ from gymnasium import spaces
 from stable_baselines3.common.buffers import ReplayBuffer
 
 from selfplay.league import League, LeagueConfig, LeagueError, run_league
-from selfplay.league.controller import BUFFER_FOLDER
-from selfplay.teamview.snapshots import load_replay_buffer, save_replay_buffer
+from selfplay.league.checkpoint import BUFFER_FOLDER
+from selfplay.league.checkpoint import load_replay_buffer, save_replay_buffer
 
 BUFFER_ARRAYS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
 

@@ -15,7 +15,7 @@ from PIL import Image
 from selfplay.analysis import compare
 from selfplay.league import DivergenceError, LeagueConfig
 from selfplay.league.metrics import read_rounds, summarize
-from selfplay.analysis.replay import episode_seed, play_match
+from selfplay.analysis.replay import episode_seed, record_match
 from selfplay.analysis.report import METRICS
 
 SEEDS = (2, 3)
@@ -133,7 +133,7 @@ def test_report_and_figures_match_the_run_directories(local_grid):
         run = out / f"{fig['mode']}_maddpg_v0.05_seed{SEEDS[0]}"
         assert Path(fig["red_snapshot"]) == run / "snapshots" / "red" / "round_003.safetensors"
         env = json.loads((run / "config.json").read_text())["env_resolved"]
-        again = play_match(fig["red_snapshot"], fig["blue_snapshot"], env, seed=fig["episode_seed"])
+        again = record_match(fig["red_snapshot"], fig["blue_snapshot"], env, seed=fig["episode_seed"])
         assert again["rewards"] == fig["rewards"] and again["winner"] == fig["winner"]
         assert fig["teams"]["red"]["destroyed"] == again["blue_kills"]
         assert fig["teams"]["blue"]["reached"] == again["blue_arrivals"]

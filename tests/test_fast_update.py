@@ -10,7 +10,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 from policies import make_model
 from policies.fast_update import CentralCriticDDPG, CentralCriticTD3
-from selfplay.teamview.snapshots import load_replay_buffer, save_replay_buffer
+from selfplay.league.checkpoint import load_replay_buffer, save_replay_buffer
 from selfplay.teamview.team_env import TeamEnv, team_layout
 
 SHORT = dict(max_steps=30)

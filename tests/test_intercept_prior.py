@@ -11,7 +11,7 @@ import torch as th
 
 from envs.config import UAVConfig
 from envs.observations import EXTENDED_STEPS_LEFT
-from selfplay.analysis.replay import play_match
+from selfplay.analysis.replay import record_match
 from selfplay.teamview.action_prior import ACTION_PRIORS, PriorActionEnv, make_prior
 from selfplay.teamview.opponents import SCRIPTED_TEAMS, IdleTeam, InterceptTeam, PriorTeam, make_opponent
 from selfplay.teamview.team_env import TeamEnv
@@ -91,10 +91,10 @@ def test_a_zero_residual_over_the_prior_flies_the_intercept_team():
         total += reward
         done = terminated or truncated
     zero_policy = PriorTeam(IdleTeam(12), make_prior("intercept", config))
-    over = play_match(zero_policy, "idle", config, seed=7, noise=0.0, record=False)
+    over = record_match(zero_policy, "idle", config, seed=7, noise=0.0, record=False)
     assert total == over["rewards"]["red"]  # training's env and play's PriorTeam fly alike, bit for bit
     # the team alone remembers its float64 offsets, the prior the float32 joint action flown: the last bits
-    alone = play_match("intercept", "idle", config, seed=7, noise=0.0, record=False)
+    alone = record_match("intercept", "idle", config, seed=7, noise=0.0, record=False)
     assert total == pytest.approx(alone["rewards"]["red"], rel=1e-9)
 
 
@@ -148,8 +148,8 @@ def test_a_policy_records_its_prior_and_frozen_copies_fly_over_it(tmp_path):
     assert isinstance(loaded.prior, InterceptTeam)
     batch = np.stack([obs, obs])
     assert np.array_equal(loaded.predict(batch)[0], frozen.predict(batch)[0])
-    over = play_match(str(path), "idle", config, seed=2, noise=0.1, record=False)
-    again = play_match(PriorTeam(IdleTeam(12), make_prior("intercept", config)), "idle", config, seed=2, noise=0.1,
+    over = record_match(str(path), "idle", config, seed=2, noise=0.1, record=False)
+    again = record_match(PriorTeam(IdleTeam(12), make_prior("intercept", config)), "idle", config, seed=2, noise=0.1,
                        record=False)
     assert over["rewards"] == again["rewards"]
 
@@ -326,7 +326,7 @@ def test_a_bad_residual_scale_is_refused_by_name():
 
 
 def test_a_run_of_the_bare_actor_resumes_only_with_its_flags(tmp_path, capsys):
-    from selfplay.league.controller import main
+    from selfplay.league import main
 
     tiny = ["--preset", "actor_hidden=[8]", "--preset", "critic_hidden=[8]", "--preset", "learning_starts=20",
             "--env", "max_steps=30", "--quiet", "--seed", "2"]

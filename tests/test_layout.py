@@ -45,7 +45,7 @@ def test_no_module_imports_a_layer_above_its_own(path):
 
 def test_the_layer_rule_catches_an_upward_import(tmp_path):
     bad = tmp_path / "bad.py"
-    bad.write_text("from selfplay.analysis.replay import play_match\n")
+    bad.write_text("from selfplay.analysis.replay import record_match\n")
     assert layer_of("selfplay.scenarios.registry") == 1
     assert layer_of("selfplay.teamview.team_env") == 2
     assert any(layer_of(name) == 4 for name in imported_modules(bad))

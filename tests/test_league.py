@@ -21,7 +21,8 @@ from envs.observations import EXTENDED_STEPS_LEFT
 from selfplay.league import DivergenceError, League, LeagueConfig, LeagueError, main, run_league
 from selfplay.league.metrics import read_rounds, summarize
 from selfplay.teamview.opponents import FrozenPolicy
-from selfplay.teamview.snapshots import load_policy, load_replay_buffer, read_info, save_replay_buffer
+from selfplay.league.checkpoint import load_replay_buffer, save_replay_buffer
+from selfplay.teamview.snapshots import load_policy, read_info
 from selfplay.teamview.team_env import TeamEnv
 
 REPO = Path(__file__).resolve().parents[1]

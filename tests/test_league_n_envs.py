@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 import torch as th
 
-from selfplay.league.controller import League, LeagueConfig, LeagueError, main
+from selfplay.league import League, LeagueConfig, LeagueError, main
 from selfplay.teamview.opponents import FrozenPolicy
 
 DATA = Path(__file__).parent / "data" / "rounds_before_issue14"

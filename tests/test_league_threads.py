@@ -11,7 +11,7 @@ import pytest
 import torch as th
 
 from selfplay.analysis import compare
-from selfplay.league.controller import main
+from selfplay.league import main
 
 TIMING = ("train_seconds", "eval_seconds")
 TINY = ["--env", "max_steps=40", "--preset", "actor_hidden=[16]", "--preset", "critic_hidden=[64]",

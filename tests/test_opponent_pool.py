@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 import torch as th
 
-from selfplay.league.controller import League, LeagueConfig, draw_opponent_rounds, main
+from selfplay.league import League, LeagueConfig, main
+from selfplay.league.controller import draw_opponent_rounds
 
 DATA = Path(__file__).parent / "data" / "rounds_before_issue14"
 TIMING = ("train_seconds", "eval_seconds")

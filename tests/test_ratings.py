@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from selfplay.analysis.ratings import RatingsError, main, read_matches, run_players, run_tournament
-from selfplay.league.controller import LeagueConfig, run_league
+from selfplay.league import LeagueConfig, run_league
 
 TINY_PRESET = {"actor_hidden": [16], "critic_hidden": [32], "learning_starts": 10, "buffer_size": 5000}
 

@@ -1,4 +1,4 @@
-"""Replays: play_match reproduces the league's evaluation, the CLI writes an animated GIF, bad input exits 2."""
+"""Replays: record_match reproduces the league's evaluation, the CLI writes an animated GIF, bad input exits 2."""
 
 from __future__ import annotations
 
@@ -14,9 +14,9 @@ from PIL import Image
 
 from selfplay.analysis import replay
 from selfplay.league import LeagueConfig, derive_seed, run_league
-from selfplay.league.controller import _PURPOSE
+from selfplay.league.config import PURPOSE as _PURPOSE
 from selfplay.league.metrics import read_rounds
-from selfplay.analysis.replay import ReplayError, episode_seed, play_match
+from selfplay.analysis.replay import ReplayError, episode_seed, record_match
 
 TINY_ENV = {"max_steps": 40}
 TINY_PRESET = {"actor_hidden": [16], "critic_hidden": [32], "learning_starts": 10, "buffer_size": 5000}
@@ -47,7 +47,7 @@ def test_play_match_reproduces_the_league_evaluation(run):
     for row in rows:
         r = row["round"]
         seed = derive_seed(RUN_SEED, _PURPOSE["eval"], r, 0)
-        result = play_match(snap(run, "red", r), snap(run, "blue", r), env_of(run), seed=seed)
+        result = record_match(snap(run, "red", r), snap(run, "blue", r), env_of(run), seed=seed)
         assert result["rewards"]["red"] == pytest.approx(row["red_reward"], abs=1e-9)
         assert result["rewards"]["blue"] == pytest.approx(row["blue_reward"], abs=1e-9)
         assert result["winner"] == row["winner"]
@@ -57,8 +57,8 @@ def test_play_match_reproduces_the_league_evaluation(run):
 
 def test_play_match_is_deterministic_and_records(run):
     kwargs = dict(env_config=env_of(run), seed=123)
-    a = play_match(snap(run, "red", 2), snap(run, "blue", 1), **kwargs, render_every=20)
-    b = play_match(snap(run, "red", 2), snap(run, "blue", 1), **kwargs, record=False)
+    a = record_match(snap(run, "red", 2), snap(run, "blue", 1), **kwargs, render_every=20)
+    b = record_match(snap(run, "red", 2), snap(run, "blue", 1), **kwargs, record=False)
     assert a["rewards"] == b["rewards"] and a["winner"] == b["winner"] and a["steps"] == b["steps"]
     expected_winner = ("tie" if a["rewards"]["red"] == a["rewards"]["blue"]
                        else max(a["rewards"], key=a["rewards"].get))
@@ -70,8 +70,8 @@ def test_play_match_is_deterministic_and_records(run):
     assert a["frames"][0].dtype == np.uint8 and a["frames"][0].ndim == 3 and a["frames"][0].shape[2] == 3
     assert not np.array_equal(a["frames"][0], a["frames"][-1])
     # noise: reproducible for a seed
-    n1 = play_match(snap(run, "red", 2), snap(run, "blue", 2), **kwargs, noise=0.3)
-    n2 = play_match(snap(run, "red", 2), snap(run, "blue", 2), **kwargs, noise=0.3)
+    n1 = record_match(snap(run, "red", 2), snap(run, "blue", 2), **kwargs, noise=0.3)
+    n2 = record_match(snap(run, "red", 2), snap(run, "blue", 2), **kwargs, noise=0.3)
     assert n1["rewards"] == n2["rewards"]
 
 
@@ -134,9 +134,9 @@ def test_bad_input_exits_2_and_writes_nothing(run, tmp_path, capsys, monkeypatch
 
 def test_play_match_rejects_bad_snapshots(run, tmp_path):
     with pytest.raises(ReplayError, match="does not exist"):
-        play_match(tmp_path / "none.safetensors", snap(run, "blue", 1), env_of(run))
+        record_match(tmp_path / "none.safetensors", snap(run, "blue", 1), env_of(run))
     with pytest.raises(ReplayError, match="observations of shape"):
-        play_match(snap(run, "red", 1), snap(run, "blue", 1), {**env_of(run), "obs_mode": "paper"})
+        record_match(snap(run, "red", 1), snap(run, "blue", 1), {**env_of(run), "obs_mode": "paper"})
 
 
 def test_cli_writes_an_h264_mp4(run, tmp_path, capsys):
@@ -160,6 +160,6 @@ def test_a_random_team_under_noise_replays_exactly():
     """A scripted random blue team under action noise draws from a generator seeded by the episode seed (the
     noise wrapper kept TeamEnv.reset from reseeding it, so two replays of one seed used to differ)."""
     kwargs = dict(env_config=TINY_ENV, seed=4, noise=0.2, record=False)
-    a, b = play_match("idle", "random", **kwargs), play_match("idle", "random", **kwargs)
+    a, b = record_match("idle", "random", **kwargs), record_match("idle", "random", **kwargs)
     assert a["rewards"] == b["rewards"]
-    assert play_match("idle", "random", **{**kwargs, "seed": 5})["rewards"] != a["rewards"]
+    assert record_match("idle", "random", **{**kwargs, "seed": 5})["rewards"] != a["rewards"]

@@ -14,10 +14,10 @@ from PIL import Image
 
 from selfplay import scenarios
 from selfplay.analysis import replay
-from selfplay.analysis.replay import ReplayError, TrajectoryRenderer, load_trajectory, play_match, write_replay
+from selfplay.analysis.replay import ReplayError, TrajectoryRenderer, load_trajectory, record_match, write_replay
 from selfplay.analysis.report import write_report
 from selfplay.league import LeagueConfig, derive_seed, run_league
-from selfplay.league.controller import _PURPOSE
+from selfplay.league.config import PURPOSE as _PURPOSE
 from selfplay.league.metrics import read_rounds
 
 TINY_PRESET = {"actor_hidden": [16], "critic_hidden": [32], "learning_starts": 10, "buffer_size": 2000,
@@ -49,7 +49,7 @@ def tag_without_positions():
 def test_play_match_on_tag_reproduces_the_league_evaluation(tag_run):
     for row in read_rounds(tag_run / "rounds.csv"):
         r = row["round"]
-        result = play_match(snap(tag_run, "adversary", r), snap(tag_run, "good", r), {}, scenario=TAG,
+        result = record_match(snap(tag_run, "adversary", r), snap(tag_run, "good", r), {}, scenario=TAG,
                             seed=derive_seed(RUN_SEED, _PURPOSE["eval"], r, 0))
         assert result["rewards"]["adversary"] == pytest.approx(row["adversary_reward"], abs=1e-9)
         assert result["rewards"]["good"] == pytest.approx(row["good_reward"], abs=1e-9)
@@ -96,30 +96,30 @@ def test_cli_writes_a_trajectory_and_a_gif_and_replays_exactly(tag_run, tmp_path
     for team in ("adversary", "good"):
         np.testing.assert_array_equal(repeat["actions"][team], trajectory["actions"][team])
     assert np.asarray(Image.open(again).convert("RGB")).shape == last.shape
-    other = play_match(snap(tag_run, "adversary", 2), "random", {}, seed=12, noise=0.2, scenario=TAG)
+    other = record_match(snap(tag_run, "adversary", 2), "random", {}, seed=12, noise=0.2, scenario=TAG)
     assert not np.array_equal(other["trajectory"]["positions"], trajectory["positions"])
 
 
 def test_frames_and_renderer(tag_run):
-    result = play_match("idle", snap(tag_run, "good", 1), {}, seed=3, scenario=TAG, render_every=10)
+    result = record_match("idle", snap(tag_run, "good", 1), {}, seed=3, scenario=TAG, render_every=10)
     assert result["n_frames"] == len(result["frames"]) == 4  # steps 0, 10, 20, 25
     assert result["frames"][0].dtype == np.uint8 and result["frames"][0].ndim == 3
     renderer = TrajectoryRenderer(result["trajectory"])
     assert renderer.frame_steps(10) == [0, 10, 20, 25]
     np.testing.assert_array_equal(renderer.draw(25), result["frames"][-1])
-    quiet = play_match("idle", snap(tag_run, "good", 1), {}, seed=3, scenario=TAG, record=False)
+    quiet = record_match("idle", snap(tag_run, "good", 1), {}, seed=3, scenario=TAG, record=False)
     assert quiet["trajectory"] is None and quiet["rewards"] == result["rewards"]
 
 
 def test_replay_refuses_bad_input(tag_run, tmp_path, capsys, tag_without_positions):
     with pytest.raises(ValueError, match="unknown scenario 'nope'"):
-        play_match("idle", "idle", scenario="nope")
+        record_match("idle", "idle", scenario="nope")
     with pytest.raises(ReplayError, match="'test_tag_no_positions' has no positions hook"):
         write_replay("idle", "random", tmp_path / "x.gif", scenario="test_tag_no_positions")
     with pytest.raises(ReplayError, match="has no positions hook"):
-        play_match("idle", "random", scenario="test_tag_no_positions", render_every=1)
+        record_match("idle", "random", scenario="test_tag_no_positions", render_every=1)
     # a scenario without the hook still plays (ratings need no positions)
-    plain = play_match("idle", "random", scenario="test_tag_no_positions", seed=1)
+    plain = record_match("idle", "random", scenario="test_tag_no_positions", seed=1)
     assert plain["steps"] == 25 and plain["trajectory"]["positions"] is None
     with pytest.raises(ValueError, match="positions must be None or callable"):
         scenarios.get(TAG).replace(positions=3)

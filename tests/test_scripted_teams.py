@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from envs.config import UAVConfig
-from selfplay.analysis.replay import play_match
+from selfplay.analysis.replay import record_match
 from selfplay.teamview.opponents import SCRIPTED_TEAMS, EvadeTeam, PursuitTeam, make_opponent
 from selfplay.teamview.team_env import TeamEnv
 
@@ -88,8 +88,8 @@ def test_pursuit_steers_toward_and_evade_away_from_an_enemy_to_the_left():
 
 
 def test_scripted_teams_play_matches_by_name():
-    result = play_match("pursuit", "evade", DUEL, seed=1, noise=0.1, record=False)
-    again = play_match("pursuit", "evade", DUEL, seed=1, noise=0.1, record=False)
+    result = record_match("pursuit", "evade", DUEL, seed=1, noise=0.1, record=False)
+    again = record_match("pursuit", "evade", DUEL, seed=1, noise=0.1, record=False)
     assert result["rewards"] == again["rewards"] and result["winner"] in ("red", "blue", "tie")
 
 

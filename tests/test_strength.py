@@ -9,7 +9,7 @@ import pytest
 
 from selfplay.analysis.ratings import run_tournament
 from selfplay.analysis.report import write_report
-from selfplay.league.controller import LeagueConfig, run_league
+from selfplay.league import LeagueConfig, run_league
 from selfplay.league.metrics import read_rounds
 
 TINY_PRESET = {"actor_hidden": [16], "critic_hidden": [32], "learning_starts": 10, "buffer_size": 5000}

@@ -72,7 +72,7 @@ from pathlib import Path
 from typing import Any
 
 from selfplay.league import MODES, LeagueConfig, LeagueError, prepare_run_dir, run_league
-from selfplay.league.controller import _parse_overrides
+from selfplay.league.cli import parse_overrides as _parse_overrides
 
 __all__ = ["DEFAULT_SEEDS", "DEFAULT_SPEEDS", "GridRun", "grid_configs", "finished", "plan_grid", "run_one",
            "run_grid", "main"]
@@ -362,10 +362,6 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--n-envs", type=int, default=1,
                         help="arenas each training team steps at once (the league's --n-envs; 1 = the paper's protocol)")
     parser.add_argument("--eval-episodes", type=int, default=1, help="evaluation episodes per round")
-    parser.add_argument("--snapshot-actor", default="online",
-                        help="the league's --snapshot-actor: online (the actor that trains), target (its Polyak "
-                             "average) or average (needs --preset actor_average_tau=T) plays as opponent, in the "
-                             "evaluation and in the snapshots")
     parser.add_argument("--eval-noise", type=float, default=None,
                         help="std of the evaluation action noise (default: the training noise; 0: deterministic)")
     parser.add_argument("--env", action="append", default=[], metavar="KEY=VALUE",
@@ -373,6 +369,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--preset", action="append", default=[], metavar="KEY=VALUE",
                         help="algorithm preset override for every run (repeatable), a field of "
                              "policies.presets.AlgoPreset, over the scenario's training defaults (as the league's)")
+    parser.add_argument("--training", action="append", default=[], metavar="KEY=VALUE",
+                        help="the league's --training (repeatable), for every run")
     parser.add_argument("--equal-compute", action="store_true",
                         help="semi-static runs train 2 x --episodes-per-round episodes a round: as many gradient "
                              "steps as simultaneous play spends on its two teams (use its own --out)")
@@ -421,8 +419,9 @@ def configs_from_args(args: argparse.Namespace) -> list[LeagueConfig]:
         speeds = [LeagueConfig.obstacle_speed]  # unused by the scenario; one grid column
     common = dict(algo=args.algo, rounds=args.rounds, episodes_per_round=args.episodes_per_round, n_envs=args.n_envs,
                   eval_episodes=args.eval_episodes, eval_noise=args.eval_noise, env=env,
-                  preset_overrides=_parse_overrides(args.preset, "--preset"), device=args.device, quiet=True,
-                  scenario=args.scenario, snapshot_actor=args.snapshot_actor)
+                  preset_overrides=_parse_overrides(args.preset, "--preset"),
+                  training_overrides=_parse_overrides(args.training, "--training"), device=args.device, quiet=True,
+                  scenario=args.scenario)
     return grid_configs(_ints(args.seeds, "--seeds"), speeds, _split(args.modes), equal_compute=args.equal_compute,
                         **common)
 

@@ -1,6 +1,6 @@
 """Evaluation matches between two teams over fixed seeds, with confidence intervals.
 
-:func:`evaluate_matchup` plays one episode per seed with :func:`selfplay.analysis.replay.play_match` (both teams
+:func:`evaluate_matchup` plays one episode per seed with :func:`selfplay.teamview.match.play_match` (both teams
 with evaluation noise ``noise``, as the league's evaluation plays them, SPEC §8) and :func:`summarize_matches`
 turns the episodes into the figures a learning curve needs: the red − blue margin with a 95 % Student-t
 interval, red's win rate with a 95 % Wilson interval (a tie is no win), kills per episode with a 95 % Student-t
@@ -48,15 +48,16 @@ def evaluate_matchup(red: Any, blue: Any, config: UAVConfig, seeds: Sequence[int
     :return: per episode ``margin`` (red − blue team cumulative reward), ``red_reward``, ``blue_reward``,
         ``winner``, ``red_kills``, ``blue_kills``, ``steps`` and ``seed``.
     """
-    from selfplay.analysis.replay import play_match
+    from selfplay.teamview.match import play_match
 
     rows = []
     for seed in seeds:
-        result = play_match(red, blue, config, seed=int(seed), noise=noise, record=False)
-        rewards = result["rewards"]
+        result = play_match(red, blue, config, seed=int(seed), noise=noise)
+        rewards = result.rewards
         rows.append({"seed": int(seed), "red_reward": rewards["red"], "blue_reward": rewards["blue"],
-                     "margin": rewards["red"] - rewards["blue"], "winner": result["winner"],
-                     "red_kills": result["red_kills"], "blue_kills": result["blue_kills"], "steps": result["steps"]})
+                     "margin": result.margin, "winner": result.winner,
+                     "red_kills": result.facts["red_kills"], "blue_kills": result.facts["blue_kills"],
+                     "steps": result.steps})
     return rows
 
 

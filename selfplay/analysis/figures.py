@@ -3,7 +3,7 @@
 :func:`figure3_callback` plugs into :func:`selfplay.analysis.report.write_report` (``figure3_callback=``): for every
 (obstacle speed, mode) group of runs (and algorithm, if a group mixes them) it takes the first seed's run
 that has final snapshots, i.e. ``snapshots/{red,blue}/round_R.safetensors`` with R = the rows of its ``rounds.csv``,
-plays one episode with :func:`selfplay.analysis.replay.play_match` (red's snapshot acting in ``TeamEnv("red", ...)``,
+plays one episode with :func:`selfplay.analysis.replay.record_match` (red's snapshot acting in ``TeamEnv("red", ...)``,
 blue's frozen inside it, deterministic: noise 0, episode seed :func:`selfplay.analysis.replay.episode_seed` of the
 run's seed, scenario from ``config["env_resolved"]``) and draws it with
 :func:`envs.render.trajectory_figure`: trails, a star at the target of each drone that reached it, an ``x``
@@ -85,7 +85,7 @@ def figure3_for_run(run_dir: str | os.PathLike[str], path: str | os.PathLike[str
     """
     from envs.config import UAVConfig
     from envs.render import trajectory_figure
-    from selfplay.analysis.replay import episode_seed, play_match
+    from selfplay.analysis.replay import episode_seed, record_match
     from selfplay.analysis.report import algorithm_label
 
     run_dir = Path(run_dir)
@@ -93,7 +93,7 @@ def figure3_for_run(run_dir: str | os.PathLike[str], path: str | os.PathLike[str
     rounds, red_snapshot, blue_snapshot = final_snapshots(run_dir)
     seed = episode_seed(int(config["seed"]))
     env_config = UAVConfig.from_dict(config["env_resolved"])
-    result = play_match(red_snapshot, blue_snapshot, env_config, seed=seed, noise=0.0, record=True)
+    result = record_match(red_snapshot, blue_snapshot, env_config, seed=seed, noise=0.0, record=True)
     counts = _team_counts(result["world"])
     label = algorithm_label(str(config.get("algo", "maddpg")), str(config.get("mode")))
     speed = float(config.get("obstacle_speed", env_config.obstacle_max_speed))

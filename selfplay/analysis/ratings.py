@@ -21,7 +21,7 @@ players; the scripted teams are ``idle`` (the zero action: the centre of each ag
 ``random``; ``pursuit`` and ``evade`` fly drones and are refused there.
 
 Matches: ``--episodes`` evaluation episodes per pairing and side, played by
-:func:`selfplay.analysis.replay.play_match` with both teams under Gaussian action noise ``--noise`` (the
+:func:`selfplay.teamview.match.play_match` with both teams under Gaussian action noise ``--noise`` (the
 league's evaluation noise, SPEC §8). Episode k of every pairing has the seed ``derive_seed(--seed, 200, k)``,
 so all pairings meet the same initial states and hit rolls (common random numbers). The env config is the
 runs' ``config["env_resolved"]``; every run of one tournament must share it. The higher team cumulative
@@ -101,7 +101,7 @@ class Player:
     name: str
     """Unique id: ``RUN_NAME/team/rXXX`` or the scripted team's name."""
     spec: str
-    """What :func:`selfplay.analysis.replay.play_match` takes: the snapshot path or the scripted name."""
+    """What :func:`selfplay.teamview.match.play_match` takes: the snapshot path or the scripted name."""
     run: str = ""
     """The run directory's name ("" for a scripted team)."""
     team: str = "scripted"
@@ -244,7 +244,7 @@ def _play_pairing(red: Player, blue: Player, env: Mapping[str, Any], episodes: S
     import torch as th
 
     from envs.config import UAVConfig
-    from selfplay.analysis.replay import play_match
+    from selfplay.teamview.match import play_match
 
     threads = th.get_num_threads()
     th.set_num_threads(1)  # the same float rounding in every worker and in-process
@@ -256,11 +256,10 @@ def _play_pairing(red: Player, blue: Player, env: Mapping[str, Any], episodes: S
         red_policy, blue_policy = _policy(red.spec, config), _policy(blue.spec, config)
         rows = []
         for episode, seed in episodes:
-            result = play_match(red_policy, blue_policy, config, seed=seed, noise=noise, record=False,
-                                scenario=scenario)
+            result = play_match(red_policy, blue_policy, config, seed=seed, noise=noise, scenario=scenario)
             rows.append({first: red.name, second: blue.name, "episode": episode, "seed": seed, "noise": noise,
-                         f"{first}_reward": result["rewards"][first], f"{second}_reward": result["rewards"][second],
-                         "winner": result["winner"], **{k: result[k] for k in facts}, "steps": result["steps"]})
+                         f"{first}_reward": result.rewards[first], f"{second}_reward": result.rewards[second],
+                         "winner": result.winner, **{k: result.facts[k] for k in facts}, "steps": result.steps})
         return rows
     finally:
         th.set_num_threads(threads)

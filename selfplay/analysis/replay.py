@@ -20,8 +20,8 @@ has a ``config.json``, else ``--scenario`` (default ``uav_confrontation_v0``) wi
 default ``--seed`` is :func:`episode_seed` of the run's seed (0 without a run), so a replay of a UAV run's
 last-round snapshots shows the very episode of the report's Figure 3.
 
-The episode is played as the league evaluates (SPEC §8): :class:`selfplay.teamview.team_env.TeamEnv` for the first
-team with the second's frozen policy inside, both acting with Gaussian noise of std ``--noise`` (default 0 =
+The episode is played as the league evaluates (:func:`selfplay.teamview.match.play_episode`): the first team's
+team view with the second's frozen policy inside, both acting with Gaussian noise of std ``--noise`` (default 0 =
 deterministic); the env (the UAVs' hits too) draws from its generator seeded by ``--seed``, and every other
 stream derives from it (the noise, ``derive_seed(seed, 0)`` / ``(seed, 1)``; a scripted random team,
 ``(seed, 2)`` / ``(seed, 3)``, reseeded by the team view at reset where it is not under noise), so one seed
@@ -48,9 +48,8 @@ Bad input (a missing, truncated, changed or ``.zip`` snapshot, an unknown extens
 without a ``positions`` hook, a scripted team or snapshot that does not fit the scenario or its side, a
 ``--scenario`` other than the run's, MP4 without ffmpeg) is a one-line error with exit status 2.
 
-:func:`play_match` is the library entry point (:mod:`selfplay.analysis.figures` uses it for Figure 3,
-:mod:`selfplay.analysis.ratings` for every tournament episode); :func:`write_replay` writes the files,
-:func:`load_trajectory` reads a trajectory back.
+:func:`record_match` plays and records one match (:mod:`selfplay.analysis.figures` uses it for Figure 3);
+:func:`write_replay` writes the files, :func:`load_trajectory` reads a trajectory back.
 """
 
 from __future__ import annotations
@@ -62,7 +61,6 @@ import os
 import sys
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -70,7 +68,7 @@ import numpy as np
 from envs.config import UAVConfig, parse_env_overrides
 from selfplay.scenarios import DEFAULT_SCENARIO, Scenario
 
-__all__ = ["ReplayError", "play_match", "episode_seed", "load_run_env", "find_ffmpeg", "write_replay",
+__all__ = ["ReplayError", "record_match", "episode_seed", "load_run_env", "find_ffmpeg", "write_replay",
            "TrajectoryRenderer", "save_trajectory", "load_trajectory", "main"]
 
 FORMATS = (".gif", ".mp4")
@@ -105,59 +103,26 @@ def _as_config(env_config: UAVConfig | Mapping[str, Any] | None) -> UAVConfig:
         raise ReplayError(f"bad env config: {exc}") from exc
 
 
-def _as_policy(snapshot: Any, team: str, config: UAVConfig | None = None, seed: int | None = None):
-    """A FrozenPolicy from a snapshot path (``.safetensors``), a scripted team by name
-    (:data:`selfplay.teamview.opponents.SCRIPTED_TEAMS`, for ``config``; ``seed`` seeds ``random``), or anything
-    with ``predict``."""
-    from selfplay.teamview.opponents import SCRIPTED_TEAMS, FrozenPolicy, make_opponent
+def _player(spec: Any, team: str, scenario: Scenario, action_dim: int, config: Any = None,
+            seed: int | None = None):
+    """A player for ``team`` from a spec (:func:`selfplay.teamview.match.resolve_player`); bad input is a
+    :class:`ReplayError` naming the team."""
+    from selfplay.teamview.match import load_player, resolve_player
 
-    if isinstance(snapshot, str) and snapshot in SCRIPTED_TEAMS:
-        config = config if config is not None else UAVConfig()
-        try:
-            return make_opponent(snapshot, 3 * config.n_per_team, seed=seed, config=config)
-        except ValueError as exc:
-            raise ReplayError(f"{team} team {snapshot!r}: {exc}") from exc
-    if isinstance(snapshot, (str, os.PathLike)):
-        path = Path(snapshot)
-        if not path.is_file():
-            raise ReplayError(f"{team} snapshot {str(path)!r} does not exist")
-        try:
-            return FrozenPolicy.load(path)
-        except (ValueError, OSError) as exc:  # truncated, changed, a .zip, not a snapshot: the loader's one clear line
-            raise ReplayError(f"{team} snapshot: {exc}") from exc
-    if not hasattr(snapshot, "predict"):
-        raise ReplayError(f"{team} snapshot must be a .safetensors path or have predict(), got {snapshot!r}")
-    return snapshot
+    try:
+        return resolve_player(load_player(spec) if not isinstance(spec, str) or spec.endswith((".safetensors", ".zip"))
+                              or os.sep in spec else spec, action_dim, scenario=scenario, config=config, seed=seed)
+    except (ValueError, OSError) as exc:
+        raise ReplayError(f"{team} team {spec if isinstance(spec, str) else type(spec).__name__}: {exc}") from exc
 
 
-def _spaces(policy) -> tuple[tuple | None, tuple | None]:
-    """(observation shape, action shape) a policy expects, where it tells (SB3 policies and actors, frozen
-    copies and noisy wrappers of them)."""
-    for holder in (policy, getattr(policy, "policy", None), getattr(policy, "actor", None)):
-        space = getattr(holder, "observation_space", None)
-        if space is not None and getattr(space, "shape", None) is not None:
-            action = getattr(holder, "action_space", None)
-            return tuple(space.shape), (tuple(action.shape) if action is not None else None)
-    inner = getattr(policy, "inner", None)
-    return _spaces(inner) if inner is not None else (None, None)
+def _check_fits(player: Any, team: str, side: Any) -> None:
+    from selfplay.teamview.match import check_fits
 
-
-def _check_fits(policy, team: str, env) -> None:
-    snapshot = getattr(policy, "snapshot", None)
-    if snapshot is not None:  # a loaded snapshot knows its env revision and team layout too
-        try:
-            snapshot.check_fits(env)
-        except ValueError as exc:
-            raise ReplayError(f"the {team} {exc}: take the env config from the snapshot's run (--run-dir) or fix "
-                              "--env") from exc
-    obs_shape, action_shape = _spaces(policy)
-    if obs_shape is not None and obs_shape != tuple(env.observation_space.shape):
-        raise ReplayError(f"the {team} snapshot expects observations of shape {obs_shape}, the scenario "
-                          f"gives {tuple(env.observation_space.shape)}: take the env config from the snapshot's "
-                          "run (--run-dir) or fix --env")
-    if action_shape is not None and action_shape != tuple(env.action_space.shape):
-        raise ReplayError(f"the {team} snapshot acts with shape {action_shape}, the scenario needs "
-                          f"{tuple(env.action_space.shape)}")
+    try:
+        check_fits(player, team, side)
+    except ValueError as exc:
+        raise ReplayError(f"{exc}: take the env config from the snapshot's run (--run-dir) or fix --env") from exc
 
 
 def load_run_env(run_dir: str | os.PathLike[str]) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -185,42 +150,6 @@ def _as_scenario(scenario: str | Scenario) -> Scenario:
         return scenarios.get(scenario)
     except ValueError as exc:
         raise ReplayError(str(exc)) from None
-
-
-def _scenario_env(scenario: Scenario, team: str, env_config: Mapping[str, Any] | None):
-    """The team view of ``team`` with an idle opponent (a bad env config is a ReplayError)."""
-    from selfplay.teamview.team_env import TeamEnv
-
-    config = {} if env_config is None else dict(env_config)
-    try:
-        return TeamEnv(team, "idle", scenario=scenario, **config)
-    except (TypeError, ValueError) as exc:
-        raise ReplayError(f"scenario {scenario.name!r}: bad env config {config!r}: {exc}") from exc
-
-
-def _team_side(env, team: str) -> SimpleNamespace:
-    """One team's side of a team view, as a snapshot of that team must fit it (layout, sizes, scenario)."""
-    from gymnasium import spaces
-
-    layout = env.game.layouts[team]
-    return SimpleNamespace(
-        observation_space=spaces.Box(-np.inf, np.inf, (layout.obs_dim,), np.float32),
-        action_space=spaces.Box(-1.0, 1.0, (layout.action_dim,), np.float32),
-        n_agents=layout.n_agents, local_obs_dim=layout.local_obs_dim, parallel_env=env.parallel_env,
-        scenario=env.scenario.name)
-
-
-def _as_scenario_policy(snapshot: Any, team: str, scenario: Scenario, action_dim: int, seed: int | None = None):
-    """:func:`_as_policy` for a scenario other than the UAVs: the scripted teams ``idle`` and ``random`` fit any
-    scenario, ``pursuit`` and ``evade`` fly drones."""
-    from selfplay.teamview.opponents import SCRIPTED_TEAMS, UAV_SCRIPTED_TEAMS, make_opponent
-
-    if isinstance(snapshot, str) and snapshot in SCRIPTED_TEAMS:
-        if snapshot in UAV_SCRIPTED_TEAMS:
-            raise ReplayError(f"{team} team {snapshot!r}: the scripted team flies drones; it needs the "
-                              f"{DEFAULT_SCENARIO} scenario, not {scenario.name!r} (use idle or random)")
-        return make_opponent(snapshot, action_dim, seed=seed)
-    return _as_policy(snapshot, team)
 
 
 class _ActionRecorder:
@@ -258,67 +187,84 @@ def _positions(scenario: Scenario, env, entities: list[str] | None) -> tuple[lis
     return names, np.array([found.get(name, np.full(dim, np.nan)) for name in names])
 
 
-def _play_scenario(first_spec: Any, second_spec: Any, scenario: Scenario, env_config: Mapping[str, Any] | None,
-                   seed: int, noise: float, record: bool, positions: bool) -> dict[str, Any]:
-    """One episode of a scenario other than the UAVs (:func:`play_match`)."""
+def _play_recorded(first_spec: Any, second_spec: Any, scenario: Scenario, env_config: Any, seed: int, noise: float,
+                   record: bool, positions: bool, on_step: Callable | None = None) -> tuple[Any, dict[str, Any]]:
+    """One episode through the team view's loop (:func:`selfplay.teamview.match.play_episode`), recorded:
+    (the :class:`~selfplay.teamview.match.MatchResult`, the trajectory parts and the env at the end)."""
     from selfplay.league import derive_seed
+    from selfplay.teamview.match import play_episode, team_env
     from selfplay.teamview.opponents import NoisyTeam
 
     first_team, second_team = scenario.teams
-    env = _scenario_env(scenario, first_team, env_config)
     try:
-        first = _as_scenario_policy(first_spec, first_team, scenario, int(env.action_space.shape[0]),
-                                    seed=derive_seed(seed, 2))
-        # a random second team is reseeded by TeamEnv.reset, but not through the noise wrapper: seed it here too
-        second = _as_scenario_policy(second_spec, second_team, scenario, int(env.enemy_action_dim),
-                                     seed=derive_seed(seed, 3))
-        _check_fits(first, first_team, _team_side(env, first_team))
-        _check_fits(second, second_team, _team_side(env, second_team))
-        if noise > 0:
-            first = NoisyTeam(first, float(noise), seed=derive_seed(seed, 0))
-            second = NoisyTeam(second, float(noise), seed=derive_seed(seed, 1))  # TeamEnv.reset reseeds it
-        recorder = _ActionRecorder(second)
-        env.set_opponent(recorder)
-        obs, _ = env.reset(seed=int(seed))
-        entities, where = _positions(scenario, env.parallel_env, None) if positions else ([], None)
-        trail = [where]
-        rewards: list[tuple[float, float]] = []
-        actions: dict[str, list[np.ndarray]] = {first_team: [], second_team: []}
-        totals = {first_team: 0.0, second_team: 0.0}
-        done, steps = False, 0
-        while not done:
-            action, _ = first.predict(obs, deterministic=True)
-            obs, reward, terminated, truncated, _ = env.step(action)
-            totals[first_team] += reward
-            totals[second_team] += env.last_team_rewards[second_team]
-            steps += 1
-            done = terminated or truncated
-            if record or positions:
-                rewards.append((float(reward), float(env.last_team_rewards[second_team])))
-                actions[first_team].append(np.array(action, dtype=np.float32))
-                actions[second_team].append(recorder.last)
-                if positions:
-                    trail.append(_positions(scenario, env.parallel_env, entities)[1])
-        facts = env.episode_facts()
-    finally:
+        env = team_env(first_team, scenario, env_config)
+    except (TypeError, ValueError) as exc:
+        raise ReplayError(f"scenario {scenario.name!r}: bad env config {env_config!r}: {exc}") from exc
+    first = _player(first_spec, first_team, scenario, int(env.action_space.shape[0]), env.config,
+                    seed=derive_seed(seed, 2))
+    # a random second team is reseeded by TeamEnv.reset, but not through the noise wrapper: seed it here too
+    second = _player(second_spec, second_team, scenario, int(env.enemy_action_dim), env.config,
+                     seed=derive_seed(seed, 3))
+    _check_fits(first, first_team, env)
+    _check_fits(second, second_team, env.enemy_view())
+    if noise > 0:
+        first = NoisyTeam(first, float(noise), seed=derive_seed(seed, 0))
+        second = NoisyTeam(second, float(noise), seed=derive_seed(seed, 1))  # TeamEnv.reset reseeds it
+    recorder = _ActionRecorder(second)
+    parts: dict[str, Any] = {"entities": [], "trail": [], "rewards": [],
+                             "actions": {first_team: [], second_team: []}}
+    keep = record or positions
+
+    def step(env, action, done) -> None:
+        if action is None:  # after the reset
+            if positions:
+                parts["entities"], where = _positions(scenario, env.parallel_env, None)
+                parts["trail"].append(where)
+        elif keep:
+            parts["rewards"].append((float(env.last_team_rewards[first_team]),
+                                     float(env.last_team_rewards[second_team])))
+            parts["actions"][first_team].append(np.array(action, dtype=np.float32))
+            parts["actions"][second_team].append(recorder.last)
+            if positions:
+                parts["trail"].append(_positions(scenario, env.parallel_env, parts["entities"])[1])
+        if on_step is not None:
+            on_step(env, action, done)
+
+    try:
+        result = play_episode(env, first, recorder, int(seed), noise=noise, on_step=step)
+    except BaseException:
         env.close()
-    winner = "tie" if totals[first_team] == totals[second_team] else max(totals, key=totals.get)
+        raise
+    return result, {**parts, "env": env}
+
+
+def _play_scenario(first_spec: Any, second_spec: Any, scenario: Scenario, env_config: Mapping[str, Any] | None,
+                   seed: int, noise: float, record: bool, positions: bool) -> dict[str, Any]:
+    """One recorded episode of a scenario other than the UAVs (:func:`record_match`)."""
+    result, parts = _play_recorded(first_spec, second_spec, scenario, dict(env_config or {}), seed, noise, record,
+                                   positions)
+    env = parts.pop("env")
+    first_team, second_team = scenario.teams
     trajectory = None
     if record or positions:
         agents = set(env.parallel_env.possible_agents)
+        entities = parts["entities"]
         trajectory = {
             "scenario": scenario.name, "teams": scenario.teams, "entities": entities,
             "entity_team": [scenario.team_of(e) if e in agents else "" for e in entities],
-            "positions": np.stack(trail) if positions else None,
-            "rewards": np.array(rewards, dtype=np.float64).reshape(steps, 2),
-            "actions": {team: np.stack(a).astype(np.float32) for team, a in actions.items()},
-            "facts": dict(facts), "winner": winner, "seed": int(seed), "noise": float(noise), "steps": steps}
-    return {"scenario": scenario.name, "teams": scenario.teams, "rewards": totals, "winner": winner, "steps": steps,
-            **facts, "facts": dict(facts), "seed": int(seed), "noise": float(noise), "trajectory": trajectory}
+            "positions": np.stack(parts["trail"]) if positions else None,
+            "rewards": np.array(parts["rewards"], dtype=np.float64).reshape(result.steps, 2),
+            "actions": {team: np.stack(a).astype(np.float32) for team, a in parts["actions"].items()},
+            "facts": dict(result.facts), "winner": result.winner, "seed": int(seed), "noise": float(noise),
+            "steps": result.steps}
+    env.close()
+    return {"scenario": scenario.name, "teams": scenario.teams, "rewards": dict(result.rewards),
+            "winner": result.winner, "steps": result.steps, **result.facts, "facts": dict(result.facts),
+            "seed": int(seed), "noise": float(noise), "trajectory": trajectory}
 
 
 class TrajectoryRenderer:
-    """Draws a recorded trajectory (:func:`play_match`'s ``result["trajectory"]`` of a scenario with a
+    """Draws a recorded trajectory (:func:`record_match`'s ``result["trajectory"]`` of a scenario with a
     ``positions`` hook) with matplotlib: the first two coordinates of every entity, each agent with its trail
     so far in its team's colour (first team red, second blue), other entities as grey squares, the step and
     both teams' rewards so far in the title. Every frame has the same size and the same axes (the whole
@@ -414,7 +360,7 @@ def save_trajectory(path: str | os.PathLike[str], trajectory: Mapping[str, Any])
 
 
 def load_trajectory(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """A trajectory written by :func:`save_trajectory`, in the form :func:`play_match` records it.
+    """A trajectory written by :func:`save_trajectory`, in the form :func:`record_match` records it.
 
     :raises ReplayError: for a file that is not such a trajectory.
     """
@@ -441,12 +387,15 @@ def _require_positions(scenario: Scenario) -> None:
                           "with Scenario(..., positions=...) (selfplay.scenarios.registry)")
 
 
-def play_match(red_snapshot: Any, blue_snapshot: Any, env_config: UAVConfig | Mapping[str, Any] | None = None,
-               seed: int = 0, noise: float = 0.0, record: bool = True, *, render_every: int | None = None,
+def record_match(red_snapshot: Any, blue_snapshot: Any, env_config: UAVConfig | Mapping[str, Any] | None = None,
+                 seed: int = 0, noise: float = 0.0, record: bool = True, *, render_every: int | None = None,
                on_frame: Callable[[np.ndarray], Any] | None = None,
                scenario: str | Scenario = DEFAULT_SCENARIO) -> dict[str, Any]:
-    """Play one episode: red's snapshot acts in :class:`~selfplay.teamview.team_env.TeamEnv` ("red"), blue's is the
-    frozen opponent inside it, as the league's evaluation plays (SPEC §8).
+    """Play one episode and record it: red's snapshot acts in :class:`~selfplay.teamview.team_env.TeamEnv` ("red"),
+    blue's is the frozen opponent inside it, through the team view's episode loop
+    (:func:`selfplay.teamview.match.play_episode`, the loop of the league's evaluation). For the plain result of a
+    match, :func:`selfplay.teamview.match.play_match` is the entry point; this one adds the trails, frames and
+    trajectories a replay draws.
 
     For another ``scenario`` (a registered name or :class:`~selfplay.scenarios.Scenario`), ``red_snapshot``
     plays its first team and ``blue_snapshot`` its second (``idle`` and ``random`` are the scripted teams that
@@ -460,7 +409,7 @@ def play_match(red_snapshot: Any, blue_snapshot: Any, env_config: UAVConfig | Ma
 
     :param red_snapshot, blue_snapshot: ``.safetensors`` snapshot paths, scripted team names (``"idle"``,
         ``"pursuit"``, ...), or policies with ``predict`` (e.g. :class:`~selfplay.teamview.opponents.FrozenPolicy`,
-        :func:`selfplay.teamview.snapshots.load`).
+        :func:`selfplay.teamview.opponents.load_snapshot`).
     :param env_config: a :class:`~envs.config.UAVConfig`, a mapping of its fields (a run's
         ``config["env_resolved"]``), or ``None`` for the defaults.
     :param seed: the episode seed (initial state and hits; the noise streams derive from it).
@@ -476,10 +425,6 @@ def play_match(red_snapshot: Any, blue_snapshot: Any, env_config: UAVConfig | Ma
         ``on_frame``) and ``n_frames``.
     :raises ReplayError: for a missing snapshot or one that does not fit the scenario.
     """
-    from selfplay.league import derive_seed
-    from selfplay.teamview.opponents import NoisyTeam
-    from selfplay.teamview.team_env import TeamEnv
-
     if not (isinstance(noise, (int, float)) and math.isfinite(noise) and noise >= 0):
         raise ReplayError(f"noise must be a finite number >= 0, got {noise!r}")
     if render_every is not None and (not isinstance(render_every, int) or render_every < 1):
@@ -511,27 +456,19 @@ def play_match(red_snapshot: Any, blue_snapshot: Any, env_config: UAVConfig | Ma
             result["trajectory"] = None
         return result
     config = _as_config(env_config)
-    red = _as_policy(red_snapshot, "red", config, seed=derive_seed(seed, 2))
-    # a random blue team is reseeded by TeamEnv.reset, but not through the noise wrapper: seed it here too
-    blue = _as_policy(blue_snapshot, "blue", config, seed=derive_seed(seed, 3))
-    env = TeamEnv("red", "idle", config=config)
-    _check_fits(red, "red", env)
-    _check_fits(blue, "blue", env)
-    if noise > 0:
-        red = NoisyTeam(red, float(noise), seed=derive_seed(seed, 0))
-        blue = NoisyTeam(blue, float(noise), seed=derive_seed(seed, 1))  # TeamEnv.reset reseeds it from `seed`
-    env.set_opponent(blue)
-
-    frames: list[np.ndarray] = []
     renderer = None
     if render_every is not None:
         from envs.render import Renderer
 
         renderer = Renderer(config)
-    n_frames = 0
+    frames: list[np.ndarray] = []
+    n_frames = steps = 0
 
-    def draw() -> None:
-        nonlocal n_frames
+    def draw(env, action, done) -> None:  # after the reset, every render_every steps and at the last step
+        nonlocal n_frames, steps
+        steps += action is not None
+        if renderer is None or (action is not None and not (done or steps % render_every == 0)):
+            return
         frame = renderer.draw(env.parallel_env.world, env.parallel_env.trails)
         n_frames += 1
         if on_frame is not None:
@@ -539,33 +476,24 @@ def play_match(red_snapshot: Any, blue_snapshot: Any, env_config: UAVConfig | Ma
         else:
             frames.append(frame)
 
-    obs, _ = env.reset(seed=int(seed))
-    if renderer is not None:
-        draw()
-    totals = {"red": 0.0, "blue": 0.0}
-    done, info, steps = False, {}, 0
-    while not done:
-        action, _ = red.predict(obs, deterministic=True)
-        obs, reward, terminated, truncated, info = env.step(action)
-        totals["red"] += reward
-        totals["blue"] += float(env.parallel_env.last_facts.team_reward[1])
-        steps += 1
-        done = terminated or truncated
-        if renderer is not None and (done or steps % render_every == 0):
-            draw()
-    if renderer is not None:
-        renderer.close()
-    winner = "tie" if totals["red"] == totals["blue"] else max(totals, key=totals.get)
-    result: dict[str, Any] = {
-        "rewards": totals, "winner": winner, "steps": steps,
-        "red_kills": int(info.get("kills", 0)), "blue_kills": int(info.get("losses", 0)),
-        "red_arrivals": int(info.get("arrivals", 0)), "blue_arrivals": int(info.get("enemy_arrivals", 0)),
+    scenario = _as_scenario(DEFAULT_SCENARIO)
+    try:
+        result, parts = _play_recorded(red_snapshot, blue_snapshot, scenario, config, int(seed), float(noise),
+                                       record=False, positions=False, on_step=draw)
+    finally:
+        if renderer is not None:
+            renderer.close()
+    env = parts["env"]
+    out: dict[str, Any] = {
+        "rewards": dict(result.rewards), "winner": result.winner, "steps": result.steps,
+        **{k: int(v) for k, v in result.facts.items()},
         "seed": int(seed), "noise": float(noise), "world": env.parallel_env.world,
         "trails": [p.copy() for p in env.parallel_env.trails] if record else None, "n_frames": n_frames,
     }
+    env.close()
     if renderer is not None and on_frame is None:
-        result["frames"] = frames
-    return result
+        out["frames"] = frames
+    return out
 
 
 # ---------------------------------------------------------------------------------------------- writers
@@ -713,7 +641,7 @@ def _write_scenario_replay(first: Any, second: Any, out: str | os.PathLike[str],
         raise ReplayError(f"fps must be a number > 0, got {fps!r}")
     if every is not None and (not isinstance(every, int) or every < 1):
         raise ReplayError(f"every must be an integer >= 1, got {every!r}")
-    result = play_match(first, second, env_config, seed=seed, noise=noise, record=True, scenario=scenario)
+    result = record_match(first, second, env_config, seed=seed, noise=noise, record=True, scenario=scenario)
     recorded = result["trajectory"]
     every = max(1, math.ceil(recorded["steps"] / MAX_AUTO_FRAMES)) if every is None else every
     renderer = TrajectoryRenderer(recorded)
@@ -739,7 +667,7 @@ def write_replay(red_snapshot: Any, blue_snapshot: Any, out: str | os.PathLike[s
                  env_config: UAVConfig | Mapping[str, Any] | None = None, seed: int = 0, noise: float = 0.0,
                  fps: float = 10.0, every: int | None = None, *, scenario: str | Scenario = DEFAULT_SCENARIO,
                  trajectory: str | os.PathLike[str] | None = None) -> dict[str, Any]:
-    """Play a match (:func:`play_match`) and write it to ``out`` (``.gif`` or ``.mp4``, atomically).
+    """Play a match (:func:`record_match`) and write it to ``out`` (``.gif`` or ``.mp4``, atomically).
 
     For a ``scenario`` other than the UAVs (it needs a ``positions`` hook), ``out`` may also be a ``.png``
     (the last frame), and the recorded trajectory is written too, to ``trajectory`` (default: ``out`` with
@@ -747,7 +675,7 @@ def write_replay(red_snapshot: Any, blue_snapshot: Any, out: str | os.PathLike[s
 
     :param every: a frame every ``every`` steps; ``None`` = one a step up to 300 steps of ``max_steps`` (of the
         episode's steps, for another scenario).
-    :returns: :func:`play_match`'s result (without frames) plus ``out``.
+    :returns: :func:`record_match`'s result (without frames) plus ``out``.
     :raises ReplayError: for bad input, before anything is written.
     """
     from selfplay.teamview.snapshots import atomic_write
@@ -758,7 +686,7 @@ def write_replay(red_snapshot: Any, blue_snapshot: Any, out: str | os.PathLike[s
                                       every, trajectory)
     if trajectory is not None:
         raise ReplayError(f"--trajectory: the {DEFAULT_SCENARIO} replay draws its trails into the animation and "
-                          "writes no trajectory file (play_match(record=True) returns them)")
+                          "writes no trajectory file (record_match(record=True) returns them)")
     path, suffix = _check_out(out)
     if not (isinstance(fps, (int, float)) and math.isfinite(fps) and fps > 0):
         raise ReplayError(f"fps must be a number > 0, got {fps!r}")
@@ -767,21 +695,20 @@ def write_replay(red_snapshot: Any, blue_snapshot: Any, out: str | os.PathLike[s
         every = max(1, math.ceil(config.max_steps / MAX_AUTO_FRAMES))
     if not isinstance(every, int) or every < 1:
         raise ReplayError(f"every must be an integer >= 1, got {every!r}")
-    red = _as_policy(red_snapshot, "red", config)
-    blue = _as_policy(blue_snapshot, "blue", config)
-    from selfplay.teamview.team_env import TeamEnv
+    from selfplay.teamview.match import team_env
 
-    probe = TeamEnv("red", "idle", config=config)
-    _check_fits(red, "red", probe)
-    _check_fits(blue, "blue", probe)
+    probe = team_env("red", scenario, config)
+    _check_fits(_player(red_snapshot, "red", scenario, int(probe.action_space.shape[0]), config), "red", probe)
+    _check_fits(_player(blue_snapshot, "blue", scenario, int(probe.enemy_action_dim), config), "blue",
+                probe.enemy_view())
     probe.close()
     result: dict[str, Any] = {}
 
     def write(tmp: str) -> None:
         writer = _GifWriter(tmp, fps) if suffix == ".gif" else _Mp4Writer(tmp, fps)
         try:
-            # the specs again, not the probed policies: play_match seeds a scripted random team from `seed`
-            result.update(play_match(red_snapshot, blue_snapshot, config, seed=seed, noise=noise, record=False,
+            # the specs again, not the probed policies: record_match seeds a scripted random team from `seed`
+            result.update(record_match(red_snapshot, blue_snapshot, config, seed=seed, noise=noise, record=False,
                                      render_every=every, on_frame=writer.add))
         except BaseException:
             writer.abort()  # atomic_write removes the temporary file

@@ -284,9 +284,10 @@ def load_paper_table(path: str | os.PathLike[str] | None = None) -> dict[tuple[f
 
 def learner_label(config: Mapping[str, Any]) -> str:
     """What trained in a run, in words, from its ``config.json``: the preset, the action prior and its scale, the
-    training reward, the episodes a round and the gate (a run written before a field existed reads as its
-    default then: no prior, the paper's reward, no gate)."""
-    preset = config.get("preset_resolved") if isinstance(config.get("preset_resolved"), Mapping) else {}
+    training reward and the episodes a round (runs written before the training settings had their own record kept
+    them in ``preset_resolved``; a missing field reads as its default: no prior, the paper's reward)."""
+    preset = config.get("training_resolved") or config.get("preset_resolved")
+    preset = preset if isinstance(preset, Mapping) else {}
     parts = [f"`{config.get('algo', 'maddpg')}`"]
     prior = preset.get("action_prior")
     if prior:
@@ -297,9 +298,6 @@ def learner_label(config: Mapping[str, Any]) -> str:
     episodes = config.get("episodes_per_round", 1)
     if episodes != 1:
         parts.append(f"{episodes} training episodes a round")
-    if config.get("gate_episodes"):
-        parts.append(f"gate: {config['gate_episodes']} episodes against `{config.get('gate_opponent', 'latest')}`, "
-                     f"criterion `{config.get('gate_criterion', 'margin')}`")
     return ", ".join(parts)
 
 

@@ -64,18 +64,21 @@ class MatchResult:
 
 
 def play_episode(env: TeamEnv, player: Any, opponent: Any, seed: int | None, *, noise: float = 0.0,
-                 on_step: Callable[[TeamEnv, np.ndarray], Any] | None = None) -> MatchResult:
+                 on_step: Callable[[TeamEnv, np.ndarray | None, bool], Any] | None = None) -> MatchResult:
     """Play one episode of ``env`` (reset with ``seed``): ``player`` acts for the env's team, ``opponent`` is the
     frozen team inside it.
 
     :param env: a team view paying the scenario's reported reward (no shaping, no zero-sum).
     :param player, opponent: anything with SB3's ``predict``.
     :param noise: recorded in the result only (wrap the players in :class:`NoisyTeam` to add noise).
-    :param on_step: called after every step with the env and the action the player took.
+    :param on_step: ``on_step(env, action, done)``, called with ``action=None`` after the reset, then after every
+        step with the action the player took and whether the episode ended (to record or draw the episode).
     """
     first, second = env.team, env.enemy
     env.set_opponent(opponent)
     obs, _ = env.reset(seed=seed)
+    if on_step is not None:
+        on_step(env, None, False)
     totals = {first: 0.0, second: 0.0}
     steps = 0
     done = False
@@ -87,7 +90,7 @@ def play_episode(env: TeamEnv, player: Any, opponent: Any, seed: int | None, *, 
         steps += 1
         done = terminated or truncated
         if on_step is not None:
-            on_step(env, action)
+            on_step(env, action, done)
     winner = "tie" if totals[first] == totals[second] else max(totals, key=totals.get)
     teams = env.scenario.teams
     return MatchResult(teams=teams, winner=winner, rewards={team: totals[team] for team in teams}, steps=steps,
