@@ -5,7 +5,6 @@ run, and a damaged file list is refused with a clear error."""
 from __future__ import annotations
 
 import json
-import shutil
 
 import numpy as np
 import pytest
@@ -109,27 +108,6 @@ def test_resume_from_incremental_buffers_replays_the_run(tmp_path):
         right = League(tiny(rounds=5), tmp_path / "resumed")
         right.restore()
         assert_same_buffer(right.models[team].replay_buffer, left.models[team].replay_buffer)
-
-
-def test_resume_from_the_older_one_file_layout(tmp_path):
-    """A run checkpointed before the incremental buffers (one whole-buffer file per team in the round folder)
-    resumes and replays; its next checkpoint moves to the new layout."""
-    reference = run_league(tiny(rounds=4), tmp_path / "reference")
-    old = tmp_path / "old"
-    run_league(tiny(rounds=2), old)
-    league = League(tiny(rounds=2), old)
-    league.restore()
-    folder = old / "checkpoint" / "round_002"
-    for team in ("red", "blue"):
-        save_replay_buffer(league.models[team].replay_buffer, folder / f"{team}_buffer.npz")
-    state = json.loads((folder / "state.json").read_text())
-    del state["buffers"]
-    (folder / "state.json").write_text(json.dumps(state))
-    shutil.rmtree(old / "checkpoint" / BUFFER_FOLDER)
-    resumed = run_league(tiny(rounds=4), old, resume=True)
-    assert rounds_without_times(resumed) == rounds_without_times(reference)
-    state = json.loads((old / "checkpoint" / "round_004" / "state.json").read_text())
-    assert all(files[0]["start"] == 0 for files in state["buffers"].values())
 
 
 def test_a_buffer_file_that_does_not_continue_the_rows_is_refused_on_resume(tmp_path):

@@ -227,7 +227,7 @@ def test_run_one_reports_divergence(monkeypatch, tmp_path):
     ["--address", "auto"],
     ["--workers", "0"],
     ["--n-envs", "0"],
-    ["--snapshot-actor", "polyak"],
+    ["--training", "zero_sum=maybe"],
 ])
 def test_bad_input_exits_2_and_writes_nothing(tmp_path, capsys, bad):
     out = tmp_path / "out"
@@ -287,11 +287,11 @@ def test_equal_compute_gives_semi_static_the_gradient_steps_of_simultaneous(tmp_
     assert simul > 0 and abs(semi - simul) <= 2
 
 
-def test_snapshot_actor_reaches_every_run_of_the_grid():
-    args = compare.build_parser().parse_args(["--seeds", "2", "3", "--snapshot-actor", "target", *TINY])
-    assert {c.snapshot_actor for c in compare.configs_from_args(args)} == {"target"}
+def test_training_settings_reach_every_run_of_the_grid():
+    args = compare.build_parser().parse_args(["--seeds", "2", "3", "--training", "zero_sum=false", *TINY])
+    assert {c.training().zero_sum for c in compare.configs_from_args(args)} == {False}
     default = compare.build_parser().parse_args(["--seeds", "2", *TINY])
-    assert {c.snapshot_actor for c in compare.configs_from_args(default)} == {"online"}
+    assert {c.training().zero_sum for c in compare.configs_from_args(default)} == {True}
 
 
 def test_longest_first_orders_runs_by_the_work_left(tmp_path):

@@ -123,7 +123,7 @@ def _tiny_model(env, prior):
 
     n, local, _ = team_layout(UAVConfig())
     return make_model("maddpg", env, n_agents=n, local_obs_dim=local, seed=0, actor_hidden=(8,), critic_hidden=(8,),
-                      overrides={"action_prior": prior, "buffer_size": 100})
+                      overrides={"buffer_size": 100}, training={"action_prior": prior})
 
 
 def test_a_policy_records_its_prior_and_frozen_copies_fly_over_it(tmp_path):
@@ -135,7 +135,8 @@ def test_a_policy_records_its_prior_and_frozen_copies_fly_over_it(tmp_path):
     model = _tiny_model(env, "intercept")
     assert model.policy.action_prior == "intercept"
     frozen = FrozenPolicy.from_model(model)
-    assert isinstance(frozen.prior, InterceptTeam) and FrozenPolicy.from_model(_tiny_model(env, None)).prior is None
+    bare_env = TeamEnv("red", "idle", config=config)
+    assert isinstance(frozen.prior, InterceptTeam) and FrozenPolicy.from_model(_tiny_model(bare_env, None)).prior is None
     obs, _ = env.reset(seed=5)
     for _ in range(120):
         obs, *_ = env.step(np.zeros(12))
@@ -155,15 +156,15 @@ def test_a_policy_records_its_prior_and_frozen_copies_fly_over_it(tmp_path):
 
 
 def test_a_bad_prior_is_refused_by_name():
-    from policies.presets import PRESETS
-
-    import dataclasses
+    from selfplay.teamview.training import TrainingConfig
 
     with pytest.raises(ValueError, match="action_prior"):
-        dataclasses.replace(PRESETS["maddpg"], action_prior="chase")
+        TrainingConfig(action_prior="chase")
+    with pytest.raises(ValueError, match="unknown action prior 'chase'"):
+        PriorActionEnv(TeamEnv("red", "idle"), "chase")
     env = TeamEnv("red", "idle")
-    with pytest.raises(ValueError, match="action_prior"):
-        _tiny_model(env, "chase")
+    with pytest.raises(ValueError, match="action_prior"):  # the env flies no prior: the model refuses to record one
+        _tiny_model(env, "intercept")
 
 
 def test_a_league_trains_residuals_over_the_prior_and_its_snapshots_fly_it(tmp_path):
@@ -171,18 +172,18 @@ def test_a_league_trains_residuals_over_the_prior_and_its_snapshots_fly_it(tmp_p
     from selfplay.teamview.opponents import FrozenPolicy
     from selfplay.teamview.snapshots import snapshot_path
 
-    preset = {"actor_hidden": [8], "critic_hidden": [8], "learning_starts": 20, "buffer_size": 500,
-              "action_prior": "intercept", "action_prior_scale": 0.5}
+    preset = {"actor_hidden": [8], "critic_hidden": [8], "learning_starts": 20, "buffer_size": 500}
+    training = {"action_prior": "intercept", "action_prior_scale": 0.5}
     config = LeagueConfig(mode="simultaneous", rounds=2, seed=3, env={"max_steps": 40}, preset_overrides=preset,
-                          quiet=True, gate_episodes=2, gate_opponent="idle")
+                          training_overrides=training, quiet=True)
     rows = run_league(config, tmp_path / "run")
     assert len(rows) == 2 and all(int(r["gradient_steps"]) > 0 for r in rows[1:])
     snapshot = FrozenPolicy.load(snapshot_path(tmp_path / "run", "red", 2))
     assert isinstance(snapshot.prior, InterceptTeam) and snapshot.prior.config.max_steps == 40
     assert snapshot.prior.residual_scale == 0.5  # the league trained and saved the scaled residual
     with pytest.raises(LeagueError, match="action_prior"):
-        LeagueConfig(mode="simultaneous", rounds=1, preset_overrides=preset, quiet=True, scenario="mpe2_simple_tag",
-                     env={})
+        LeagueConfig(mode="simultaneous", rounds=1, training_overrides=training, quiet=True,
+                     scenario="mpe2_simple_tag", env={})
 
 
 # short episodes in a short arena, as tests/test_team_vec_env.py: episode ends and auto-resets within the test
@@ -224,15 +225,15 @@ def test_the_vectorized_prior_env_matches_single_prior_envs_through_auto_resets(
 
 def test_the_uav_league_trains_over_the_prior_by_default():
     from selfplay.league import LeagueConfig
-    from selfplay.scenarios.uav import UAV_BARE_LEARNER, UAV_PRESET_DEFAULTS
+    from selfplay.scenarios.uav import UAV_BARE_LEARNER, UAV_TRAINING_DEFAULTS
 
-    preset = LeagueConfig().preset()
-    assert (preset.action_prior, preset.action_prior_scale, preset.zero_sum) == ("intercept", 0.25, True)
-    assert UAV_PRESET_DEFAULTS == {"action_prior": "intercept", "action_prior_scale": 0.25, "zero_sum": True}
-    bare = LeagueConfig(preset_overrides=dict(UAV_BARE_LEARNER)).preset()
+    training = LeagueConfig().training()
+    assert (training.action_prior, training.action_prior_scale, training.zero_sum) == ("intercept", 0.25, True)
+    assert UAV_TRAINING_DEFAULTS == {"action_prior": "intercept", "action_prior_scale": 0.25, "zero_sum": True}
+    bare = LeagueConfig(training_overrides=dict(UAV_BARE_LEARNER)).training()
     assert (bare.action_prior, bare.action_prior_scale, bare.zero_sum) == (None, 1.0, False)  # the scale drops
-    assert LeagueConfig(preset_overrides={"action_prior_scale": 0.5}).preset().action_prior_scale == 0.5
-    other = LeagueConfig(scenario="mpe2_simple_tag").preset()  # the defaults are the scenario's
+    assert LeagueConfig(training_overrides={"action_prior_scale": 0.5}).training().action_prior_scale == 0.5
+    other = LeagueConfig(scenario="mpe2_simple_tag").training()  # the defaults are the scenario's
     assert (other.action_prior, other.zero_sum) == (None, False)
 
 
@@ -290,7 +291,7 @@ def test_a_scaled_residual_flies_prior_plus_scale_times_action_in_training_and_p
 
     n, local, _ = team_layout(config)
     model = make_model("maddpg", env, n_agents=n, local_obs_dim=local, seed=0, actor_hidden=(8,), critic_hidden=(8,),
-                       overrides={"action_prior": "intercept", "action_prior_scale": 0.5, "buffer_size": 100})
+                       overrides={"buffer_size": 100}, training={"action_prior": "intercept", "action_prior_scale": 0.5})
     assert model.policy.action_prior_scale == 0.5
     with th.no_grad():  # a non-zero actor, so the scale shows
         for parameter in model.policy.actor.parameters():
@@ -310,19 +311,16 @@ def test_a_scaled_residual_flies_prior_plus_scale_times_action_in_training_and_p
 
 
 def test_a_bad_residual_scale_is_refused_by_name():
-    from policies.presets import PRESETS
-
-    import dataclasses
+    from selfplay.teamview.training import TrainingConfig
 
     for bad in (0.0, -1.0, float("nan"), float("inf"), True, "half"):
         with pytest.raises(ValueError, match="action_prior_scale"):
-            dataclasses.replace(PRESETS["maddpg"], action_prior="intercept", action_prior_scale=bad)
-    with pytest.raises(ValueError, match="action_prior_scale=0.5 scales the residual over a prior: it needs"):
-        dataclasses.replace(PRESETS["maddpg"], action_prior_scale=0.5)
+            TrainingConfig(action_prior="intercept", action_prior_scale=bad)
+    with pytest.raises(ValueError, match="action_prior_scale=0.5 needs an action_prior"):
+        TrainingConfig(action_prior_scale=0.5)
     with pytest.raises(ValueError, match="residual_scale"):
         make_prior("intercept", UAVConfig(), 0.0)
-    assert dataclasses.replace(PRESETS["maddpg"], action_prior="intercept", action_prior_scale=0.5).action_prior_scale \
-        == 0.5
+    assert TrainingConfig(action_prior="intercept", action_prior_scale=0.5).action_prior_scale == 0.5
 
 
 def test_a_run_of_the_bare_actor_resumes_only_with_its_flags(tmp_path, capsys):
@@ -330,14 +328,13 @@ def test_a_run_of_the_bare_actor_resumes_only_with_its_flags(tmp_path, capsys):
 
     tiny = ["--preset", "actor_hidden=[8]", "--preset", "critic_hidden=[8]", "--preset", "learning_starts=20",
             "--env", "max_steps=30", "--quiet", "--seed", "2"]
-    bare = ["--preset", "action_prior=null", "--preset", "zero_sum=false"]
+    bare = ["--training", "action_prior=null", "--training", "zero_sum=false"]
     out = tmp_path / "run"
     assert main(tiny + bare + ["--rounds", "1", "--out", str(out)]) == 0
     capsys.readouterr()
     assert main(tiny + ["--rounds", "2", "--out", str(out), "--resume"]) == 2  # today's defaults: another learner
     message = capsys.readouterr().err
-    assert "preset fields: action_prior, action_prior_scale, zero_sum" in message
-    assert "--preset action_prior=null --preset zero_sum=false" in message
+    assert "training fields: action_prior, action_prior_scale, zero_sum" in message
     assert main(tiny + bare + ["--rounds", "2", "--out", str(out), "--resume"]) == 0
 
 

@@ -79,43 +79,6 @@ def test_simultaneous_trains_both_every_round(tmp_path):
             assert not all(th.equal(before[k], after[k]) for k in before)
 
 
-def test_snapshot_actor_target_plays_and_stores_the_polyak_average(tmp_path, monkeypatch):
-    """With snapshot_actor="target" the round's snapshot holds the target actor, the other team trains against
-    that actor as it stood at the round's start, and the run differs from the online default."""
-    met: list[tuple[str, dict]] = []
-    real_set_opponent = TeamEnv.set_opponent
-
-    def spy(self, opponent):
-        if isinstance(opponent, FrozenPolicy):
-            met.append((self.team, opponent.state_dict()))
-        real_set_opponent(self, opponent)
-
-    monkeypatch.setattr(TeamEnv, "set_opponent", spy)
-    config = tiny(mode="simultaneous", rounds=2, snapshot_actor="target")
-    league = League(config, tmp_path / "target")
-    league.write_round_files(league.play_round(1))
-    for team in ("red", "blue"):
-        stored = actor_state(tmp_path / "target" / "snapshots" / team / "round_001.safetensors")
-        target = league.models[team].policy.actor_target.state_dict()
-        online = league.models[team].policy.actor.state_dict()
-        assert all(th.equal(stored[k], target[k]) for k in target)
-        assert not all(th.equal(stored[k], online[k]) for k in online)
-        assert read_info(tmp_path / "target" / "snapshots" / team / "round_001.safetensors").metadata[
-            "actor_source"] == "target"
-    met.clear()
-    league.play_round(2)
-    for trainer, other in (("red", "blue"), ("blue", "red")):
-        opponent = dict(met)[trainer]
-        at_start = actor_state(tmp_path / "target" / "snapshots" / other / "round_001.safetensors")
-        assert all(th.equal(opponent[k], at_start[k]) for k in at_start)
-    online_rows = run_league(tiny(mode="simultaneous", rounds=2), tmp_path / "online")
-    target_rows = run_league(tiny(mode="simultaneous", rounds=2, snapshot_actor="target"), tmp_path / "target2")
-    assert without_times(online_rows) != without_times(target_rows)
-    assert json.loads((tmp_path / "target2" / "config.json").read_text())["snapshot_actor"] == "target"
-    with pytest.raises(LeagueError, match="snapshot-actor"):
-        tiny(snapshot_actor="polyak")
-
-
 def test_every_trainer_meets_the_other_team_as_it_stood_at_the_round_start(tmp_path, monkeypatch):
     """In a round where both teams train, the second trainer's opponent is the first one's policy of the round's
     start (its snapshot of the round before), not the weights it has just trained."""
@@ -288,7 +251,7 @@ def test_help_documents_every_flag(capsys):
         main(["--help"])
     text = capsys.readouterr().out
     for flag in ("--mode", "--algo", "--seed", "--obstacle-speed", "--episodes-per-round", "--eval-episodes",
-                 "--eval-noise", "--out", "--resume", "--env", "--device", "--quiet", "--rounds", "--preset"):
+                 "--eval-noise", "--out", "--resume", "--env", "--device", "--quiet", "--rounds", "--preset", "--training"):
         assert flag in text
 
 

@@ -17,15 +17,15 @@ from selfplay.teamview.opponents import FrozenPolicy
 DATA = Path(__file__).parent / "data" / "rounds_before_issue14"
 TIMING = ("train_seconds", "eval_seconds")
 TINY = ["--preset", "actor_hidden=[16]", "--preset", "critic_hidden=[32]", "--preset", "learning_starts=100",
-        "--preset", "batch_size=8", "--preset", "preactivation_penalty=1.0", "--preset", "potential_shaping=false",
-        "--preset", "action_prior=null", "--preset", "zero_sum=false",
+        "--preset", "batch_size=8", "--preset", "preactivation_penalty=1.0", "--training", "potential_shaping=false",
+        "--training", "action_prior=null", "--training", "zero_sum=false",
         "--quiet"]  # the learner's values of commit e5a9eb1, pinned against later changes of the defaults
 BEFORE = {
     "semi_maddpg": ["--mode", "semi-static", "--algo", "maddpg", "--seed", "3", "--rounds", "6"],
     "simul_matd3": ["--mode", "simultaneous", "--algo", "matd3", "--seed", "2", "--rounds", "3",
                     "--episodes-per-round", "2"],
     "semi_shaped": ["--mode", "semi-static", "--algo", "maddpg", "--seed", "5", "--rounds", "4", "--eval-episodes", "2",
-                    "--preset", "potential_shaping=true"],
+                    "--training", "potential_shaping=true"],
 }
 
 
@@ -80,15 +80,6 @@ def test_stop_counts_episodes_over_all_arenas(tmp_path):
     assert model._episode_num >= 8  # 4 arenas x 2 episodes in all
     assert updates > 0
     league.close()
-
-
-def test_old_run_without_n_envs_resumes(tmp_path):
-    out = tmp_path / "old"
-    assert main(["--seed", "6", "--rounds", "1"] + TINY + ["--out", str(out)]) == 0
-    record = json.loads((out / "config.json").read_text())
-    del record["n_envs"]  # as a run written before --n-envs existed
-    (out / "config.json").write_text(json.dumps(record))
-    assert main(["--seed", "6", "--rounds", "2"] + TINY + ["--out", str(out), "--resume"]) == 0
 
 
 @pytest.mark.parametrize("value", ["0", "-2"])

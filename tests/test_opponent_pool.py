@@ -30,9 +30,9 @@ def _rows(path: Path) -> list[dict[str, str]]:
 @pytest.mark.parametrize("ratio, window", [(0.3, 5), (0.8, 10), (0.0, 3)])
 def test_pool_draws_follow_ratio_and_window(ratio, window):
     n = 20000
-    draws = draw_opponent_rounds(7, 30, "red", n, window, ratio)
-    assert draws == draw_opponent_rounds(7, 30, "red", n, window, ratio)  # from the seed alone
-    assert draws != draw_opponent_rounds(7, 30, "blue", n, window, ratio)
+    draws = draw_opponent_rounds(7, 30, 0, n, window, ratio)
+    assert draws == draw_opponent_rounds(7, 30, 0, n, window, ratio)  # from the seed alone
+    assert draws != draw_opponent_rounds(7, 30, 1, n, window, ratio)
     counts = Counter(draws)
     assert set(counts) == set(range(30 - window, 30))  # the last `window` snapshots, nothing older
     latest_share = ratio + (1.0 - ratio) / window  # the window holds the latest snapshot too
@@ -42,9 +42,9 @@ def test_pool_draws_follow_ratio_and_window(ratio, window):
 
 
 def test_pool_draws_at_the_start_of_a_run():
-    assert draw_opponent_rounds(1, 1, "red", 50, 4, 0.0) == [0] * 50  # round 1: only the initial policy
-    assert set(draw_opponent_rounds(1, 3, "red", 500, 10, 0.0)) == {1, 2}
-    assert draw_opponent_rounds(1, 9, "blue", 100, 4, 1.0) == [8] * 100
+    assert draw_opponent_rounds(1, 1, 0, 50, 4, 0.0) == [0] * 50  # round 1: only the initial policy
+    assert set(draw_opponent_rounds(1, 3, 0, 500, 10, 0.0)) == {1, 2}
+    assert draw_opponent_rounds(1, 9, 1, 100, 4, 1.0) == [8] * 100
 
 
 class CountingTeam:
@@ -81,7 +81,7 @@ def test_pool_league_records_its_draws_and_resumes_exactly(tmp_path):
     for row in rows:
         r = int(row["round"])
         for team in ("red", "blue"):
-            assert row[f"{team}_opponents"] == " ".join(map(str, draw_opponent_rounds(2, r, team, 2, 2, 0.25)))
+            assert row[f"{team}_opponents"] == " ".join(map(str, draw_opponent_rounds(2, r, ("red", "blue").index(team), 2, 2, 0.25)))
     assert any(int(x) < int(row["round"]) - 1 for row in rows for x in row["red_opponents"].split())  # an old one
     # the sampling is part of what a run computes
     assert main(args[:-len(TINY) - 2] + ["--latest-ratio", "0.5"] + TINY + ["--rounds", "5", "--out", str(out),
@@ -95,8 +95,8 @@ def test_latest_is_the_default_and_leaves_rounds_csv_unchanged(tmp_path, matches
         out = tmp_path / "run"
         assert main(["--mode", "semi-static", "--algo", "maddpg", "--seed", "3", "--rounds", "6", "--preset",
                      "actor_hidden=[16]", "--preset", "critic_hidden=[32]", "--preset", "learning_starts=100",
-                     "--preset", "batch_size=8", "--preset", "preactivation_penalty=1.0", "--preset",
-                     "potential_shaping=false", "--preset", "action_prior=null", "--preset", "zero_sum=false",
+                     "--preset", "batch_size=8", "--preset", "preactivation_penalty=1.0", "--training",
+                     "potential_shaping=false", "--training", "action_prior=null", "--training", "zero_sum=false",
                      # the fixture's learner values (commit e5a9eb1)
                      "--quiet", "--opponents", "latest", "--out", str(out)]) == 0
     finally:

@@ -125,11 +125,11 @@ def test_the_report_names_each_learner(grid, tmp_path):
 
     config_path = grid / "speed0.05" / "semi-static" / "seed1" / "config.json"
     config = json.loads(config_path.read_text())
-    config.update(preset_resolved={"action_prior": "intercept", "action_prior_scale": 0.25, "zero_sum": True},
-                  gate_episodes=20, gate_opponent="idle", gate_criterion="confident_fights")
+    config.update(training_resolved={"action_prior": "intercept", "action_prior_scale": 0.25, "zero_sum": True},
+                  episodes_per_round=10)
     config_path.write_text(json.dumps(config))
-    prior = ("`maddpg`, a residual over the `intercept` prior at scale 0.25, zero-sum training reward, gate: 20 "
-             "episodes against `idle`, criterion `confident_fights`")
+    prior = ("`maddpg`, a residual over the `intercept` prior at scale 0.25, zero-sum training reward, 10 training "
+             "episodes a round")
     assert learner_label(config) == prior
     md = (tmp_path / "out" / "report.md")
     write_report(grid, md.parent)

@@ -15,7 +15,7 @@ from envs.config import UAVConfig
 from policies import make_model
 from policies.presets import PRESETS
 from selfplay.teamview import snapshots
-from selfplay.teamview.opponents import FrozenPolicy, make_prior
+from selfplay.teamview.opponents import FrozenPolicy, load_snapshot, make_prior
 from selfplay.teamview.snapshots import (
     SnapshotInfo,
     load_model,
@@ -135,20 +135,7 @@ def test_save_refuses_other_suffixes_and_parts(tmp_path, trained):
         save_snapshot(trained[0], tmp_path / "snap.zip")
     with pytest.raises(ValueError, match="parts must include 'actor'"):
         save_snapshot(trained[0], tmp_path / "snap.safetensors", parts=("critic",))
-    with pytest.raises(ValueError, match="actor_source must be one of"):
-        save_snapshot(trained[0], tmp_path / "snap.safetensors", actor_source="polyak")
     assert not any(tmp_path.iterdir())
-
-
-def test_a_target_actor_snapshot_plays_the_polyak_average(tmp_path, trained):
-    model, obs = trained
-    path = write(tmp_path, model, "target.safetensors", parts=("actor",), actor_source="target")
-    assert read_info(path).metadata["actor_source"] == "target"
-    policy = load_policy(path)
-    target = model.policy.actor_target.state_dict()
-    assert all(th.equal(policy.actor.state_dict()[k], target[k]) for k in target)
-    assert not np.array_equal(actions(policy, obs), actions(model, obs))  # the online actor acts otherwise
-    assert read_info(write(tmp_path, model, "online.safetensors")).metadata["actor_source"] == "online"
 
 
 # ---------------------------------------------------------------------------------------------- refusals
@@ -363,13 +350,13 @@ def test_the_league_writes_described_safetensors_snapshots(league_run):
         assert (info.team, info.round, info.metadata["parts"]) == (entry.team, entry.round, ["actor"])
         assert info.env_config == config["env_resolved"]
         assert info.preset == {"name": "maddpg", "values": config["preset_resolved"]}
-    red = snapshots.load(league_run, "red")
+    red = load_snapshot(league_run, "red")
     assert red.snapshot.round == 2 and red.snapshot.team == "red"
-    assert snapshots.load(league_run, "blue", round=1).snapshot.round == 1
+    assert load_snapshot(league_run, "blue", round=1).snapshot.round == 1
     obs = TeamEnv("red", "idle", **config["env_resolved"]).reset(seed=0)[0]
     # the league's default learner flies a residual over the intercept prior; the bare policy gives the residual
-    preset = config["preset_resolved"]
-    assert (preset["action_prior"], preset["action_prior_scale"]) == ("intercept", 0.25)
+    training = config["training_resolved"]
+    assert (training["action_prior"], training["action_prior_scale"]) == ("intercept", 0.25)
     prior = make_prior("intercept", UAVConfig.from_dict(config["env_resolved"]), 0.25)
     residual = actions(load_policy(league_run / "snapshots/red/round_002.safetensors"), obs)
     assert np.array_equal(actions(red, obs), prior.over(obs, residual))
@@ -377,7 +364,7 @@ def test_the_league_writes_described_safetensors_snapshots(league_run):
                                                                                 "no round 9 snapshot of red"),
                          ({"team": "red", "round": "first"}, "round must be an integer or 'latest'")):
         with pytest.raises(ValueError, match=message):
-            snapshots.load(league_run, **bad)
+            load_snapshot(league_run, **bad)
 
 
 def every_public_loader(run: Path, path: Path, tmp_path: Path):
@@ -395,14 +382,14 @@ def every_public_loader(run: Path, path: Path, tmp_path: Path):
         return None
 
     return {
-        "snapshots.load": lambda: snapshots.load(run, team, round_index),
+        "load_snapshot": lambda: load_snapshot(run, team, round_index),
         "load_policy": lambda: load_policy(path),
         "load_model": lambda: load_model(path),
         "read_info": lambda: read_info(path),
         "FrozenPolicy.load": lambda: FrozenPolicy.load(path),
         "make_opponent": lambda: make_opponent(str(path), 12),
         "TeamEnv": lambda: TeamEnv("blue", str(path), **env_config),
-        "play_match": lambda: replay.play_match(path, other, env_config),
+        "record_match": lambda: replay.record_match(path, other, env_config),
         "replay CLI": replay_cli,
         "figure 3": lambda: figures.figure3_for_run(run, tmp_path / "fig3.png"),
     }
@@ -520,7 +507,7 @@ def test_export_a_run_directory(league_run, tmp_path, capsys):
     with pytest.raises(ValueError, match="holds only older .zip snapshots.*export .* --trust"):
         snapshots.list(run)
     with pytest.raises(ValueError, match="holds only older .zip snapshots"):
-        snapshots.load(run, "red", 1)
+        load_snapshot(run, "red", 1)
     from selfplay.analysis.figures import final_snapshots
 
     with pytest.raises(FileNotFoundError, match="older .zip snapshot.*export"):
@@ -535,7 +522,7 @@ def test_export_a_run_directory(league_run, tmp_path, capsys):
         info = read_info(entry.path)
         assert info.env_config == config["env_resolved"] and info.preset["values"] == config["preset_resolved"]
         assert (info.team, info.round) == (entry.team, entry.round)
-    assert snapshots.load(run, "red").snapshot.round == 2
+    assert load_snapshot(run, "red").snapshot.round == 2
     final_snapshots(run)
     # again: nothing is overwritten
     assert snapshots.main(["export", str(run), "--trust"]) == 0
@@ -581,7 +568,7 @@ def test_the_short_module_name_and_its_command_line(tmp_path, trained):
 
     import selfplay.snapshots as short
 
-    assert short.load is snapshots.load and short.list is snapshots.list_snapshots
+    assert short.load is load_snapshot and short.list is snapshots.list_snapshots
     zipped = legacy_zip(trained[0], tmp_path / "round_001.zip")
     root = Path(__file__).resolve().parents[1]
     refused = subprocess.run([sys.executable, "-m", "selfplay.snapshots", "export", str(zipped)], cwd=root,

@@ -160,24 +160,6 @@ def test_frozen_opponent_stays_bit_identical_across_learn_calls():
     assert not all(th.equal(before[k], trained[k]) for k in before)
 
 
-def test_frozen_target_actor_copies_the_polyak_average():
-    env = TeamEnv("red", "idle", **SHORT)
-    model = tiny_model(env, preset="maddpg", seed=2, output_init_scale=None)
-    model.learn(200)
-    online = FrozenPolicy.from_model(model)
-    target = FrozenPolicy.from_model(model, actor="target")
-    expected = model.policy.actor_target.state_dict()
-    assert all(th.equal(target.actor.state_dict()[k], expected[k]) for k in expected)
-    assert not all(th.equal(online.actor.state_dict()[k], expected[k]) for k in expected)  # tau < 1: they differ
-    obs = env.observation_space.sample()
-    with th.no_grad():
-        raw = model.policy.actor_target(th.as_tensor(obs[None])).numpy()[0]
-    assert np.allclose(target.predict(obs)[0], np.clip(raw, -1, 1), atol=1e-6)
-    assert all(not p.requires_grad for p in target.actor.parameters())
-    with pytest.raises(ValueError, match="actor must be one of"):
-        FrozenPolicy.from_model(model, actor="polyak")
-
-
 def test_opponents_draw_nothing_from_the_env_stream():
     states = []
     for opponent in ("idle", "random", NoisyTeam(IdleTeam(12), sigma=0.3, seed=5)):

@@ -155,9 +155,3 @@ def test_off_policy_learn_runs_with_several_envs(algo):
     assert any(not np.array_equal(b.numpy(), a.detach().numpy()) for b, a in zip(before, model.actor.parameters()))
     # timeouts were stored as such (SB3 reads TimeLimit.truncated)
     assert model.replay_buffer.timeouts[:model.replay_buffer.pos].any()
-
-
-def test_importable_from_team_env():
-    from selfplay.teamview import team_env
-
-    assert team_env.TeamVecEnv is TeamVecEnv

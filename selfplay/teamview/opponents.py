@@ -54,7 +54,8 @@ from envs.config import UAVConfig
 from envs.observations import EXTENDED_ALIVE, EXTENDED_DONE, EXTENDED_STEPS_LEFT, obs_dim
 from policies.action_scaling import is_unit_box, unit_rescale
 from policies.central_critic import check_residual_scale
-from selfplay.teamview.snapshots import LEGACY_SUFFIX, list_snapshots, load_policy_and_info, snapshot_path
+from selfplay.teamview.snapshots import (_ZIP_ADVICE, LEGACY_SUFFIX, list_snapshots, load_policy_and_info,
+                                         snapshot_path)
 
 SCRIPTED_TEAMS = ("idle", "random", "pursuit", "evade", "intercept")
 UAV_SCRIPTED_TEAMS = ("pursuit", "evade", "intercept")
