@@ -974,21 +974,26 @@ def _write_csv(path: Path, header: Sequence[str], rows: Iterable[Sequence[str]])
 
 # --------------------------------------------------------------------------------------------- CLI
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Command line: ``python -m selfplay.analysis.report RUNS_DIR [--out DIR]``; returns the exit status."""
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="python -m selfplay.analysis.report",
         description="Compare league runs with the paper's Tables 3-6, claims and Figure 2.")
     parser.add_argument("runs_dir", metavar="RUNS_DIR", help="folder searched recursively for run directories")
     parser.add_argument("--out", metavar="DIR", default=None, help="output folder (default: RUNS_DIR)")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Command line: ``python -m selfplay.analysis.report RUNS_DIR [--out DIR]``; returns the exit status."""
+    parser = build_parser()
     args = parser.parse_args(argv)
     try:
         result = write_report(args.runs_dir, args.out)
     except (OSError, ValueError) as error:
-        print(f"selfplay.analysis.report: error: {error}", file=sys.stderr)
+        print(f"{parser.prog}: error: {error}", file=sys.stderr)
         return 2
     for line in result["skipped"]:
-        print(f"selfplay.analysis.report: skipped {line}", file=sys.stderr)
+        print(f"{parser.prog}: skipped {line}", file=sys.stderr)
     print(result["report_md"])
     return 0
 
