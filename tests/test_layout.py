@@ -1,4 +1,5 @@
-"""The folders are the layers (issue 11): nothing below imports what is above it."""
+"""The folders are the layers (issue 11): nothing below imports what is above it, and no modules import each
+other in a circle. ``selfplay.cli`` (the ``selfplay`` command) and ``selfplay.__main__`` sit above the layers."""
 
 from __future__ import annotations
 
@@ -31,6 +32,9 @@ def imported_modules(path: Path) -> set[str]:
 
 
 SOURCES = sorted(p for folder in ("envs", "selfplay") for p in (ROOT / folder).rglob("*.py"))
+PACKAGES = ("envs", "selfplay", "policies")
+TOP = ("selfplay.cli", "selfplay.__main__")
+"""Above the layers: they may import any layer, and nothing of the project imports them."""
 
 
 @pytest.mark.parametrize("path", SOURCES, ids=lambda p: str(p.relative_to(ROOT)))
@@ -55,3 +59,133 @@ def test_the_scenarios_do_not_import_policies():
     for path in sorted((ROOT / "selfplay" / "scenarios").rglob("*.py")):
         names = imported_modules(path)
         assert not [n for n in names if n == "policies" or n.startswith("policies.")], path
+
+
+def test_nothing_imports_the_command_line():
+    for path in SOURCES:
+        module = ".".join(path.relative_to(ROOT).with_suffix("").parts)
+        if module in TOP:
+            continue
+        names = imported_modules(path)
+        assert not [n for n in names if any(n == top or n.startswith(top + ".") for top in TOP)], path
+
+
+# ------------------------------------------------------------------------------------------ import circles
+KNOWN_CIRCLES = frozenset({
+    ("selfplay.teamview.opponents", "selfplay.teamview.snapshots"),
+    ("selfplay.teamview.team_env", "selfplay.teamview.team_vec_env"),
+})
+"""Circles left to fix, each from its first module in sorted order. Empty this once they are gone
+(``test_every_known_circle_still_exists`` says when)."""
+
+
+def _module_name(path: Path, root: Path) -> str:
+    return ".".join(path.relative_to(root).with_suffix("").parts).removesuffix(".__init__")
+
+
+def _is_type_checking(test: ast.expr) -> bool:
+    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
+        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING")
+
+
+def _runtime_imports(tree: ast.AST) -> list[ast.Import | ast.ImportFrom]:
+    """Every import statement, at module level or inside a function or class, except under ``if TYPE_CHECKING:``."""
+    found: list[ast.Import | ast.ImportFrom] = []
+    todo = [tree]
+    while todo:
+        node = todo.pop()
+        if isinstance(node, (ast.Import, ast.ImportFrom)):
+            found.append(node)
+        children = node.orelse if isinstance(node, ast.If) and _is_type_checking(node.test) else ast.iter_child_nodes(node)
+        todo.extend(children)
+    return found
+
+
+def import_graph(root: Path, packages: tuple[str, ...] = PACKAGES) -> dict[str, set[str]]:
+    """Module -> the modules of ``packages`` under ``root`` it imports (absolute or relative imports).
+
+    ``from P import name`` is an edge to the module ``P.name`` if there is one, else to ``P``; ``import P.M``
+    is an edge to ``P.M`` only (a package's ``__init__`` runs first, but a partly run package is no circle).
+    """
+    paths = {_module_name(p, root): p for package in packages for p in sorted((root / package).rglob("*.py"))}
+
+    def known(name: str) -> str | None:
+        while name and name not in paths:
+            name = name.rpartition(".")[0]
+        return name or None
+
+    graph: dict[str, set[str]] = {}
+    for module, path in paths.items():
+        package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+        targets: set[str | None] = set()
+        for node in _runtime_imports(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.Import):
+                targets.update(known(alias.name) for alias in node.names)
+                continue
+            base = node.module or ""
+            if node.level:
+                parts = package.split(".")
+                base = ".".join(parts[:len(parts) - node.level + 1] + ([node.module] if node.module else []))
+            for alias in node.names:
+                child = f"{base}.{alias.name}"
+                targets.add(child if child in paths else known(base))
+        graph[module] = {t for t in targets if t is not None and t != module}
+    return graph
+
+
+def import_circles(graph: dict[str, set[str]]) -> list[tuple[str, ...]]:
+    """Every elementary circle of ``graph``, each as the tuple of its modules from the first in sorted order."""
+    circles = []
+    for start in sorted(graph):
+        path, stack = [start], [iter(sorted(graph[start]))]
+        while stack:
+            for child in stack[-1]:
+                if child == start:
+                    circles.append(tuple(path))
+                elif child > start and child not in path:
+                    path.append(child)
+                    stack.append(iter(sorted(graph.get(child, ()))))
+                    break
+            else:
+                stack.pop()
+                path.pop()
+    return circles
+
+
+def _show(circle: tuple[str, ...]) -> str:
+    return " -> ".join((*circle, circle[0]))
+
+
+def test_no_import_circles():
+    new = [c for c in import_circles(import_graph(ROOT)) if c not in KNOWN_CIRCLES]
+    assert not new, "import circles:\n" + "\n".join(map(_show, new))
+
+
+def test_every_known_circle_still_exists():
+    found = set(import_circles(import_graph(ROOT)))
+    gone = sorted(KNOWN_CIRCLES - found)
+    assert not gone, "fixed, so drop from KNOWN_CIRCLES:\n" + "\n".join(map(_show, gone))
+
+
+def test_the_circle_detector_catches_circles(tmp_path):
+    def write(relative: str, text: str = "") -> None:
+        path = tmp_path / relative
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text)
+
+    write("pkg/__init__.py", "from pkg.a import thing\n")
+    write("pkg/a.py", "import os\nfrom pkg import b\nthing = 1\n")
+    write("pkg/b.py", "def late():\n    from .c import other\n")  # a function-level, relative import
+    write("pkg/c.py", "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import pkg.sub.d\n"
+                      "else:\n    from pkg.sub import d\n")
+    write("pkg/sub/__init__.py")
+    write("pkg/sub/d.py", "from ..a import thing\n")  # closes a -> b -> c -> sub.d -> a
+    write("pkg/e.py", "from pkg import f\n")
+    write("pkg/f.py", "from pkg.e import x\n")  # e <-> f
+    write("pkg/g.py", "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from pkg.a import thing\n")
+    graph = import_graph(tmp_path, ("pkg",))
+    assert graph["pkg"] == {"pkg.a"} and graph["pkg.b"] == {"pkg.c"} and graph["pkg.c"] == {"pkg.sub.d"}
+    assert graph["pkg.g"] == set()  # a type-only import runs nothing
+    assert import_circles(graph) == [("pkg.a", "pkg.b", "pkg.c", "pkg.sub.d"), ("pkg.e", "pkg.f")]
+    write("pkg/f.py", "x = 1\n")
+    assert import_circles(import_graph(tmp_path, ("pkg",))) == [("pkg.a", "pkg.b", "pkg.c", "pkg.sub.d")]
