@@ -57,7 +57,9 @@ difference) or a percentile bootstrap over seeds with a fixed RNG seed of the ra
 otherwise and *inconclusive (too few seeds)* without an interval. Whether the interval also contains the
 paper's value is reported separately (``ci_contains_paper``).
 
-:func:`write_report` is the library entry point (``selfplay.analysis.compare`` calls it).
+:func:`write_report` is the library entry point (``selfplay.analysis.compare`` calls it): :func:`compute_report`
+loads the runs and computes every number the report shows into a :class:`ReportData`, writing nothing;
+:func:`render_report` writes that data as ``report.md``, the CSVs and the figures.
 """
 
 from __future__ import annotations
@@ -75,7 +77,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from selfplay.analysis.strength import STRENGTH_COLUMNS, strength_section
+from selfplay.analysis.strength import STRENGTH_COLUMNS, render_strength, strength_results
 from selfplay.league.metrics import (
     bootstrap_interval,
     read_rounds,
@@ -92,6 +94,12 @@ __all__ = [
     "load_paper_table",
     "algorithm_label",
     "evaluate_claim",
+    "ReportData",
+    "PaperSection",
+    "ScenarioSection",
+    "RewardCurve",
+    "compute_report",
+    "render_report",
     "write_report",
     "main",
 ]
@@ -465,55 +473,95 @@ def _md_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]
     return lines
 
 
-# --------------------------------------------------------------------------------------------- figures
-
-def _figure2(section: Mapping[str, dict[int, RunInfo]], seeds: Sequence[int], algo: str, speed: float,
-             path: Path, *, title: str | None = None, ylabel: str | None = None) -> None:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-    from matplotlib.ticker import MaxNLocator
-
-    fig = Figure(figsize=(11.0, max(2.4, 2.2 * len(seeds))), layout="constrained")
-    FigureCanvasAgg(fig)
-    axes = fig.subplots(len(seeds), 2, squeeze=False, sharey="row")  # same scale for both modes of a seed
-    for row, seed in enumerate(seeds):
-        for col, mode in enumerate(MODES):
-            ax = axes[row][col]
-            run = section.get(mode, {}).get(seed)
-            ax.set_title(f"{algorithm_label(algo, mode)} (seed {seed})", fontsize=9)
-            if run is None:
-                ax.text(0.5, 0.5, "no run", ha="center", va="center", transform=ax.transAxes)
-                ax.set_xticks([])
-                ax.set_yticks([])
-                continue
-            rounds = [r["round"] for r in run.rows]
-            first, second = teams_of(run.rows[0])
-            diff = [abs(r[f"{first}_reward"] - r[f"{second}_reward"]) for r in run.rows]
-            ax.plot(rounds, diff, color="tab:blue" if col == 0 else "tab:red", lw=1.2,
-                    marker="o" if len(rounds) <= 30 else None, ms=3)
-            late = run.summary["windows"]["late"]
-            if late["first"] is not None:
-                ax.axvspan(late["first"] - 0.5, late["last"] + 0.5, color="0.9", zorder=0,
-                           label=f"rounds {late['first']}–{late['last']}")
-            mean_all = run.summary["all"]["avg_reward_diff"]
-            if mean_all is not None:
-                ax.axhline(mean_all, color="0.4", lw=0.8, ls="--", label=f"mean {mean_all:.1f}")
-            ax.set_xlim(0.5, max(rounds) + 0.5)
-            ax.set_ylim(bottom=0)
-            ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-            ax.legend(fontsize=7, loc="upper right", framealpha=0.6)
-            if row == len(seeds) - 1:
-                ax.set_xlabel("round")
-            if col == 0:
-                ax.set_ylabel(ylabel or "|R_red − R_blue|")
-    fig.suptitle(title or f"Figure 2: team reward difference per round, obstacle max speed {_fmt_speed(speed)} m/s")
-    fig.savefig(path, dpi=110)
-
-
-# --------------------------------------------------------------------------------------------- report
+# --------------------------------------------------------------------------------------------- computing
 
 SCENARIO_TABLE_COLUMNS = ("scenario", "algorithm", "seed", "metric", "ours")
 """Columns of ``scenario_tables.csv``, the long-format numbers of the runs of scenarios other than the UAVs."""
+
+Row = int | None
+"""A table row: a seed, or ``None`` for the mean over the seeds (shown when there are several)."""
+
+
+@dataclass(frozen=True)
+class RewardCurve:
+    """One panel of a reward-difference figure: ``|R_first − R_second|`` per round of one run."""
+
+    rounds: list[int]
+    diffs: list[float]
+    late: tuple[int, int] | None  # first and last round of the late window, shaded
+    mean: float | None  # the mean over all rounds, a dashed line
+
+
+@dataclass
+class PaperSection:
+    """The UAV runs of one obstacle speed and algorithm: the paper's Tables 3–6 layout, Figure 2 and the claims.
+
+    ``cells[(mode, row)][metric] = (ours, paper)`` for every metric of :data:`METRICS` and every row of
+    ``rows`` (``None``: the means over the seeds); ``ours`` is ``None`` where that seed did not run in that mode.
+    ``ran`` holds the (mode, seed) pairs that ran (the rows of ``report_tables.csv``); ``claims`` one record
+    per claim with the columns of ``claims.csv``; ``curves[(seed, mode)]`` Figure 2's panels.
+    """
+
+    speed: float
+    algo: str
+    seeds: list[int]
+    rows: list[Row]
+    labels: dict[str, str]
+    windows: tuple[str, str]
+    rounds: list[int]  # the distinct round counts of the runs
+    cells: dict[tuple[str, Row], dict[str, tuple[Any, Any]]]
+    ran: list[tuple[str, int]]
+    claims: list[dict[str, Any]]
+    curves: dict[tuple[int, str], RewardCurve]
+
+
+@dataclass
+class ScenarioSection:
+    """The runs of one scenario other than the UAVs and one algorithm: its tables and reward-difference figure.
+
+    ``values[(mode, row)][metric]`` as :func:`_scenario_metrics` names them (empty where that seed did not run in
+    that mode; row ``None``: the means over the seeds); ``ran`` and ``curves`` as in :class:`PaperSection`.
+    """
+
+    scenario: str
+    algo: str
+    description: str
+    teams: tuple[str, str]
+    facts: list[str]
+    seeds: list[int]
+    rows: list[Row]
+    labels: dict[str, str]
+    windows: tuple[str, str]
+    values: dict[tuple[str, Row], dict[str, Any]]
+    ran: list[tuple[str, int]]
+    curves: dict[tuple[int, str], RewardCurve]
+
+
+@dataclass
+class ReportData:
+    """Every number of a report, before any of it is written (:func:`compute_report`, :func:`render_report`).
+
+    ``strength`` is ``None`` without UAV runs, else ``(tournaments, results)`` of
+    :func:`selfplay.analysis.strength.strength_results`; ``figure3_runs`` the UAV run directories by
+    (obstacle speed, mode), sorted by algorithm then seed, for a Figure 3 callback.
+    """
+
+    runs_dir: str
+    runs: list[RunInfo]
+    skipped: list[str]
+    learners: str
+    paper_sections: list[PaperSection]
+    scenario_sections: list[ScenarioSection]
+    figure3_runs: dict[tuple[float, str], list[Path]]
+    strength: tuple[list[Path], list[dict[str, Any]]] | None
+
+    @property
+    def has_uav_runs(self) -> bool:
+        return any(run.is_uav for run in self.runs)
+
+    @property
+    def has_other_runs(self) -> bool:
+        return any(not run.is_uav for run in self.runs)
 
 
 def _scenario_metrics(run: RunInfo) -> list[tuple[str, Any]]:
@@ -539,119 +587,6 @@ def _scenario_metrics(run: RunInfo) -> list[tuple[str, Any]]:
     return out
 
 
-def _scenario_sections(runs: Sequence[RunInfo], out: Path) -> tuple[list[str], list[list[str]], list[str], list[str]]:
-    """The report's sections for runs of scenarios other than the UAVs: per (scenario, algorithm) the win–lose
-    table and the rewards / facts / time table (one row per seed, MADDPG and S-MADDPG side by side, headed with
-    the scenario's team names and fact columns) and the reward-difference figure. No paper numbers: the paper
-    ran the UAV confrontation only.
-
-    :returns: (markdown lines, ``scenario_tables.csv`` rows, figure paths, definition bullets).
-    """
-    from selfplay import scenarios
-    from selfplay.league.metrics import fact_columns
-
-    md: list[str] = []
-    rows_out: list[list[str]] = []
-    figures: list[str] = []
-    if not runs:
-        return md, rows_out, figures, []
-    team_pairs: set[tuple[str, str]] = set()
-    grid: dict[str, dict[str, dict[str, dict[int, RunInfo]]]] = {}
-    for run in runs:
-        grid.setdefault(run.scenario, {}).setdefault(run.algo, {}).setdefault(run.mode, {})[run.seed] = run
-    for name in sorted(grid):
-        for algo in sorted(grid[name]):
-            section = grid[name][algo]
-            section_runs = [run for mode in section.values() for run in mode.values()]
-            first, second = teams_of(section_runs[0].rows[0])
-            team_pairs.add((first, second))
-            facts = fact_columns(section_runs[0].rows[0])
-            seeds = sorted({run.seed for run in section_runs})
-            labels = {mode: algorithm_label(algo, mode) for mode in MODES}
-            m_lab, s_lab = labels["simultaneous"], labels["semi-static"]
-            w_all, w_late = _window_label(section_runs, "all"), _window_label(section_runs, "late")
-            md += [f"## Scenario `{name}` — {m_lab} vs {s_lab}", ""]
-            try:
-                description = scenarios.get(name).description
-            except ValueError:
-                description = ""
-            md += [(f"{description}. " if description else "") + f"Teams: `{first}` (first) and `{second}` "
-                   f"(second). Windows {w_all} and {w_late} (the last 40 %). The paper's numbers concern the UAV "
-                   "confrontation and are not shown.", ""]
-            values: dict[tuple[str, int], dict[str, Any]] = {}
-            for mode in MODES:
-                for seed in seeds:
-                    run = section.get(mode, {}).get(seed)
-                    values[(mode, seed)] = dict(_scenario_metrics(run)) if run is not None else {}
-                    if run is not None:
-                        rows_out += [[name, labels[mode], str(seed), metric, _csv_value(value)]
-                                     for metric, value in _scenario_metrics(run)]
-
-            def value(mode: str, seed: int | None, metric: str) -> float | None:
-                if seed is not None:
-                    return values[(mode, seed)].get(metric)
-                return _mean(values[(mode, s)][metric] for s in seeds if values[(mode, s)].get(metric) is not None)
-
-            def wins(mode: str, seed: int | None, window: str) -> str:
-                a, b, t = (value(mode, seed, f"{team}_{window}") for team in (f"{first}_wins", f"{second}_wins",
-                                                                                "ties"))
-                return DASH if a is None else f"{_count(a)}/{_count(b)}" + (f"/{_count(t)}" if t else "")
-
-            row_keys: list[int | None] = list(seeds) + ([None] if len(seeds) > 1 else [])
-            header = ["Seed"]
-            for what in (f"{first}/{second} wins {w_all}", f"{first}/{second} wins {w_late}",
-                         f"Conversions {w_all}", f"Conversions {w_late}", "Conversion share"):
-                header += [f"{what} {m_lab}", f"{what} {s_lab}"]
-            body = []
-            for seed in row_keys:
-                cells = ["mean" if seed is None else str(seed)]
-                for window in ("all", "late"):
-                    cells += [wins(mode, seed, window) for mode in MODES]
-                for metric in ("conv_all", "conv_late"):
-                    cells += [_count(value(mode, seed, metric)) for mode in MODES]
-                cells += [_num(None if value(mode, seed, "conversion_share") is None
-                               else 100 * value(mode, seed, "conversion_share"), 1, " %") for mode in MODES]
-                body.append(cells)
-            md += ["### Win–lose relationship", ""] + _md_table(header, body) + [""]
-
-            columns = [("optimal_reward", f"Optimal reward {w_all}", _num),
-                       ("avg_reward_diff_all", f"Avg reward difference {w_all}", _num),
-                       ("avg_reward_diff_late", f"Avg reward difference {w_late}", _num),
-                       (f"avg_{first}_reward_all", f"Avg {first} reward {w_all}", _num),
-                       (f"avg_{second}_reward_all", f"Avg {second} reward {w_all}", _num),
-                       *[(f"{fact}_all", f"{fact} {w_all} (total)", _count) for fact in facts],
-                       *[(f"{fact}_late", f"{fact} {w_late} (total)", _count) for fact in facts],
-                       ("avg_train_time_s", f"Avg training time {w_all}", lambda v: _num(v, 2, " s")),
-                       ("avg_eval_time_s", f"Avg evaluation time {w_all}", lambda v: _num(v, 2, " s"))]
-            header = ["Seed"] + [f"{title} {lab}" for _, title, _ in columns for lab in (m_lab, s_lab)]
-            body = [["mean" if seed is None else str(seed)]
-                    + [fmt(value(mode, seed, metric)) for metric, _, fmt in columns for mode in MODES]
-                    for seed in row_keys]
-            md += [f"### Rewards, {', '.join(facts) + ', ' if facts else ''}training time", ""]
-            md += _md_table(header, body) + [""]
-
-            suffix = "" if algo == "maddpg" else f"_{algo}"
-            fig_path = out / f"fig_reward_difference_{name}{suffix}.png"
-            _figure2(section, seeds, algo, 0.0, fig_path, ylabel=f"|R_{first} − R_{second}|",
-                     title=f"{name}: team reward difference per round")
-            figures.append(str(fig_path))
-            md += [f"![Reward difference, {name}]({fig_path.name})", ""]
-    notes = ["* Windows: *all* = rounds 1..R; *late* = the last 40 %, rounds r > floor(0.6 R)."]
-    for first, second in sorted(team_pairs):
-        notes += [f"* {first}/{second} wins: rounds whose evaluation `{first}` / `{second}` won (the higher team "
-                  "cumulative reward); a tie counts for neither. Average reward difference: mean of "
-                  f"|R_{first} − R_{second}| over the window."]
-    notes += ["* Win–lose conversion: a round r > the window's first round whose winner differs from round r − 1's; "
-              "a tie is an outcome of its own. Conversion share = conversions(late) / conversions(all). Optimal "
-              "reward: the highest team cumulative reward of either team in any round.",
-              "* Scenario facts (e.g. `touches`): the scenario's per-episode counts summed over each round's "
-              "evaluation episodes, totalled over the window. Training time: mean wall seconds per round spent "
-              "training (evaluation apart).",
-              "* Tournament ratings of these runs: `python -m selfplay.analysis.ratings RUN ...` writes "
-              "`ratings.csv` / `winrate.csv` (README, \"Scenarios\")."]
-    return md, rows_out, figures, notes
-
-
 def _window_label(runs: Iterable[RunInfo], window: str) -> str:
     bounds = {(r.summary["windows"][window]["first"], r.summary["windows"][window]["last"]) for r in runs}
     if len(bounds) == 1:
@@ -660,20 +595,117 @@ def _window_label(runs: Iterable[RunInfo], window: str) -> str:
     return "1–R" if window == "all" else "last 40 %"
 
 
-def write_report(runs_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str] | None = None,
-                 figure3_callback: Callable[[dict[tuple[float, str], list[Path]], Path], Any] | None = None,
-                 ) -> dict[str, Any]:
-    """Scan ``runs_dir`` for run directories and write the report files into ``out_dir``.
+def _mean_of(values: Iterable[float | None]) -> float | None:
+    """The mean of the values that are not ``None`` (``None`` if none is)."""
+    return _mean(v for v in values if v is not None)
 
-    :param runs_dir: folder searched recursively for run directories (``config.json`` + ``rounds.csv``).
-    :param out_dir: where to write (created if missing); default ``runs_dir``.
-    :param figure3_callback: if given, called as ``figure3_callback(run_dirs_grouped, out_dir)`` after the
-        other files are written, with ``run_dirs_grouped = {(obstacle_speed, mode): [run_dir, ...]}`` (paths
-        sorted by algo, then seed) and ``out_dir`` a :class:`~pathlib.Path`. Whatever path(s) it returns
-        are listed under ``"figure3"`` in the result.
-    :returns: ``{"report_md", "report_tables_csv", "claims_csv": str paths, "figures": [str],
-        "figure3": [str], "runs": [str], "skipped": [str], "claims": [dict]}`` (each claim dict has the
-        columns of ``claims.csv``).
+
+def _curve(run: RunInfo) -> RewardCurve:
+    first, second = teams_of(run.rows[0])
+    late = run.summary["windows"]["late"]
+    return RewardCurve(rounds=[r["round"] for r in run.rows],
+                       diffs=[abs(r[f"{first}_reward"] - r[f"{second}_reward"]) for r in run.rows],
+                       late=None if late["first"] is None else (late["first"], late["last"]),
+                       mean=run.summary["all"]["avg_reward_diff"])
+
+
+def _claim_record(claim: Claim, section: PaperSection, paper: Mapping) -> dict[str, Any]:
+    """One row of ``claims.csv``: the claim estimated from the section's seeds, beside the paper's value."""
+    s_vals = {seed: section.cells[("semi-static", seed)][claim.metric][0] for seed in section.seeds}
+    m_vals = {seed: section.cells[("simultaneous", seed)][claim.metric][0] for seed in section.seeds}
+    result = evaluate_claim(s_vals, m_vals, claim.kind, claim.direction)
+    from_tables, paper_s, paper_m = _paper_claim_value(paper, section.speed, claim)
+    if section.speed == STATED_SPEED and claim.stated is not None:
+        paper_value, paper_source = claim.stated, "paper text (§4, Tables 3–4)"
+    elif from_tables is not None:
+        paper_value, paper_source = from_tables, "recomputed from the paper's tables"
+    else:
+        paper_value, paper_source = None, ""
+    contains = None
+    if paper_value is not None and result["ci_low"] is not None:
+        contains = result["ci_low"] <= paper_value <= result["ci_high"]
+    scale = 100.0 if claim.kind == "difference" else 1.0
+    m_lab, s_lab = section.labels["simultaneous"], section.labels["semi-static"]
+    return {
+        "obstacle_speed": section.speed, "comparison": f"{s_lab} vs {m_lab}", "claim": claim.key,
+        "metric": claim.metric, "unit": "pp" if claim.kind == "difference" else "%",
+        "direction": "S > M" if claim.direction > 0 else "S < M",
+        "estimator": result["estimator"], "n_seeds": result["n_seeds"], "paired": result["paired"],
+        "s_value": None if result["s_value"] is None else scale * result["s_value"],
+        "m_value": None if result["m_value"] is None else scale * result["m_value"],
+        "estimate": result["estimate"], "ci_low": result["ci_low"], "ci_high": result["ci_high"],
+        "paper_value": paper_value, "paper_source": paper_source, "paper_from_tables": from_tables,
+        "paper_s_value": None if paper_s is None else scale * paper_s,
+        "paper_m_value": None if paper_m is None else scale * paper_m,
+        "ci_contains_paper": contains, "verdict": result["verdict"], "text": claim.text,
+    }
+
+
+def _paper_section(speed: float, algo: str, by_mode: Mapping[str, Mapping[int, RunInfo]],
+                   paper: Mapping) -> PaperSection:
+    section_runs = [run for mode in by_mode.values() for run in mode.values()]
+    seeds = sorted({run.seed for run in section_runs})
+    rows: list[Row] = list(seeds) + ([None] if len(seeds) > 1 else [])
+    cells: dict[tuple[str, Row], dict[str, tuple[Any, Any]]] = {}
+    ran = []
+    for mode in MODES:
+        for seed in seeds:
+            run = by_mode.get(mode, {}).get(seed)
+            paper_row = paper.get((speed, _paper_label(mode), seed))  # only the UAV runs meet the paper's numbers
+            cells[(mode, seed)] = {name: (getter(run.summary) if run is not None else None,
+                                          _paper_metric(paper_row, source)) for name, getter, source in METRICS}
+            if run is not None:
+                ran.append((mode, seed))
+        if len(seeds) > 1:
+            cells[(mode, None)] = {name: (_mean_of(cells[(mode, seed)][name][0] for seed in seeds),
+                                          _mean_of(cells[(mode, seed)][name][1] for seed in seeds))
+                                   for name, _, _ in METRICS}
+    section = PaperSection(
+        speed=speed, algo=algo, seeds=seeds, rows=rows, labels={mode: algorithm_label(algo, mode) for mode in MODES},
+        windows=(_window_label(section_runs, "all"), _window_label(section_runs, "late")),
+        rounds=sorted({run.summary["rounds"] for run in section_runs}), cells=cells, ran=ran, claims=[],
+        curves={(seed, mode): _curve(run) for mode, by_seed in by_mode.items() for seed, run in by_seed.items()})
+    section.claims = [_claim_record(claim, section, paper) for claim in CLAIMS]
+    return section
+
+
+def _scenario_section(name: str, algo: str, by_mode: Mapping[str, Mapping[int, RunInfo]]) -> ScenarioSection:
+    from selfplay import scenarios
+    from selfplay.league.metrics import fact_columns
+
+    section_runs = [run for mode in by_mode.values() for run in mode.values()]
+    seeds = sorted({run.seed for run in section_runs})
+    try:
+        description = scenarios.get(name).description
+    except ValueError:
+        description = ""
+    values: dict[tuple[str, Row], dict[str, Any]] = {}
+    ran = []
+    for mode in MODES:
+        for seed in seeds:
+            run = by_mode.get(mode, {}).get(seed)
+            values[(mode, seed)] = dict(_scenario_metrics(run)) if run is not None else {}
+            if run is not None:
+                ran.append((mode, seed))
+        if len(seeds) > 1:
+            metrics = dict.fromkeys(metric for seed in seeds for metric in values[(mode, seed)])
+            values[(mode, None)] = {metric: _mean_of(values[(mode, seed)].get(metric) for seed in seeds)
+                                    for metric in metrics}
+    first_row = section_runs[0].rows[0]
+    return ScenarioSection(
+        scenario=name, algo=algo, description=description, teams=teams_of(first_row),
+        facts=list(fact_columns(first_row)), seeds=seeds, rows=list(seeds) + ([None] if len(seeds) > 1 else []),
+        labels={mode: algorithm_label(algo, mode) for mode in MODES},
+        windows=(_window_label(section_runs, "all"), _window_label(section_runs, "late")), values=values, ran=ran,
+        curves={(seed, mode): _curve(run) for mode, by_seed in by_mode.items() for seed, run in by_seed.items()})
+
+
+def compute_report(runs_dir: str | os.PathLike[str]) -> ReportData:
+    """Load every run directory under ``runs_dir`` and compute what the report shows; writes nothing.
+
+    The UAV runs are grouped by obstacle speed and algorithm (:class:`PaperSection`), the runs of other
+    scenarios by scenario and algorithm (:class:`ScenarioSection`), each in sorted order.
+
     :raises FileNotFoundError / NotADirectoryError: if ``runs_dir`` is not a directory.
     :raises ValueError: if no run directory could be loaded.
     """
@@ -681,231 +713,238 @@ def write_report(runs_dir: str | os.PathLike[str], out_dir: str | os.PathLike[st
     if not runs:
         detail = f" ({len(skipped)} skipped: {skipped[0]})" if skipped else ""
         raise ValueError(f"no run directories (config.json + rounds.csv) found under {runs_dir}{detail}")
-    out = Path(runs_dir if out_dir is None else out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     paper = load_paper_table()
-
     uav_runs = [run for run in runs if run.is_uav]
-    other_runs = [run for run in runs if not run.is_uav]
-    # speed -> algo -> mode -> seed -> run (the UAV runs; the other scenarios' runs get sections of their own)
-    grid: dict[float, dict[str, dict[str, dict[int, RunInfo]]]] = {}
+    grid: dict[float, dict[str, dict[str, dict[int, RunInfo]]]] = {}  # speed -> algo -> mode -> seed -> run
     for run in uav_runs:
         grid.setdefault(run.obstacle_speed, {}).setdefault(run.algo, {}).setdefault(run.mode, {})[run.seed] = run
+    others: dict[str, dict[str, dict[str, dict[int, RunInfo]]]] = {}  # scenario -> algo -> mode -> seed -> run
+    for run in runs:
+        if not run.is_uav:
+            others.setdefault(run.scenario, {}).setdefault(run.algo, {}).setdefault(run.mode, {})[run.seed] = run
+    figure3_runs: dict[tuple[float, str], list[Path]] = {}
+    for run in sorted(uav_runs, key=lambda r: (r.obstacle_speed, r.mode, r.algo, r.seed)):
+        figure3_runs.setdefault((run.obstacle_speed, run.mode), []).append(run.path)
+    return ReportData(
+        runs_dir=str(runs_dir), runs=runs, skipped=skipped, learners=_learners_line(runs),
+        paper_sections=[_paper_section(speed, algo, grid[speed][algo], paper)
+                        for speed in sorted(grid) for algo in sorted(grid[speed])],
+        scenario_sections=[_scenario_section(name, algo, others[name][algo])
+                           for name in sorted(others) for algo in sorted(others[name])],
+        figure3_runs=figure3_runs, strength=strength_results(uav_runs, runs_dir) if uav_runs else None)
 
-    if uav_runs:
-        md: list[str] = [
+
+# --------------------------------------------------------------------------------------------- figures
+
+def _figure2(curves: Mapping[tuple[int, str], RewardCurve], seeds: Sequence[int], algo: str, path: Path, *,
+             title: str, ylabel: str = "|R_red − R_blue|") -> None:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from matplotlib.ticker import MaxNLocator
+
+    fig = Figure(figsize=(11.0, max(2.4, 2.2 * len(seeds))), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(len(seeds), 2, squeeze=False, sharey="row")  # same scale for both modes of a seed
+    for row, seed in enumerate(seeds):
+        for col, mode in enumerate(MODES):
+            ax = axes[row][col]
+            curve = curves.get((seed, mode))
+            ax.set_title(f"{algorithm_label(algo, mode)} (seed {seed})", fontsize=9)
+            if curve is None:
+                ax.text(0.5, 0.5, "no run", ha="center", va="center", transform=ax.transAxes)
+                ax.set_xticks([])
+                ax.set_yticks([])
+                continue
+            ax.plot(curve.rounds, curve.diffs, color="tab:blue" if col == 0 else "tab:red", lw=1.2,
+                    marker="o" if len(curve.rounds) <= 30 else None, ms=3)
+            if curve.late is not None:
+                ax.axvspan(curve.late[0] - 0.5, curve.late[1] + 0.5, color="0.9", zorder=0,
+                           label=f"rounds {curve.late[0]}–{curve.late[1]}")
+            if curve.mean is not None:
+                ax.axhline(curve.mean, color="0.4", lw=0.8, ls="--", label=f"mean {curve.mean:.1f}")
+            ax.set_xlim(0.5, max(curve.rounds) + 0.5)
+            ax.set_ylim(bottom=0)
+            ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+            ax.legend(fontsize=7, loc="upper right", framealpha=0.6)
+            if row == len(seeds) - 1:
+                ax.set_xlabel("round")
+            if col == 0:
+                ax.set_ylabel(ylabel)
+    fig.suptitle(title)
+    fig.savefig(path, dpi=110)
+
+
+# --------------------------------------------------------------------------------------------- rendering
+
+def _header_md(data: ReportData) -> list[str]:
+    if data.has_uav_runs:
+        return [
             "# Semi-static self-play: our runs beside the paper",
             "",
-            f"{len(runs)} run(s) found under `{runs_dir}`; metrics recomputed from each `rounds.csv`. "
+            f"{len(data.runs)} run(s) found under `{data.runs_dir}`; metrics recomputed from each `rounds.csv`. "
             "Cells read **ours (paper)**; the paper's numbers (Deng, Dong, Ding 2024, Tables 3–6) are for rounds "
             "1–100 and 61–100 and are matched by obstacle speed, algorithm and seed; "
             f"`{DASH}` = not available. MADDPG = `simultaneous` mode (both teams train every round), S-MADDPG = "
             "`semi-static` (only the loser of the last evaluation trains). Wins are shown as R/B "
             "(a third number counts ties when there were any).",
             "",
-            _learners_line(runs),
+            data.learners,
             "",
         ]
-    else:
-        md = [
-            "# Semi-static self-play: league runs",
-            "",
-            f"{len(runs)} run(s) found under `{runs_dir}`; metrics recomputed from each `rounds.csv`. "
-            "MADDPG = `simultaneous` mode (both teams train every round), S-MADDPG = `semi-static` (only the "
-            f"loser of the last evaluation trains). `{DASH}` = not available.",
-            "",
-            _learners_line(runs),
-            "",
-        ]
-    table_rows: list[list[str]] = []
-    claims_out: list[dict[str, Any]] = []
-    figures: list[str] = []
-    notes: list[str] = []
+    return [
+        "# Semi-static self-play: league runs",
+        "",
+        f"{len(data.runs)} run(s) found under `{data.runs_dir}`; metrics recomputed from each `rounds.csv`. "
+        "MADDPG = `simultaneous` mode (both teams train every round), S-MADDPG = `semi-static` (only the "
+        f"loser of the last evaluation trains). `{DASH}` = not available.",
+        "",
+        data.learners,
+        "",
+    ]
 
-    for speed in sorted(grid):
-        for algo in sorted(grid[speed]):
-            section = grid[speed][algo]
-            section_runs = [run for mode in section.values() for run in mode.values()]
-            seeds = sorted({run.seed for run in section_runs})
-            labels = {mode: algorithm_label(algo, mode) for mode in MODES}
-            w_all, w_late = _window_label(section_runs, "all"), _window_label(section_runs, "late")
-            mixed_rounds = len({run.summary["rounds"] for run in section_runs}) > 1
-            md += [f"## Obstacle max speed {_fmt_speed(speed)} m/s — "
-                   f"{labels['simultaneous']} vs {labels['semi-static']}", ""]
-            if algo != "maddpg":
-                md += [f"Our runs use `{algo}`; the paper's columns are its MADDPG / S-MADDPG numbers.", ""]
-            rounds_seen = sorted({run.summary["rounds"] for run in section_runs})
-            if rounds_seen != [PAPER_ROUNDS]:
-                md += [f"Our runs have {', '.join(map(str, rounds_seen))} round(s) (the paper: 100), so the "
-                       f"windows are {w_all} and {w_late} (the last 40 %); counts are not directly comparable "
-                       "with the paper's.", ""]
 
-            values: dict[tuple[str, int], dict[str, tuple[Any, Any]]] = {}
-            for mode in MODES:
-                for seed in seeds:
-                    run = section.get(mode, {}).get(seed)
-                    # only the UAV confrontation meets the paper's numbers
-                    paper_row = paper.get((speed, _paper_label(mode), seed))
-                    cell: dict[str, tuple[Any, Any]] = {}
-                    for name, getter, psrc in METRICS:
-                        ours = getter(run.summary) if run is not None else None
-                        theirs = _paper_metric(paper_row, psrc)
-                        cell[name] = (ours, theirs)
-                        if run is not None:
-                            table_rows.append([_fmt_speed(speed), labels[mode], str(seed), name,
-                                               _csv_value(ours), _csv_value(theirs)])
-                    values[(mode, seed)] = cell
+def _paper_tables_md(section: PaperSection) -> list[str]:
+    """The section's heading and its Tables 3/5 and 4/6 layouts, cells ``ours (paper)``."""
+    speed, cells = section.speed, section.cells
+    m_lab, s_lab = section.labels["simultaneous"], section.labels["semi-static"]
+    w_all, w_late = section.windows
+    mixed_rounds = len(section.rounds) > 1
+    md = [f"## Obstacle max speed {_fmt_speed(speed)} m/s — {m_lab} vs {s_lab}", ""]
+    if section.algo != "maddpg":
+        md += [f"Our runs use `{section.algo}`; the paper's columns are its MADDPG / S-MADDPG numbers.", ""]
+    if section.rounds != [PAPER_ROUNDS]:
+        md += [f"Our runs have {', '.join(map(str, section.rounds))} round(s) (the paper: 100), so the "
+               f"windows are {w_all} and {w_late} (the last 40 %); counts are not directly comparable "
+               "with the paper's.", ""]
 
-            def mean_cell(mode: str, name: str) -> tuple[float | None, float | None]:
-                ours = [values[(mode, s)][name][0] for s in seeds if values[(mode, s)][name][0] is not None]
-                theirs = [values[(mode, s)][name][1] for s in seeds if values[(mode, s)][name][1] is not None]
-                return _mean(ours), _mean(theirs)
+    def wins(mode: str, row: Row, window: str) -> str:
+        cell = cells[(mode, row)]
+        r, b, t = cell[f"r_wins_{window}"], cell[f"b_wins_{window}"], cell[f"ties_{window}"]
+        ours = DASH if r[0] is None else f"{_count(r[0])}/{_count(b[0])}" + (f"/{_count(t[0])}" if t[0] else "")
+        theirs = DASH if r[1] is None else f"{_count(r[1])}/{_count(b[1])}"
+        return f"{ours} ({theirs})"
 
-            def wins(mode: str, seed: int | None, window: str) -> str:
-                get = (lambda n: values[(mode, seed)][n]) if seed is not None else (lambda n: mean_cell(mode, n))
-                r, b, t = get(f"r_wins_{window}"), get(f"b_wins_{window}"), get(f"ties_{window}")
-                if r[0] is None:
-                    ours = DASH
-                else:
-                    ours = f"{_count(r[0])}/{_count(b[0])}" + (f"/{_count(t[0])}" if t[0] else "")
-                theirs = DASH if r[1] is None else f"{_count(r[1])}/{_count(b[1])}"
-                return f"{ours} ({theirs})"
+    def pair(mode: str, row: Row, name: str, fmt: Callable[[Any], str]) -> str:
+        ours, theirs = cells[(mode, row)][name]
+        return f"{fmt(ours)} ({fmt(theirs)})"
 
-            def pair(mode: str, seed: int | None, name: str, fmt: Callable[[Any], str]) -> str:
-                ours, theirs = values[(mode, seed)][name] if seed is not None else mean_cell(mode, name)
-                return f"{fmt(ours)} ({fmt(theirs)})"
+    header = ["Seed"]
+    for what in (f"R/B wins {w_all}", f"R/B wins {w_late}", f"Conversions {w_all}", f"Conversions {w_late}",
+                 "Conversion share"):
+        header += [f"{what} {m_lab}", f"{what} {s_lab}"]
+    if mixed_rounds:
+        header.append("Rounds (M/S)")
+    body = []
+    for row in section.rows:
+        line = ["mean" if row is None else str(row)]
+        for window in ("all", "late"):
+            line += [wins(mode, row, window) for mode in MODES]
+        for name in ("conv_all", "conv_late"):
+            line += [pair(mode, row, name, _count) for mode in MODES]
+        line += [pair(mode, row, "conversion_share", lambda v: _num(None if v is None else 100 * v, 1, " %"))
+                 for mode in MODES]
+        if mixed_rounds:
+            line.append("/".join(_count(cells[(mode, row)]["rounds"][0]) if row is not None else DASH
+                                 for mode in MODES))
+        body.append(line)
+    table_no = "3" if speed == STATED_SPEED else "5" if speed == 0.1 else "3/5"
+    md += [f"### Win–lose relationship (paper Table {table_no} layout)", ""] + _md_table(header, body) + [""]
 
-            row_keys: list[int | None] = list(seeds) + ([None] if len(seeds) > 1 else [])
-            m_lab, s_lab = labels["simultaneous"], labels["semi-static"]
-            table_no = "3" if speed == STATED_SPEED else "5" if speed == 0.1 else "3/5"
-            header = ["Seed"]
-            for what in (f"R/B wins {w_all}", f"R/B wins {w_late}", f"Conversions {w_all}",
-                         f"Conversions {w_late}", "Conversion share"):
-                header += [f"{what} {m_lab}", f"{what} {s_lab}"]
-            if mixed_rounds:
-                header.append("Rounds (M/S)")
-            rows_a = []
-            for seed in row_keys:
-                cells = ["mean" if seed is None else str(seed)]
-                for window in ("all", "late"):
-                    cells += [wins(mode, seed, window) for mode in MODES]
-                for name in ("conv_all", "conv_late"):
-                    cells += [pair(mode, seed, name, _count) for mode in MODES]
-                cells += [pair(mode, seed, "conversion_share", lambda v: _num(None if v is None else 100 * v, 1, " %"))
-                          for mode in MODES]
-                if mixed_rounds:
-                    cells.append("/".join(_count(values[(mode, seed)]["rounds"][0]) if seed is not None else DASH
-                                          for mode in MODES))
-                rows_a.append(cells)
-            md += [f"### Win–lose relationship (paper Table {table_no} layout)", ""]
-            md += _md_table(header, rows_a) + [""]
+    header = ["Seed"]
+    for what in (f"Optimal reward {w_all}", f"Avg reward difference {w_all}", f"Avg reward difference {w_late}",
+                 f"Avg training time {w_all}", f"Avg evaluation time {w_all}"):
+        header += [f"{what} {m_lab}", f"{what} {s_lab}"]
+    body = []
+    for row in section.rows:
+        line = ["mean" if row is None else str(row)]
+        for name, fmt in (("optimal_reward", _num), ("avg_reward_diff_all", _num), ("avg_reward_diff_late", _num),
+                          ("avg_train_time_s", lambda v: _num(v, 2, " s")),
+                          ("avg_eval_time_s", lambda v: _num(v, 2, " s"))):
+            line += [pair(mode, row, name, fmt) for mode in MODES]
+        body.append(line)
+    table_no = "4" if speed == STATED_SPEED else "6" if speed == 0.1 else "4/6"
+    md += [f"### Optimal reward, reward difference, training time (paper Table {table_no} layout)", ""]
+    return md + _md_table(header, body) + [""]
 
-            header = ["Seed"]
-            for what in (f"Optimal reward {w_all}", f"Avg reward difference {w_all}",
-                         f"Avg reward difference {w_late}", f"Avg training time {w_all}",
-                         f"Avg evaluation time {w_all}"):
-                header += [f"{what} {m_lab}", f"{what} {s_lab}"]
-            rows_b = []
-            for seed in row_keys:
-                cells = ["mean" if seed is None else str(seed)]
-                for name, fmt in (("optimal_reward", _num), ("avg_reward_diff_all", _num),
-                                  ("avg_reward_diff_late", _num),
-                                  ("avg_train_time_s", lambda v: _num(v, 2, " s")),
-                                  ("avg_eval_time_s", lambda v: _num(v, 2, " s"))):
-                    cells += [pair(mode, seed, name, fmt) for mode in MODES]
-                rows_b.append(cells)
-            table_no = "4" if speed == STATED_SPEED else "6" if speed == 0.1 else "4/6"
-            md += [f"### Optimal reward, reward difference, training time (paper Table {table_no} layout)", ""]
-            md += _md_table(header, rows_b) + [""]
 
-            # Figure 2
-            suffix = "" if algo == "maddpg" else f"_{algo}"
-            fig_path = out / f"fig_reward_difference_speed{_fmt_speed(speed)}{suffix}.png"
-            _figure2(section, seeds, algo, speed, fig_path)
-            figures.append(str(fig_path))
-            md += [f"![Figure 2, speed {_fmt_speed(speed)}]({fig_path.name})", ""]
-
-            # claims
-            md += [f"### Headline claims ({s_lab} vs {m_lab}, obstacle speed {_fmt_speed(speed)} m/s)", ""]
-            claim_rows = []
-            for claim in CLAIMS:
-                s_vals = {seed: values[("semi-static", seed)][claim.metric][0] for seed in seeds}
-                m_vals = {seed: values[("simultaneous", seed)][claim.metric][0] for seed in seeds}
-                result = evaluate_claim(s_vals, m_vals, claim.kind, claim.direction)
-                from_tables, paper_s, paper_m = _paper_claim_value(paper, speed, claim)
-                if speed == STATED_SPEED and claim.stated is not None:
-                    paper_value, paper_source = claim.stated, "paper text (§4, Tables 3–4)"
-                elif from_tables is not None:
-                    paper_value, paper_source = from_tables, "recomputed from the paper's tables"
-                else:
-                    paper_value, paper_source = None, ""
-                contains = None
-                if paper_value is not None and result["ci_low"] is not None:
-                    contains = result["ci_low"] <= paper_value <= result["ci_high"]
-                unit = "pp" if claim.kind == "difference" else "%"
-                scale = 100.0 if claim.kind == "difference" else 1.0
-                record = {
-                    "obstacle_speed": speed, "comparison": f"{s_lab} vs {m_lab}", "claim": claim.key,
-                    "metric": claim.metric, "unit": unit, "direction": "S > M" if claim.direction > 0 else "S < M",
-                    "estimator": result["estimator"], "n_seeds": result["n_seeds"], "paired": result["paired"],
-                    "s_value": None if result["s_value"] is None else scale * result["s_value"],
-                    "m_value": None if result["m_value"] is None else scale * result["m_value"],
-                    "estimate": result["estimate"], "ci_low": result["ci_low"], "ci_high": result["ci_high"],
-                    "paper_value": paper_value, "paper_source": paper_source, "paper_from_tables": from_tables,
-                    "paper_s_value": None if paper_s is None else scale * paper_s,
-                    "paper_m_value": None if paper_m is None else scale * paper_m,
-                    "ci_contains_paper": contains, "verdict": result["verdict"], "text": claim.text,
-                }
-                claims_out.append(record)
-                ci = DASH if result["ci_low"] is None else f"[{result['ci_low']:+.2f}, {result['ci_high']:+.2f}] {unit}"
-                if claim.kind == "difference":
-                    ours_txt = (f"{_num(record['s_value'], 2, ' %')} vs {_num(record['m_value'], 2, ' %')}; "
-                                f"Δ = {_num(result['estimate'], 2, ' pp')}")
-                    paper_txt = (f"{_num(record['paper_s_value'], 2, ' %')} vs "
-                                 f"{_num(record['paper_m_value'], 2, ' %')}; Δ = {_num(paper_value, 2, ' pp')}")
-                else:
-                    ours_txt = DASH if result["estimate"] is None else f"{result['estimate']:+.2f} %"
-                    paper_txt = DASH if paper_value is None else f"{paper_value:+.2f} %"
-                if (paper_value is not None and from_tables is not None
-                        and abs(paper_value - from_tables) > 0.05):
-                    paper_txt += f" (its tables give {from_tables:+.2f} {unit})"
-                seeds_txt = str(result["n_seeds"]) + (" paired" if result["paired"] else "")
-                holds = DASH if contains is None else ("yes" if contains else "no")
-                claim_rows.append([claim.text, ours_txt, ci, seeds_txt, paper_txt, holds,
-                                   f"**{result['verdict']}**"])
-            md += _md_table(["Claim", "Ours", "95 % CI", "Seeds", "Paper", "CI holds paper's value", "Verdict"],
-                            claim_rows) + [""]
-            if speed != STATED_SPEED:
-                notes.append(f"At obstacle speed {_fmt_speed(speed)} m/s the paper states no numbers; its "
-                             "column shows the same estimator applied to its tables (if it has that speed).")
-
-    scenario_md, scenario_rows, scenario_figures, scenario_notes = _scenario_sections(other_runs, out)
-    md += scenario_md
-    figures += scenario_figures
-
-    if figure3_callback is not None and uav_runs:
-        grouped: dict[tuple[float, str], list[Path]] = {}
-        for run in sorted(uav_runs, key=lambda r: (r.obstacle_speed, r.mode, r.algo, r.seed)):
-            grouped.setdefault((run.obstacle_speed, run.mode), []).append(run.path)
-        made = figure3_callback(grouped, out)
-        if made is None:
-            figure3 = []
-        elif isinstance(made, (str, os.PathLike)):
-            figure3 = [str(made)]
+def _claims_md(section: PaperSection) -> list[str]:
+    m_lab, s_lab = section.labels["simultaneous"], section.labels["semi-static"]
+    md = [f"### Headline claims ({s_lab} vs {m_lab}, obstacle speed {_fmt_speed(section.speed)} m/s)", ""]
+    rows = []
+    for record in section.claims:
+        unit, paper_value, from_tables = record["unit"], record["paper_value"], record["paper_from_tables"]
+        ci = DASH if record["ci_low"] is None else f"[{record['ci_low']:+.2f}, {record['ci_high']:+.2f}] {unit}"
+        if unit == "pp":
+            ours_txt = (f"{_num(record['s_value'], 2, ' %')} vs {_num(record['m_value'], 2, ' %')}; "
+                        f"Δ = {_num(record['estimate'], 2, ' pp')}")
+            paper_txt = (f"{_num(record['paper_s_value'], 2, ' %')} vs "
+                         f"{_num(record['paper_m_value'], 2, ' %')}; Δ = {_num(paper_value, 2, ' pp')}")
         else:
-            figure3 = [str(p) for p in made]
-    else:
-        figure3 = []
-    for path in figure3:
-        md += [f"![Figure 3]({os.path.relpath(path, out)})", ""]
+            ours_txt = DASH if record["estimate"] is None else f"{record['estimate']:+.2f} %"
+            paper_txt = DASH if paper_value is None else f"{paper_value:+.2f} %"
+        if paper_value is not None and from_tables is not None and abs(paper_value - from_tables) > 0.05:
+            paper_txt += f" (its tables give {from_tables:+.2f} {unit})"
+        seeds_txt = str(record["n_seeds"]) + (" paired" if record["paired"] else "")
+        contains = record["ci_contains_paper"]
+        holds = DASH if contains is None else ("yes" if contains else "no")
+        rows.append([record["text"], ours_txt, ci, seeds_txt, paper_txt, holds, f"**{record['verdict']}**"])
+    return md + _md_table(["Claim", "Ours", "95 % CI", "Seeds", "Paper", "CI holds paper's value", "Verdict"],
+                          rows) + [""]
 
-    strength_rows: list[list[str]] = []
-    if uav_runs:  # the Strength section reads red/blue tournament ratings
-        strength_md, strength_rows = strength_section(uav_runs, runs_dir)
-        md += strength_md
 
-    md += ["## Definitions and notes", ""]
-    if uav_runs:
+def _scenario_tables_md(section: ScenarioSection) -> list[str]:
+    """The section's heading, its win–lose table and its rewards / facts / time table (no paper numbers)."""
+    name, values = section.scenario, section.values
+    first, second = section.teams
+    facts = section.facts
+    m_lab, s_lab = section.labels["simultaneous"], section.labels["semi-static"]
+    w_all, w_late = section.windows
+    md = [f"## Scenario `{name}` — {m_lab} vs {s_lab}", ""]
+    md += [(f"{section.description}. " if section.description else "") + f"Teams: `{first}` (first) and "
+           f"`{second}` (second). Windows {w_all} and {w_late} (the last 40 %). The paper's numbers concern the "
+           "UAV confrontation and are not shown.", ""]
+
+    def wins(mode: str, row: Row, window: str) -> str:
+        a, b, t = (values[(mode, row)].get(f"{team}_{window}") for team in (f"{first}_wins", f"{second}_wins",
+                                                                               "ties"))
+        return DASH if a is None else f"{_count(a)}/{_count(b)}" + (f"/{_count(t)}" if t else "")
+
+    header = ["Seed"]
+    for what in (f"{first}/{second} wins {w_all}", f"{first}/{second} wins {w_late}", f"Conversions {w_all}",
+                 f"Conversions {w_late}", "Conversion share"):
+        header += [f"{what} {m_lab}", f"{what} {s_lab}"]
+    body = []
+    for row in section.rows:
+        line = ["mean" if row is None else str(row)]
+        for window in ("all", "late"):
+            line += [wins(mode, row, window) for mode in MODES]
+        for metric in ("conv_all", "conv_late"):
+            line += [_count(values[(mode, row)].get(metric)) for mode in MODES]
+        line += [_num(None if (share := values[(mode, row)].get("conversion_share")) is None else 100 * share, 1, " %")
+                 for mode in MODES]
+        body.append(line)
+    md += ["### Win–lose relationship", ""] + _md_table(header, body) + [""]
+
+    columns = [("optimal_reward", f"Optimal reward {w_all}", _num),
+               ("avg_reward_diff_all", f"Avg reward difference {w_all}", _num),
+               ("avg_reward_diff_late", f"Avg reward difference {w_late}", _num),
+               (f"avg_{first}_reward_all", f"Avg {first} reward {w_all}", _num),
+               (f"avg_{second}_reward_all", f"Avg {second} reward {w_all}", _num),
+               *[(f"{fact}_all", f"{fact} {w_all} (total)", _count) for fact in facts],
+               *[(f"{fact}_late", f"{fact} {w_late} (total)", _count) for fact in facts],
+               ("avg_train_time_s", f"Avg training time {w_all}", lambda v: _num(v, 2, " s")),
+               ("avg_eval_time_s", f"Avg evaluation time {w_all}", lambda v: _num(v, 2, " s"))]
+    header = ["Seed"] + [f"{title} {lab}" for _, title, _ in columns for lab in (m_lab, s_lab)]
+    body = [["mean" if row is None else str(row)]
+            + [fmt(values[(mode, row)].get(metric)) for metric, _, fmt in columns for mode in MODES]
+            for row in section.rows]
+    md += [f"### Rewards, {', '.join(facts) + ', ' if facts else ''}training time", ""]
+    return md + _md_table(header, body) + [""]
+
+
+def _notes_md(data: ReportData) -> list[str]:
+    md = ["## Definitions and notes", ""]
+    if data.has_uav_runs:
         md += [
             "* Windows: *all* = rounds 1..R; *late* = the last 40 %, rounds r > floor(0.6 R) (61–100 for R = 100).",
             "* R/B wins: rounds whose evaluation red / blue won; a tie counts for neither.",
@@ -927,18 +966,91 @@ def write_report(runs_dir: str | os.PathLike[str], out_dir: str | os.PathLike[st
             "percentage points. Its −34.18 % (reward difference, rounds 1–100) is not what Table 4 gives "
             "(−11.57 % by the same estimator); it is reproduced if MADDPG seed 8's 63.92 is read as 163.92, so that "
             "cell is probably a typo. Table 6's 365.022 (MADDPG seed 16) is kept as printed.",
-            ]
-    if other_runs:
-        md += scenario_notes
+        ]
+    if data.has_other_runs:
+        md += ["* Windows: *all* = rounds 1..R; *late* = the last 40 %, rounds r > floor(0.6 R)."]
+        for first, second in sorted({section.teams for section in data.scenario_sections}):
+            md += [f"* {first}/{second} wins: rounds whose evaluation `{first}` / `{second}` won (the higher team "
+                   "cumulative reward); a tie counts for neither. Average reward difference: mean of "
+                   f"|R_{first} − R_{second}| over the window."]
+        md += ["* Win–lose conversion: a round r > the window's first round whose winner differs from round r − 1's; "
+               "a tie is an outcome of its own. Conversion share = conversions(late) / conversions(all). Optimal "
+               "reward: the highest team cumulative reward of either team in any round.",
+               "* Scenario facts (e.g. `touches`): the scenario's per-episode counts summed over each round's "
+               "evaluation episodes, totalled over the window. Training time: mean wall seconds per round spent "
+               "training (evaluation apart).",
+               "* Tournament ratings of these runs: `python -m selfplay.analysis.ratings RUN ...` writes "
+               "`ratings.csv` / `winrate.csv` (README, \"Scenarios\")."]
+    notes = [f"At obstacle speed {_fmt_speed(section.speed)} m/s the paper states no numbers; its column shows the "
+             "same estimator applied to its tables (if it has that speed)."
+             for section in data.paper_sections if section.speed != STATED_SPEED]
     md += [f"* {note}" for note in dict.fromkeys(notes)]
-    if skipped:
-        md += ["", "## Skipped folders", ""] + [f"* {line}" for line in skipped]
+    if data.skipped:
+        md += ["", "## Skipped folders", ""] + [f"* {line}" for line in data.skipped]
+    return md
+
+
+def _figure3(data: ReportData, out: Path,
+             callback: Callable[[dict[tuple[float, str], list[Path]], Path], Any] | None) -> list[str]:
+    if callback is None or not data.has_uav_runs:
+        return []
+    made = callback(data.figure3_runs, out)
+    if made is None:
+        return []
+    if isinstance(made, (str, os.PathLike)):
+        return [str(made)]
+    return [str(p) for p in made]
+
+
+def render_report(data: ReportData, out_dir: str | os.PathLike[str] | None = None,
+                  figure3_callback: Callable[[dict[tuple[float, str], list[Path]], Path], Any] | None = None,
+                  ) -> dict[str, Any]:
+    """Write ``data`` into ``out_dir`` (created if missing; default ``data.runs_dir``): ``report.md``, its CSVs
+    and figures. Arguments and result as :func:`write_report`'s."""
+    out = Path(data.runs_dir if out_dir is None else out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    md = _header_md(data)
+    figures: list[str] = []
+    for section in data.paper_sections:
+        md += _paper_tables_md(section)
+        suffix = "" if section.algo == "maddpg" else f"_{section.algo}"
+        speed = _fmt_speed(section.speed)
+        path = out / f"fig_reward_difference_speed{speed}{suffix}.png"
+        _figure2(section.curves, section.seeds, section.algo, path,
+                 title=f"Figure 2: team reward difference per round, obstacle max speed {speed} m/s")
+        figures.append(str(path))
+        md += [f"![Figure 2, speed {speed}]({path.name})", ""]
+        md += _claims_md(section)
+    for section in data.scenario_sections:
+        md += _scenario_tables_md(section)
+        suffix = "" if section.algo == "maddpg" else f"_{section.algo}"
+        path = out / f"fig_reward_difference_{section.scenario}{suffix}.png"
+        first, second = section.teams
+        _figure2(section.curves, section.seeds, section.algo, path, ylabel=f"|R_{first} − R_{second}|",
+                 title=f"{section.scenario}: team reward difference per round")
+        figures.append(str(path))
+        md += [f"![Reward difference, {section.scenario}]({path.name})", ""]
+    figure3 = _figure3(data, out, figure3_callback)
+    for path in figure3:
+        md += [f"![Figure 3]({os.path.relpath(path, out)})", ""]
+    strength_rows: list[list[str]] = []
+    if data.strength is not None:  # the Strength section reads red/blue tournament ratings
+        strength_md, strength_rows = render_strength(*data.strength, data.runs_dir)
+        md += strength_md
+    md += _notes_md(data)
     md.append("")
 
     report_md = out / "report.md"
     report_md.write_text("\n".join(md), encoding="utf-8")
     tables_csv = out / "report_tables.csv"
-    _write_csv(tables_csv, ["obstacle_speed", "algorithm", "seed", "metric", "ours", "paper"], table_rows)
+    _write_csv(tables_csv, ["obstacle_speed", "algorithm", "seed", "metric", "ours", "paper"],
+               [[_fmt_speed(section.speed), section.labels[mode], str(seed), name, _csv_value(ours),
+                 _csv_value(theirs)]
+                for section in data.paper_sections for mode, seed in section.ran
+                for name, (ours, theirs) in section.cells[(mode, seed)].items()])
+    scenario_rows = [[section.scenario, section.labels[mode], str(seed), metric, _csv_value(value)]
+                     for section in data.scenario_sections for mode, seed in section.ran
+                     for metric, value in section.values[(mode, seed)].items()]
     scenario_csv = None
     if scenario_rows:
         scenario_csv = out / "scenario_tables.csv"
@@ -947,9 +1059,9 @@ def write_report(runs_dir: str | os.PathLike[str], out_dir: str | os.PathLike[st
     if strength_rows:
         strength_csv = out / "strength.csv"
         _write_csv(strength_csv, list(STRENGTH_COLUMNS), strength_rows)
+    claims = [record for section in data.paper_sections for record in section.claims]
     claims_csv = out / "claims.csv"
-    _write_csv(claims_csv, list(CLAIM_COLUMNS),
-               [[_csv_value(record[c]) for c in CLAIM_COLUMNS] for record in claims_out])
+    _write_csv(claims_csv, list(CLAIM_COLUMNS), [[_csv_value(record[c]) for c in CLAIM_COLUMNS] for record in claims])
     return {
         "report_md": str(report_md),
         "report_tables_csv": str(tables_csv),
@@ -958,10 +1070,31 @@ def write_report(runs_dir: str | os.PathLike[str], out_dir: str | os.PathLike[st
         "scenario_tables_csv": None if scenario_csv is None else str(scenario_csv),
         "figures": figures,
         "figure3": figure3,
-        "runs": [str(run.path) for run in runs],
-        "skipped": skipped,
-        "claims": claims_out,
+        "runs": [str(run.path) for run in data.runs],
+        "skipped": data.skipped,
+        "claims": claims,
     }
+
+
+def write_report(runs_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str] | None = None,
+                 figure3_callback: Callable[[dict[tuple[float, str], list[Path]], Path], Any] | None = None,
+                 ) -> dict[str, Any]:
+    """Scan ``runs_dir`` for run directories and write the report files into ``out_dir``
+    (:func:`compute_report`, then :func:`render_report`).
+
+    :param runs_dir: folder searched recursively for run directories (``config.json`` + ``rounds.csv``).
+    :param out_dir: where to write (created if missing); default ``runs_dir``.
+    :param figure3_callback: if given, called as ``figure3_callback(run_dirs_grouped, out_dir)`` after the
+        figures of the report are written, with ``run_dirs_grouped = {(obstacle_speed, mode): [run_dir, ...]}``
+        (paths sorted by algo, then seed) and ``out_dir`` a :class:`~pathlib.Path`. Whatever path(s) it returns
+        are listed under ``"figure3"`` in the result.
+    :returns: ``{"report_md", "report_tables_csv", "claims_csv": str paths, "strength_csv",
+        "scenario_tables_csv": str paths or None, "figures": [str], "figure3": [str], "runs": [str],
+        "skipped": [str], "claims": [dict]}`` (each claim dict has the columns of ``claims.csv``).
+    :raises FileNotFoundError / NotADirectoryError: if ``runs_dir`` is not a directory.
+    :raises ValueError: if no run directory could be loaded.
+    """
+    return render_report(compute_report(runs_dir), out_dir, figure3_callback)
 
 
 def _write_csv(path: Path, header: Sequence[str], rows: Iterable[Sequence[str]]) -> None:

@@ -25,7 +25,7 @@ from typing import Any
 
 from selfplay.league.metrics import t_interval, welch_interval
 
-__all__ = ["find_tournaments", "run_strength", "strength_section"]
+__all__ = ["find_tournaments", "render_strength", "run_strength", "strength_results", "strength_section"]
 
 GRADIENT_UNIT = 10_000
 STRENGTH_COLUMNS = ("obstacle_speed", "mode", "seed", "tournament", "round", "rating", "rating_red", "rating_blue",
@@ -122,15 +122,11 @@ def _compare(rows_s: Sequence[Mapping[str, Any]], rows_m: Sequence[Mapping[str, 
     return f"semi-static − simultaneous rating {diff:+.2f} [{low:+.2f}, {high:+.2f}] ({how}): **{verdict}**."
 
 
-def strength_section(runs: Sequence[Any], runs_dir: str | os.PathLike[str]) -> tuple[list[str], list[list[str]]]:
-    """(markdown lines of the section, strength.csv rows) for the report's runs."""
-    md = ["## Strength", ""]
+def strength_results(runs: Sequence[Any], runs_dir: str | os.PathLike[str]
+                     ) -> tuple[list[Path], list[dict[str, Any]]]:
+    """The tournaments under ``runs_dir`` and, for each run one of them rated, its :func:`run_strength` figures
+    from the first that did."""
     tournaments = find_tournaments(runs_dir)
-    if not tournaments:
-        md += ["No tournament ratings found under the runs folder. To rate the runs, play a tournament per obstacle "
-               "speed, e.g. `python -m selfplay.analysis.ratings RUNS_DIR/*_v0.05_* --out RUNS_DIR/ratings/v0.05` "
-               "(README, \"Strength\"), then rebuild this report.", ""]
-        return md, []
     loaded = {folder: _load(folder) for folder in tournaments}
     results = []
     for run in runs:
@@ -139,6 +135,24 @@ def strength_section(runs: Sequence[Any], runs_dir: str | os.PathLike[str]) -> t
             if result is not None:
                 results.append(result)
                 break
+    return tournaments, results
+
+
+def strength_section(runs: Sequence[Any], runs_dir: str | os.PathLike[str]) -> tuple[list[str], list[list[str]]]:
+    """(markdown lines of the section, strength.csv rows) for the report's runs."""
+    return render_strength(*strength_results(runs, runs_dir), runs_dir)
+
+
+def render_strength(tournaments: Sequence[Path], results: Sequence[Mapping[str, Any]],
+                    runs_dir: str | os.PathLike[str]) -> tuple[list[str], list[list[str]]]:
+    """(markdown lines of the section, strength.csv rows) from :func:`strength_results`; tournament folders are
+    named relative to ``runs_dir``."""
+    md = ["## Strength", ""]
+    if not tournaments:
+        md += ["No tournament ratings found under the runs folder. To rate the runs, play a tournament per obstacle "
+               "speed, e.g. `python -m selfplay.analysis.ratings RUNS_DIR/*_v0.05_* --out RUNS_DIR/ratings/v0.05` "
+               "(README, \"Strength\"), then rebuild this report.", ""]
+        return md, []
     if not results:
         md += [f"The tournaments found ({', '.join(str(t) for t in tournaments)}) rate none of these runs.", ""]
         return md, []
