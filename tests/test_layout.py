@@ -96,8 +96,8 @@ def _runtime_imports(tree: ast.AST) -> list[ast.Import | ast.ImportFrom]:
         node = todo.pop()
         if isinstance(node, (ast.Import, ast.ImportFrom)):
             found.append(node)
-        children = node.orelse if isinstance(node, ast.If) and _is_type_checking(node.test) else ast.iter_child_nodes(node)
-        todo.extend(children)
+        type_only = isinstance(node, ast.If) and _is_type_checking(node.test)
+        todo.extend(node.orelse if type_only else ast.iter_child_nodes(node))
     return found
 
 

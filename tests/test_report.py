@@ -14,9 +14,11 @@ from selfplay.league.metrics import ROUNDS_COLUMNS, read_rounds, summarize
 from selfplay.analysis.report import (
     CLAIM_COLUMNS,
     METRICS,
+    compute_report,
     evaluate_claim,
     load_paper_table,
     main,
+    render_report,
     write_report,
 )
 
@@ -118,6 +120,27 @@ def test_report_end_to_end(grid, tmp_path):
     assert "21.34 s" in md and "-606.71" in md and fig.name in md
     assert "supported" in md
     assert "Learner of every run: `maddpg`, the bare actor over the flow field, the team's own training reward." in md
+
+
+def test_computing_writes_nothing_and_rendering_writes_the_report(grid, tmp_path):
+    before = sorted(grid.rglob("*"))
+    data = compute_report(grid)
+    assert sorted(grid.rglob("*")) == before
+    [section] = data.paper_sections
+    assert (section.speed, section.algo, section.seeds, section.rows) == (0.05, "maddpg", [1, 4], [1, 4, None])
+    ours, paper = section.cells[("semi-static", 1)]["avg_train_time_s"]
+    assert ours == pytest.approx(11.0) and paper == pytest.approx(load_paper_table()[(0.05, "S-MADDPG", 1)]
+                                                                   ["avg_train_time_s"])
+    mean = section.cells[("semi-static", None)]["avg_train_time_s"][0]
+    assert mean == pytest.approx((11.0 + 15.0) / 2)
+    assert [record["claim"] for record in section.claims] == [
+        "conversion_share", "training_time", "reward_diff_all", "reward_diff_late", "optimal_reward"]
+    assert section.curves[(4, "simultaneous")].diffs == [110.0, 5.0, 20.0]
+    rendered = render_report(data, tmp_path / "rendered")
+    written = write_report(grid, tmp_path / "written")
+    for key in ("report_md", "report_tables_csv", "claims_csv"):
+        assert Path(rendered[key]).read_bytes() == Path(written[key]).read_bytes()
+    assert rendered["claims"] == written["claims"] == section.claims
 
 
 def test_the_report_names_each_learner(grid, tmp_path):

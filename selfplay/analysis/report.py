@@ -973,9 +973,9 @@ def _notes_md(data: ReportData) -> list[str]:
             md += [f"* {first}/{second} wins: rounds whose evaluation `{first}` / `{second}` won (the higher team "
                    "cumulative reward); a tie counts for neither. Average reward difference: mean of "
                    f"|R_{first} − R_{second}| over the window."]
-        md += ["* Win–lose conversion: a round r > the window's first round whose winner differs from round r − 1's; "
-               "a tie is an outcome of its own. Conversion share = conversions(late) / conversions(all). Optimal "
-               "reward: the highest team cumulative reward of either team in any round.",
+        md += ["* Win–lose conversion: a round r > the window's first round whose winner differs from round "
+               "r − 1's; a tie is an outcome of its own. Conversion share = conversions(late) / conversions(all). "
+               "Optimal reward: the highest team cumulative reward of either team in any round.",
                "* Scenario facts (e.g. `touches`): the scenario's per-episode counts summed over each round's "
                "evaluation episodes, totalled over the window. Training time: mean wall seconds per round spent "
                "training (evaluation apart).",
