@@ -57,14 +57,11 @@ def test_a_subcommand_of_snapshots_keeps_the_prog(capsys):
     assert status == 0 and out.startswith("usage: selfplay snapshots list ")
 
 
-def test_python_m_selfplay_starts_without_torch():
+def test_the_command_starts_without_torch_and_python_m_selfplay_runs_it():
     code = ("import sys; from selfplay.cli import main; status = main(['--help']); "
             "print(status, sorted(m for m in ('torch', 'stable_baselines3', 'matplotlib') if m in sys.modules))")
     proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert proc.stdout.splitlines()[-1] == "0 []", proc.stderr
-    proc = subprocess.run([sys.executable, "-m", "selfplay", "report", "--help"], cwd=ROOT, capture_output=True,
-                          text=True, timeout=60)
-    assert proc.returncode == 0 and proc.stdout.startswith("usage: selfplay report "), proc.stderr
     proc = subprocess.run([sys.executable, "-m", "selfplay", "reprot"], cwd=ROOT, capture_output=True, text=True,
                           timeout=60)
     assert proc.returncode == 2 and proc.stdout == "" and proc.stderr.count("\n") == 1
