@@ -15,15 +15,34 @@ The folders are the layers; each imports only the ones below it (``tests/test_la
 3. :mod:`selfplay.teamview`: one team as a Gymnasium env, opponents, snapshots, matches, training envs;
 4. :mod:`selfplay.league`: semi-static and simultaneous self-play and their metrics;
 5. :mod:`selfplay.analysis`: the paper's grid, reports, figures, replays, ratings, evaluation.
+
+:mod:`selfplay.cli` (the ``selfplay`` command, ``python -m selfplay``) sits above them all. The names above are
+imported on first use, so ``import selfplay`` and the command's ``--help`` stay fast.
 """
 
-from selfplay.league.config import LeagueConfig, LeagueError
-from selfplay.league.controller import run_league
-from selfplay.league.training import train_team
-from selfplay.teamview.match import MatchResult, play_match
-from selfplay.teamview.opponents import load_snapshot
-from selfplay.teamview.snapshots import list_snapshots
-from selfplay.teamview.training import TrainingConfig
+from __future__ import annotations
 
-__all__ = ["LeagueConfig", "LeagueError", "MatchResult", "TrainingConfig", "list_snapshots", "load_snapshot",
-           "play_match", "run_league", "train_team"]
+import importlib
+from typing import Any
+
+_EXPORTS = {
+    "LeagueConfig": "selfplay.league.config", "LeagueError": "selfplay.league.config",
+    "run_league": "selfplay.league.controller", "train_team": "selfplay.league.training",
+    "MatchResult": "selfplay.teamview.match", "play_match": "selfplay.teamview.match",
+    "load_snapshot": "selfplay.teamview.opponents", "list_snapshots": "selfplay.teamview.snapshots",
+    "TrainingConfig": "selfplay.teamview.training",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        value = getattr(importlib.import_module(_EXPORTS[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'selfplay' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_EXPORTS])
