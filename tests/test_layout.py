@@ -71,10 +71,7 @@ def test_nothing_imports_the_command_line():
 
 
 # ------------------------------------------------------------------------------------------ import circles
-KNOWN_CIRCLES = frozenset({
-    ("selfplay.teamview.opponents", "selfplay.teamview.snapshots"),
-    ("selfplay.teamview.team_env", "selfplay.teamview.team_vec_env"),
-})
+KNOWN_CIRCLES: frozenset[tuple[str, ...]] = frozenset()
 """Circles left to fix, each from its first module in sorted order. Empty this once they are gone
 (``test_every_known_circle_still_exists`` says when)."""
 

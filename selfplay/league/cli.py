@@ -1,4 +1,4 @@
-"""The league's command line: ``selfplay league`` (also ``python -m selfplay.league``)."""
+"""The league's command line: ``python -m selfplay.league``, also ``selfplay league`` (:mod:`selfplay.cli`)."""
 
 from __future__ import annotations
 
@@ -39,7 +39,7 @@ def parse_overrides(pairs: list[str], flag: str) -> dict[str, Any]:
     return out
 
 
-def build_parser(prog: str = "selfplay league") -> argparse.ArgumentParser:
+def build_parser(prog: str = "python -m selfplay.league") -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog=prog,
         description="Semi-static (S-MADDPG) or simultaneous (MADDPG) self-play of two teams: the UAV "
@@ -127,7 +127,7 @@ class _Progress:
             self.bar.close()
 
 
-def main(argv: list[str] | None = None, prog: str = "selfplay league") -> int:
+def main(argv: list[str] | None = None, prog: str = "python -m selfplay.league") -> int:
     """Run the league command line; returns the exit status (2: bad input, 1: diverged)."""
     parser = build_parser(prog)
     args = parser.parse_args(argv)
