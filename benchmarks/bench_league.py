@@ -6,7 +6,7 @@ Usage::
                                       [--modes semi-static simultaneous] [--paths lean autograd fast-step sb3]
                                       [--repeats 1] [--learners default bare]
 
-Runs ``--rounds`` rounds of the default league (preset ``maddpg``, full-length episodes, SPEC §8
+Runs ``--rounds`` rounds of the default league (preset ``maddpg``, full-length episodes, docs/environment.md#training-protocol
 defaults) in semi-static and in simultaneous mode, one after the other in this process, into temporary
 run directories (files are written as in a real run; the file time is reported apart). Prints per mode
 the mean training seconds per round, evaluation seconds per round, their sum against the 1 s target, the

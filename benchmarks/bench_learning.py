@@ -13,7 +13,7 @@ the evaluation's idle does; default 0, the pure flow field). Before training (st
 evaluation episodes against ``idle`` on fixed seeds (10_000 + k, the same at every point and for every run),
 both teams with evaluation noise ``--eval-noise`` (σ 0.1, as the league evaluates), and prints:
 
-* the margin over idle: the mean own − enemy team cumulative reward (SPEC §7, unshaped; red − blue for red)
+* the margin over idle: the mean own − enemy team cumulative reward (docs/environment.md#rewards, unshaped; red − blue for red)
   with a 95 % Student-t interval;
 * the win rate against idle with a 95 % Wilson interval (idle against idle, on the same seeds, is printed
   first: a coin flip up to the noise);

@@ -4,7 +4,7 @@ Usage::
 
     python benchmarks/bench_low_attack.py [--episodes 40] [--noise 0.1] [--cruise-z 0.25] [--face-radius 0.45]
 
-The action only offsets the flow field (SPEC §4: yaw by at most ±15°, pitch by ±30°), so a drone can never
+The action only offsets the flow field (docs/environment.md#action-and-constraints: yaw by at most ±15°, pitch by ±30°), so a drone can never
 turn to chase. This scripted red team tests whether an asymmetric engagement exists anyway: each drone
 dives to ``--cruise-z`` (below the enemies' flight height, so a level enemy's cone, 30° around its velocity,
 misses it) until it is within 1 m of its target, and turns its yaw and pitch offsets toward the nearest

@@ -1,5 +1,5 @@
 """Throughput of the batched env, the batched team view and the gradient step, each against its baseline
-measured in the same run (issue 14's targets).
+measured in the same run (the targets of the batching work).
 
 Usage::
 

@@ -11,7 +11,7 @@ observation: 4 drones x 31 local inputs), ``--trials`` times with fresh random o
 rescaling tests use). Prints, per offset, the largest difference in units in the last place from the product at
 offset 0 over all trials. A non-zero row means the last bits depend on where the input lies (MKL's conditional
 numerical reproducibility), which is why ``FrozenPolicy.predict`` copies an observation off a fresh array's 16-byte
-alignment (README, "Choices", reproducibility).
+alignment (docs/design.md#reproducibility).
 """
 
 from __future__ import annotations

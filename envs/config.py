@@ -1,6 +1,6 @@
-"""Scenario configuration: one frozen, validated dataclass holding every SPEC §2 value.
+"""Scenario configuration: one frozen, validated dataclass holding every docs/environment.md#scenario-defaults value.
 
-Every field has a one-line docstring (the comment under it), a default from ``SPEC.md`` and a
+Every field has a one-line docstring (the comment under it), a default from ``docs/environment.md`` and a
 validation rule. :func:`UAVConfig.from_dict` builds a config from user input (``--env key=value``
 overrides, ``config.json``) and rejects unknown keys with a :class:`ValueError` naming them.
 """
@@ -24,9 +24,9 @@ def _tuple_of_floats(values: Any, name: str) -> tuple[float, ...]:
 
 @dataclass(frozen=True)
 class UAVConfig:
-    """Every scenario value of SPEC §2 (and the flow-field, reward and observation knobs of §3–§7)."""
+    """Every scenario value of docs/environment.md#scenario-defaults (and the flow-field, reward and observation knobs of the sections after it)."""
 
-    # --- teams and arena (SPEC §2) ---
+    # --- teams and arena (docs/environment.md#scenario-defaults) ---
     n_per_team: int = 4
     """Drones per team; agent ids are ``red_0..red_{n-1}`` and ``blue_0..blue_{n-1}``."""
     arena_x: float = 8.0
@@ -44,7 +44,7 @@ class UAVConfig:
     start_z: float = 0.5
     """Start (and target) height in metres."""
 
-    # --- drones (SPEC §2) ---
+    # --- drones (docs/environment.md#scenario-defaults) ---
     drone_radius: float = 0.1
     """Drone sphere radius rho_u in metres."""
     speed: float = 0.2
@@ -58,7 +58,7 @@ class UAVConfig:
     p_hit: float = 0.3
     """Probability that one detection (attack) in one step hits, in [0, 1]."""
 
-    # --- obstacles (SPEC §2) ---
+    # --- obstacles (docs/environment.md#scenario-defaults) ---
     obstacle_radius: float = 0.4
     """Cylinder radius rho_o in metres."""
     obstacle_height: float = 1.0
@@ -72,7 +72,7 @@ class UAVConfig:
     obstacle_max_speed: float = 0.05
     """Peak obstacle speed v_max in m/s (omega = v_max / A); 0 gives static cylinders."""
 
-    # --- time and constraints (SPEC §2) ---
+    # --- time and constraints (docs/environment.md#scenario-defaults) ---
     dt: float = 0.1
     """Time step in seconds."""
     max_yaw_step_deg: float = 15.0
@@ -86,13 +86,13 @@ class UAVConfig:
     max_steps: int = 5000
     """Steps before the episode is truncated."""
 
-    # --- flow field (SPEC §3) ---
+    # --- flow field (docs/environment.md#flow-field) ---
     rho0: float = 2.5
     """Repulsion weight scale rho_0."""
     sigma0: float = 0.5
     """Tangential weight scale sigma_0."""
     saturation: float = 0.1
-    """Saturation threshold of tau (varsigma bar), > 0 (0.1, not 0.01: see README, "flow field")."""
+    """Saturation threshold of tau (varsigma bar), > 0 (0.1, not the paper's 0.01: docs/design.md#environment)."""
     stall_ratio: float = 0.25
     """Below this ||ū|| / C the drone slows in proportion: it stalls at the flow's head-on saddle point."""
     cylinder_z_exponent: int = 4
@@ -100,13 +100,13 @@ class UAVConfig:
     safety_margin: float = 0.02
     """Extra radius added to rho_o + rho_u for the flow field's grown cylinder, in metres."""
     moving_obstacle_flow: bool = True
-    """Use the moving-obstacle flow (u - v_k) + v_k of SPEC §3."""
+    """Use the moving-obstacle flow (u - v_k) + v_k of docs/environment.md#flow-field."""
 
-    # --- rewards (SPEC §7) ---
+    # --- rewards (docs/environment.md#rewards) ---
     k_collision: float = 1.0
     """Collision penalty gain k_c."""
     k_distance: float = 1.0
-    """Weight of the remaining-distance term r_e (1 = SPEC §7; 0 leaves the engagement terms alone)."""
+    """Weight of the remaining-distance term r_e (1 = docs/environment.md#rewards; 0 leaves the engagement terms alone)."""
     r_detect: float = 0.05
     """Reward per detected enemy per step."""
     r_hit: float = 1.0
@@ -114,7 +114,7 @@ class UAVConfig:
     enemy_attack_weight: float = 1.0
     """lambda: weight of the enemy's attack reward subtracted from a team's reward."""
 
-    # --- observations (SPEC §6) ---
+    # --- observations (docs/environment.md#observations) ---
     obs_mode: str = "extended"
     """``"extended"`` (default, 31 numbers) or ``"paper"`` (the paper's 9 numbers plus the alive and done
     flags: 11)."""
@@ -209,7 +209,7 @@ class UAVConfig:
 
     @property
     def step_length(self) -> float:
-        """Distance C * dt flown in one unconstrained step (L_min of SPEC §2)."""
+        """Distance C * dt flown in one unconstrained step (L_min of docs/environment.md#scenario-defaults)."""
         return self.speed * self.dt
 
     @property

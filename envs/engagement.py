@@ -1,4 +1,4 @@
-"""Detection, attacks and hit points (SPEC §5), in pure numpy.
+"""Detection, attacks and hit points (docs/environment.md#engagement), in pure numpy.
 
 Matrices are indexed ``[..., attacker j, target i]``. All attacks of a step are resolved at once from the
 same post-motion state, so the result does not depend on drone order.

@@ -1,9 +1,9 @@
-"""Interfered fluid dynamical system (IFDS): the disturbed flow field of SPEC §3, in pure numpy.
+"""Interfered fluid dynamical system (IFDS): the disturbed flow field of docs/environment.md#flow-field, in pure numpy.
 
 Every function broadcasts over leading batch axes: positions are ``(..., N, 3)``, obstacle centres and
 velocities ``(..., K, 3)``; per-pair quantities come back as ``(..., N, K)`` or ``(..., N, K, 3[, 3])``.
-Cylinders are the super-ellipsoids of SPEC §3 with a = b = R_eff, z0 = H / 2, p = q = 1 and
-c = H / 2 + rho_u + margin: SPEC §3 says c = H / 2, but then the grown shape's top sits at z = H and a drone
+Cylinders are the super-ellipsoids of docs/environment.md#flow-field with a = b = R_eff, z0 = H / 2, p = q = 1 and
+c = H / 2 + rho_u + margin: docs/environment.md#flow-field says c = H / 2, but then the grown shape's top sits at z = H and a drone
 passing over the rim cuts into the cylinder; growing c by the drone's radius keeps the drone's sphere clear.
 
 The tangent angle alpha may be read in the x-mirrored frame: ``cos_sign = -1`` negates cos(alpha), which is
@@ -32,7 +32,7 @@ _MAX_EXPONENT = 50.0  # caps exp() inside grown obstacles so the field stays fin
 
 @dataclass(frozen=True)
 class FlowParams:
-    """The flow-field constants of SPEC §3, taken from :class:`envs.config.UAVConfig`."""
+    """The flow-field constants of docs/environment.md#flow-field, taken from :class:`envs.config.UAVConfig`."""
 
     radius: float
     """Grown cylinder radius R_eff = rho_o + rho_u + margin (a = b)."""
@@ -49,7 +49,7 @@ class FlowParams:
 
     def minus_inverse_scales(self, ndim: int) -> np.ndarray:
         """``(-1/rho0, -1/sigma0)`` shaped ``(2, 1, ...)`` to broadcast against ``(..., N, K)`` arrays of ``ndim``
-        axes: log(1 / Gamma^(1/rho)) = -log(Gamma) / rho (SPEC §3)."""
+        axes: log(1 / Gamma^(1/rho)) = -log(Gamma) / rho (docs/environment.md#flow-field)."""
         return _minus_inverse_scales(self.rho0, self.sigma0, ndim)
 
     @classmethod
@@ -72,7 +72,7 @@ def _minus_inverse_scales(rho0: float, sigma0: float, ndim: int) -> np.ndarray:
 
 
 def attractive_flow(positions: np.ndarray, targets: np.ndarray, speed: float, return_distance: bool = False):
-    """Initial flow u(P) = -C (P - P_d) / ||P - P_d|| (SPEC §3); zero at the target itself.
+    """Initial flow u(P) = -C (P - P_d) / ||P - P_d|| (docs/environment.md#flow-field); zero at the target itself.
 
     Trailing-axis or component-first alike (the norm is taken over the last axis; for component-first
     vectors use :func:`attractive_flow_cf`). With ``return_distance`` also returns ||P - P_d||, ``(..., N)``.
@@ -121,7 +121,7 @@ def _gamma_and_normal(positions, centres, params: FlowParams):
 
 
 def tangent_vectors(grad: np.ndarray, alpha: np.ndarray) -> np.ndarray:
-    """Tangent t(alpha) of SPEC §3; alpha = 0 gives the horizontal tangent t0 = (Γy, −Γx, 0).
+    """Tangent t(alpha) of docs/environment.md#flow-field; alpha = 0 gives the horizontal tangent t0 = (Γy, −Γx, 0).
 
     :param grad: ``(..., N, K, 3)`` gradients.
     :param alpha: ``(..., N)`` tangent direction angle of each drone (broadcast over obstacles).
@@ -144,7 +144,7 @@ def _tangent(normal, horizontal_sq, cos_a, sin_a):
 
 
 def _saturation(value, threshold):
-    """tau of SPEC §3: sign(V) outside [-threshold, threshold], V / threshold inside."""
+    """tau of docs/environment.md#flow-field: sign(V) outside [-threshold, threshold], V / threshold inside."""
     return np.minimum(np.maximum(value / threshold, -1.0), 1.0)
 
 
@@ -155,7 +155,7 @@ def modulation_terms(positions, targets, flow, alpha, centres, obstacle_velociti
     ``flow`` is the initial flow u; against moving obstacles the relative flow w_k = u − v_k is modulated
     (pass zero velocities for the static field). ``normal_coef`` is 1 / (|Γ|^(1/ρ) nᵀn) and
     ``tangent_coef`` τ / (|Γ|^(1/σ) ‖t‖ ‖n‖), both zero where the flow already leaves the obstacle
-    (nᵀw >= 0, M_k = I). ρ_k, σ_k use d_k = distance to the cylinder's axis (SPEC §3).
+    (nᵀw >= 0, M_k = I). ρ_k, σ_k use d_k = distance to the cylinder's axis (docs/environment.md#flow-field).
 
     :return: dict of ``gamma``, ``n_dot_w``, ``normal_coef``, ``tangent_coef`` ``(..., N, K)`` and
         ``normal``, ``tangent``, ``relative_flow`` ``(..., N, K, 3)``.
@@ -222,7 +222,7 @@ def modulation_matrices(positions, targets, flow, alpha, centres, obstacle_veloc
 def obstacle_weights(gamma: np.ndarray) -> np.ndarray:
     """Normalised weights ω̃_k = ω_k / Σ_j ω_j with ω_k = Π_{i≠k} (Γ_i−1) / ((Γ_i−1) + (Γ_k−1)).
 
-    The full product over every i ≠ k is taken (SPEC §3 warns against keeping only its first factor).
+    The full product over every i ≠ k is taken (docs/environment.md#flow-field warns against keeping only its first factor).
     """
     excess = np.maximum(gamma - 1.0, _TINY)
     k = excess.shape[-1]
@@ -248,7 +248,7 @@ def combined_modulation(positions, targets, flow, alpha, centres, obstacle_veloc
 
 def ifds_velocity(positions, targets, flow, alpha, centres, obstacle_velocities, params, cos_sign=1.0,
                   target_distance=None):
-    """Disturbed flow ū = Σ_k ω̃_k [M_k (u − v_k) + v_k] (SPEC §3), shape ``(..., N, 3)``.
+    """Disturbed flow ū = Σ_k ω̃_k [M_k (u − v_k) + v_k] (docs/environment.md#flow-field), shape ``(..., N, 3)``.
 
     Not rescaled: the caller sets the speed. ``target_distance`` (‖P − P_d‖) may be passed if known.
     """

@@ -1,4 +1,4 @@
-"""Action mapping and kinematic constraints (SPEC §4 and §2), in pure numpy.
+"""Action mapping and kinematic constraints (docs/environment.md#action-and-constraints), in pure numpy.
 
 Arrays broadcast over leading batch axes: positions ``(..., N, 3)``, per-drone scalars ``(..., N)``. The
 public functions are view-only wrappers over component-first kernels (suffix ``_cf``, vectors ``(3, ..., N)``,
@@ -21,7 +21,7 @@ _TINY = 1e-12
 
 @dataclass(frozen=True)
 class KinematicParams:
-    """Constraint constants of SPEC §2, in radians and metres."""
+    """Constraint constants of docs/environment.md#scenario-defaults, in radians and metres."""
 
     speed: float
     dt: float
@@ -90,7 +90,7 @@ def mirror_actions(actions: np.ndarray) -> np.ndarray:
 
 def flight_directions(positions, targets, headings, actions, centres, obstacle_velocities,
                       flow_params: FlowParams, kin: KinematicParams, x_sign=1.0):
-    """Map actions to the constrained flight direction of each drone (SPEC §4).
+    """Map actions to the constrained flight direction of each drone (docs/environment.md#action-and-constraints).
 
     ``actions`` are in each drone's own frame, each in [-1, 1]: a0 picks the tangent angle alpha = pi * a0,
     a1 offsets the yaw of ū by max_yaw_step * a1, a2 offsets its pitch by max_pitch * a2. With
@@ -135,7 +135,7 @@ def flight_directions_cf(positions, targets, headings, actions, centres, obstacl
 
 def stall_factor(flow_ratio, stall_ratio: float):
     """Speed factor min(1, (||ū|| / C) / stall_ratio): 1 in normal flight, falling to 0 where the flow field
-    itself vanishes (its head-on saddle point, SPEC §3), so a drone stalls there instead of flying in."""
+    itself vanishes (its head-on saddle point, docs/environment.md#flow-field), so a drone stalls there instead of flying in."""
     if stall_ratio <= 0.0:
         return np.ones_like(flow_ratio)
     return np.minimum(flow_ratio / stall_ratio, 1.0)
@@ -146,7 +146,7 @@ def constrained_move(positions, direction, path_length, active, kin: KinematicPa
     L_max limits.
 
     A segment is C * dt long unless a flow-field stall (``speed_factor`` < 1), the arena walls, the height
-    band or the remaining path length cut it (SPEC §2). Inactive drones do not move.
+    band or the remaining path length cut it (docs/environment.md#scenario-defaults). Inactive drones do not move.
 
     :return: ``(new_positions, segment_length (..., N), boundary_hit (..., N) bool)``.
     """

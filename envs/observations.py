@@ -1,4 +1,4 @@
-"""Local observations and the global state (SPEC §6), in pure numpy.
+"""Local observations and the global state (docs/environment.md#observations), in pure numpy.
 
 Local observations are egocentric: blue drones see the world mirrored in x (x -> arena_x - x), so a red
 and a blue drone in mirrored situations get identical observations, and one policy can fly either team.
@@ -23,8 +23,8 @@ Every x component of a vector entry is multiplied by the drone's ``x_sign`` (+1 
 30     done flag
 ====== ===================================================================================
 
-``paper`` layout (11 numbers): entries 0-8 as above (the paper's 9 numbers, SPEC §6), then 9 the alive
-flag and 10 the done flag. The flags are ours: SPEC §6 gives a dead or done drone's observation as "zeros
+``paper`` layout (11 numbers): entries 0-8 as above (the paper's 9 numbers, docs/environment.md#observations), then 9 the alive
+flag and 10 the done flag. The flags are ours: docs/environment.md#observations gives a dead or done drone's observation as "zeros
 plus its flags", and the paper's 9 numbers alone cannot tell a finished drone from one at rest.
 
 Missing entities (no enemy left, no obstacles) give zeros. A destroyed or done drone's observation is zeros
@@ -45,7 +45,7 @@ import numpy as np
 from ._linalg import cnorm, vectors
 
 PAPER_CORE_DIM = 9
-"""The paper's own numbers (SPEC §6), entries 0-8 of either layout."""
+"""The paper's own numbers (docs/environment.md#observations), entries 0-8 of either layout."""
 PAPER_ALIVE, PAPER_DONE = PAPER_CORE_DIM, PAPER_CORE_DIM + 1
 """Columns of the flags in the ``paper`` layout."""
 PAPER_OBS_DIM = PAPER_CORE_DIM + 2
@@ -132,11 +132,11 @@ def entity_geometry(positions: np.ndarray, centres: np.ndarray, obstacle_radius:
 
     A drone entity is its centre. For cylinder k let g be the distance from the drone's centre to the
     nearest point q of the *solid* cylinder (radius rho_o, z in [0, H]): the radial gap beside it, the height
-    above the lid over it, the hypotenuse of both at the rim, 0 inside. SPEC §7 measures contact with
+    above the lid over it, the hypotenuse of both at the rim, 0 inside. docs/environment.md#rewards measures contact with
     d = g + rho_o against rho_u + rho_o, so the cylinder's distance is d and its vector points from the drone
     toward q with length d (to the point rho_o beyond q). Beside the cylinder (q at the drone's height) that
     is the vector to the axis; over the lid it points straight down. With this d the paper's gap
-    (p_nb - p_u)(d_nb - s) / d_nb of SPEC §6 (s = rho_o + rho_u) is the drone's clearance g - rho_u.
+    (p_nb - p_u)(d_nb - s) / d_nb of docs/environment.md#observations (s = rho_o + rho_u) is the drone's clearance g - rho_u.
     Inside the solid cylinder (g = 0) the vector is zero and d = rho_o.
 
     :param positions: ``(3, ..., N)`` component-first drone centres.
@@ -157,7 +157,7 @@ def entity_geometry(positions: np.ndarray, centres: np.ndarray, obstacle_radius:
         z = positions[2][..., :, None]
         vertical_gap = np.minimum(np.maximum(z, 0.0), obstacle_height) - z  # to the nearest z in [0, H]
         gap = np.hypot(radial_gap, vertical_gap)  # g
-        cylinder_distance = gap + obstacle_radius  # d = g + rho_o (SPEC §7)
+        cylinder_distance = gap + obstacle_radius  # d = g + rho_o (docs/environment.md#rewards)
         distance[..., n:] = cylinder_distance
         stretch = cylinder_distance / np.maximum(gap, _TINY)  # |q - p| = g -> d; q = p inside, so 0 there
         delta[:2, ..., n:] *= radial_gap / np.maximum(axis_distance, _TINY) * stretch

@@ -1,4 +1,4 @@
-"""Per-drone and team rewards (SPEC §7), in pure numpy. Arrays broadcast over leading batch axes."""
+"""Per-drone and team rewards (docs/environment.md#rewards), in pure numpy. Arrays broadcast over leading batch axes."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ def collision_reward(entity_distance, contact, colliders, active, k_collision):
     """r_c = k_c (d − s) / s summed over every obstacle and drone closer than its contact distance s.
 
     s = 2ρ_u for another active drone (d: distance between the centres) and s = ρ_u + ρ_o for a cylinder,
-    where d = g + ρ_o with g the distance from the drone's centre to the solid cylinder (SPEC §7; see
+    where d = g + ρ_o with g the distance from the drone's centre to the solid cylinder (docs/environment.md#rewards; see
     :func:`envs.observations.entity_geometry`). Only active drones collide.
 
     :param entity_distance: ``(..., N, N + K)`` d from each drone to every drone, then every cylinder.

@@ -5,16 +5,16 @@ Import             ``from envs import uav_confrontation_v0``; ``uav_confrontatio
 API                PettingZoo ``ParallelEnv``
 Agents             ``red_0..red_{n-1}``, ``blue_0..blue_{n-1}`` (n = ``n_per_team``, default 4)
 Action space       ``Box(-1, 1, (3,), float32)`` per drone: (psi, theta, phi) -> tangent angle, yaw and
-                   pitch offsets of the disturbed flow field (SPEC §4). Blue reads its action mirrored
+                   pitch offsets of the disturbed flow field (docs/environment.md#action-and-constraints). Blue reads its action mirrored
                    in x, so an action means the same manoeuvre for either team.
 Observation space  ``Box(-B, B, (31,), float32)`` (``obs_mode="extended"``) or ``(11,)`` (``"paper"``:
                    the paper's 9 numbers, then the alive and done flags); layout in
                    :mod:`envs.observations`; egocentric (blue mirrored in x). A destroyed or done
-                   drone observes zeros plus its flags (SPEC §6). B bounds every entry: arena
+                   drone observes zeros plus its flags (docs/environment.md#observations). B bounds every entry: arena
                    diagonal + speeds + 1
 State              ``state()``: every drone's position, velocity, blood, alive, done and every
                    obstacle's centre and velocity, world frame, red first (``Box`` of 90 numbers at 4v4)
-Reward             per drone per step r = r_c + r_d + r_a + r_e (SPEC §7); the team reward is in
+Reward             per drone per step r = r_c + r_d + r_a + r_e (docs/environment.md#rewards); the team reward is in
                    ``infos[agent]["team_reward"]``
 Termination        a drone terminates when destroyed or done (target reached or L_max flown) and leaves
                    ``agents``, and the game too: it no longer collides, is no one's nearest neighbour,
@@ -24,8 +24,8 @@ Termination        a drone terminates when destroyed or done (target reached or 
 Render             ``render_mode="rgb_array"`` (3D matplotlib picture) or ``"human"`` (shown in a window)
 Arguments          every field of :class:`envs.config.UAVConfig` as a keyword, plus ``render_mode``;
                    or ``config=UAVConfig(...)``
-Version history    v0: first release. v0, revision 2 (issue 10): contact with a cylinder is measured
-                   to the solid cylinder (lid and rim included, SPEC §7), in r_c and in the
+Version history    v0: first release. v0, revision 2: contact with a cylinder is measured
+                   to the solid cylinder (lid and rim included, docs/environment.md#rewards), in r_c and in the
                    observations; ``paper`` observations grow from 9 to 11 numbers (the two flags).
                    Snapshots trained on ``paper`` observations before it do not fit
 =================  ==========================================================================

@@ -7,7 +7,7 @@ obstacle), vectors component-first (``(3, N)``, see :mod:`envs._linalg`), so a b
 stack them under an axis in between (``(3, B, N)``); every physics function already broadcasts over one. The
 read-only properties give the usual ``(N, 3)`` layout.
 
-Step order (SPEC §2–§7): actions -> flow field at the current obstacle positions -> constraints and motion
+Step order (docs/environment.md#step-order): actions -> flow field at the current obstacle positions -> constraints and motion
 -> obstacles advance -> detection and hits -> rewards -> mission complete / length / episode end.
 """
 
@@ -130,7 +130,7 @@ class World:
 
     # ------------------------------------------------------------------ hooks
     def reset(self, arenas: np.ndarray | None = None) -> None:
-        """Lay the initial state (SPEC §2): fixed starts, headings toward the targets, full blood.
+        """Lay the initial state (docs/environment.md#scenario-defaults): fixed starts, headings toward the targets, full blood.
 
         :param arenas: with B arenas, a ``(B,)`` bool mask of the arenas to reset (None: all); the others
             keep their state. The initial state holds no randomness, so every arena starts the same.
@@ -211,7 +211,7 @@ class World:
 
     def _set_obstacles(self, time: float) -> None:
         omega = self._obstacle_omega
-        # in phase (SPEC §2): one offset and one velocity for every cylinder, computed on Python floats
+        # in phase (docs/environment.md#scenario-defaults): one offset and one velocity for every cylinder, computed on Python floats
         offset = self.config.obstacle_amplitude * math.sin(omega * time) if omega > 0.0 else 0.0
         speed = self.config.obstacle_amplitude * omega * math.cos(omega * time) if omega > 0.0 else 0.0
         self._centres = self._obstacle_base + self._y_unit * offset
@@ -221,7 +221,7 @@ class World:
         """Pairwise drone and drone-obstacle geometry, shared by engagement, rewards and observations."""
         p = self._pos
         n = self.n_agents
-        # entities: the drones, then the cylinders; a cylinder's distance is SPEC §7's d = g + rho_o, with g
+        # entities: the drones, then the cylinders; a cylinder's distance is docs/environment.md#rewards's d = g + rho_o, with g
         # measured to the solid cylinder (observations.entity_geometry)
         delta, self._entity_distance = observations.entity_geometry(
             p, self._centres, self.config.obstacle_radius, self.config.obstacle_height)
@@ -240,7 +240,7 @@ class World:
         cfg = self.config
         actions = components(np.minimum(np.maximum(actions, -1.0), 1.0)).copy()
         active = self._alive & ~self._done
-        # SPEC §3-§4 and §2: flow field, action mapping, stall, then the kinematic limits
+        # docs/environment.md#flow-field, #action-and-constraints and #scenario-defaults: flow field, action mapping, stall, then the kinematic limits
         flow_velocities = self._obstacle_vel if cfg.moving_obstacle_flow else np.zeros_like(self._obstacle_vel)
         direction, heading, _, flow_ratio = flight_directions_cf(
             self._pos, self._targets, self._headings, actions, self._centres,
@@ -264,7 +264,7 @@ class World:
             self._set_obstacles(self.step_count * cfg.dt)
         self._update_geometry()
 
-        # SPEC §5: detection cones, simultaneous attacks, blood
+        # docs/environment.md#engagement: detection cones, simultaneous attacks, blood
         detections = engagement.detection_matrix(
             self._pair_delta, self._pair_distance, self._facing, active, self.enemy_mask,
             cfg.detect_radius, self.cos_half_angle)
@@ -289,7 +289,7 @@ class World:
             hits_dealt = detected = self._no_counts
             newly_destroyed = self._no_drones
 
-        # SPEC §7: r = r_c + r_d + r_a + r_e per drone; team reward minus lambda * enemy r_a
+        # docs/environment.md#rewards: r = r_c + r_d + r_a + r_e per drone; team reward minus lambda * enemy r_a
         colliders = self.search_masks[0]
         if not everyone_flies:
             colliders = colliders & observations.live_entities(active, cfg.n_obstacles)[..., None, :]
@@ -303,7 +303,7 @@ class World:
         team_reward = rewards.team_rewards(drone_reward, r_attack, self.team_one_hot, cfg.enemy_attack_weight)
         self._collided = self._collided | collided
 
-        # SPEC §2: mission complete, L_max, episode end
+        # docs/environment.md#scenario-defaults: mission complete, L_max, episode end
         flying = active & alive
         reached = flying & (self._target_distance < cfg.complete_distance)
         exhausted = flying & (self._path_length >= cfg.max_path_length - _LENGTH_EPS)
@@ -326,7 +326,7 @@ class World:
             newly_done=newly_done, finished=finished, terminated=terminated, truncated=truncated)
 
     def observations(self) -> np.ndarray:
-        """``(N, obs_dim)`` local observations, each in its drone's own frame (SPEC §6)."""
+        """``(N, obs_dim)`` local observations, each in its drone's own frame (docs/environment.md#observations)."""
         cfg = self.config
         return observations.local_observations(
             positions=self._pos, velocities=self._vel, targets=self._targets,
@@ -338,7 +338,7 @@ class World:
             sign_mask=self.sign_mask, obs_mode=cfg.obs_mode)
 
     def state(self, view: str = "red") -> np.ndarray:
-        """Global state from ``view``'s side: own team first, mirrored in x for blue (SPEC §6); ``(B, S)`` for
+        """Global state from ``view``'s side: own team first, mirrored in x for blue (docs/environment.md#observations); ``(B, S)`` for
         B arenas."""
         return self.states((view,))[0]
 
@@ -366,7 +366,7 @@ class World:
     obstacle_centres = property(lambda self: _read_only(vectors(self._centres)), doc="(K, 3) cylinder centres.")
     obstacle_velocities = property(lambda self: _read_only(vectors(self._obstacle_vel)), doc="(K, 3) velocities.")
     obstacle_distance = property(lambda self: _read_only(self._entity_distance[..., self.n_agents:]),
-                                 doc="(N, K) d = g + rho_o of SPEC §7 from each drone to each cylinder, g the "
+                                 doc="(N, K) d = g + rho_o of docs/environment.md#rewards from each drone to each cylinder, g the "
                                      "distance from the drone's centre to the solid cylinder.")
     # (N, 3) views of the live arrays for the env layer (no copy; the world replaces, never mutates, them)
     _positions = property(lambda self: vectors(self._pos))

@@ -15,8 +15,8 @@ if str(ROOT) not in sys.path:
 
 FIXTURE_REL = 1e-7
 """Relative tolerance of a pinned float against a fixture written on another machine: numpy's and torch's CPU
-kernels (SIMD width, BLAS dispatch) round differently from one CPU to another in the last bits (README,
-"Reproducibility"); a change of the arithmetic itself moves the numbers far more."""
+kernels (SIMD width, BLAS dispatch) round differently from one CPU to another in the last bits
+(docs/design.md#reproducibility); a change of the arithmetic itself moves the numbers far more."""
 
 
 def _same_value(a, b) -> bool:

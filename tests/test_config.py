@@ -66,7 +66,7 @@ def test_config_is_frozen_and_defaults_match_spec():
     assert (cfg.obstacle_amplitude, cfg.obstacle_max_speed) == (0.5, 0.05)
     assert (cfg.dt, cfg.max_yaw_step_deg, cfg.max_pitch_deg) == (0.1, 15.0, 30.0)
     assert (cfg.max_path_length, cfg.complete_distance, cfg.max_steps) == (12.0, 0.15, 5000)
-    # saturation 0.1 and stall_ratio 0.25 are the project's documented departures (README, "flow field")
+    # saturation 0.1 and stall_ratio 0.25 are the project's documented departures (docs/design.md#environment)
     assert (cfg.rho0, cfg.sigma0, cfg.saturation, cfg.stall_ratio) == (2.5, 0.5, 0.1, 0.25)
     assert cfg.obs_mode == "extended"
     assert np.isclose(cfg.step_length, 0.02)

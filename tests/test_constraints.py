@@ -1,4 +1,4 @@
-"""Kinematic constraints of SPEC §2 and §4 over long random-action rollouts, and the L_max stop."""
+"""Kinematic constraints of docs/environment.md#action-and-constraints over long random-action rollouts, and the L_max stop."""
 
 from __future__ import annotations
 
@@ -217,7 +217,7 @@ def test_done_drone_stays_at_its_target():
 
 @pytest.mark.parametrize("p_hit", [0.4, 1.0])
 def test_engagement_accounting_holds_every_step(p_hit):
-    """SPEC §5 bookkeeping on every step, with and without enemies in a cone: hits only where there are
+    """docs/environment.md#engagement bookkeeping on every step, with and without enemies in a cone: hits only where there are
     detections (all of them at p_hit = 1), detections only between active enemies within R_u, one hit point
     per hit taken, dealt totals equal taken totals, and r_d counts the detections."""
     env = uav_confrontation_v0.parallel_env(p_hit=p_hit)

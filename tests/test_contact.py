@@ -1,6 +1,6 @@
 """Contact and detection geometry by value: r_c against drones and against the solid cylinder (side, lid,
-rim; SPEC §7), the cylinder distance of :func:`envs.observations.entity_geometry`, and the detection cone's
-angle (SPEC §5)."""
+rim; docs/environment.md#rewards), the cylinder distance of :func:`envs.observations.entity_geometry`, and the detection cone's
+angle (docs/environment.md#engagement)."""
 
 from __future__ import annotations
 
@@ -43,7 +43,7 @@ def _over_axis(radial: float, height_above_lid: float) -> list[float]:
 
 
 def _spec_penalty(d: float, s: float, k_c: float = 1.0) -> float:
-    """SPEC §7: r_c = k_c (d - s) / s when d < s, else 0."""
+    """docs/environment.md#rewards: r_c = k_c (d - s) / s when d < s, else 0."""
     return k_c * (d - s) / s if d < s else 0.0
 
 
@@ -59,7 +59,7 @@ def test_sphere_clear_of_the_lid_is_not_penalised():
 
 @pytest.mark.parametrize("height", [0.08, 0.05, 0.01])
 def test_sphere_cutting_into_the_lid_pays_the_formula(height):
-    """Over the lid g is the height above it; d = g + rho_o goes into SPEC §7's formula."""
+    """Over the lid g is the height above it; d = g + rho_o goes into docs/environment.md#rewards's formula."""
     r_c = _collision(_world_at(_over_axis(0.1, height)))
     expected = _spec_penalty(height + RHO_O, RHO_U + RHO_O)
     assert expected < 0.0
@@ -149,7 +149,7 @@ def test_entity_geometry_finds_the_nearest_point_of_the_solid_cylinder():
 # ---------------------------------------------------------------------------------------------- the cone
 @pytest.mark.parametrize("plane", ["horizontal", "vertical", "oblique"])
 def test_cone_half_angle_detects_29_degrees_not_31(plane):
-    """SPEC §5: chi_u = 60 deg is the cone's full angle. An enemy 0.3 m away (inside R_u = 0.4) is detected 29
+    """docs/environment.md#engagement: chi_u = 60 deg is the cone's full angle. An enemy 0.3 m away (inside R_u = 0.4) is detected 29
     deg off the flight direction and not 31 deg off, whichever way off the axis it lies."""
     facing = np.array([math.cos(0.7), math.sin(0.7), 0.0])  # any horizontal flight direction
     up = np.array([0.0, 0.0, 1.0])
@@ -171,7 +171,7 @@ def test_cone_half_angle_detects_29_degrees_not_31(plane):
 
 
 def test_done_drones_are_intangible_and_invisible():
-    """README choice: a done drone leaves collisions and the nearest-entity searches (and the engagement).
+    """A design choice (docs/design.md): a done drone leaves collisions and the nearest-entity searches (and the engagement).
     Red flies one step with blue 0.15 m ahead of it: blue active, both pay r_c and see each other; blue done,
     red pays nothing and its nearest neighbour is a cylinder."""
     outcomes = {}

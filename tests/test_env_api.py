@@ -1,5 +1,5 @@
 """Tests of the PettingZoo API of ``uav_confrontation_v0``: API check, spaces, seeding, infos, read-only
-world arrays and reward bookkeeping (SPEC §6–§7)."""
+world arrays and reward bookkeeping (docs/environment.md#observations and #rewards)."""
 
 from __future__ import annotations
 
@@ -254,7 +254,7 @@ def test_distance_reward_and_team_reward_bookkeeping():
             assert np.isclose(info["team_reward"], f.team_reward[t])
         dead = ~w.alive
         if dead.any():
-            # destroyed drones keep paying r_e from where they fell (SPEC §7)
+            # destroyed drones keep paying r_e from where they fell (docs/environment.md#rewards)
             assert np.all(f.r_distance[dead] < 0.0)
             saw_dead_paying = True
         saw_attack |= bool(f.r_attack.any())
@@ -271,7 +271,7 @@ def _flags(obs_mode):
 
 @pytest.mark.parametrize("obs_mode", OBS_MODES)
 def test_done_and_destroyed_drones_observe_zeros_plus_their_flags(obs_mode):
-    """SPEC §6: a dead or done drone's local observation is zeros plus its flags, in either layout (blue's flags
+    """docs/environment.md#observations: a dead or done drone's local observation is zeros plus its flags, in either layout (blue's flags
     are flags too, not mirrored x components)."""
     alive_col, done_col, kept = _flags(obs_mode)
     # done: a short L_max stops every drone after a few steps (zero actions, no hits)

@@ -1,4 +1,4 @@
-"""Tests of the disturbed flow field (IFDS, SPEC §3): pure functions of :mod:`envs.flow_field` and
+"""Tests of the disturbed flow field (IFDS, docs/environment.md#flow-field): pure functions of :mod:`envs.flow_field` and
 :mod:`envs.kinematics`, and zero-action flights through the env's world."""
 
 from __future__ import annotations
@@ -46,8 +46,8 @@ def test_gamma_is_one_on_surface_above_outside_below_inside():
         num = (ff.cylinder_gamma(pts + shift, centre, PARAMS)[0] - ff.cylinder_gamma(pts - shift, centre, PARAMS)[0]) / (2 * eps)
         assert np.allclose(num[:, 0], grad[:, 0, axis_i], rtol=1e-5, atol=1e-5)
     assert np.allclose(axis[:, 0], np.hypot(pts[:, 0] - 4.0, pts[:, 1] - 3.0))
-    # the flow field's grown radius covers drone + obstacle (SPEC §3)
-    # ... sideways and upward (c = H/2 + rho_u + margin, README "flow field")
+    # the flow field's grown radius covers drone + obstacle (docs/environment.md#flow-field)
+    # ... sideways and upward (c = H/2 + rho_u + margin, docs/design.md#environment)
     assert PARAMS.radius >= CONTACT
     assert PARAMS.vertical_radius >= CFG.obstacle_height / 2 + CFG.drone_radius
 
@@ -183,7 +183,7 @@ def test_obstacle_weights_full_product_hand_computed():
     got = ff.obstacle_weights(gamma)
     assert np.allclose(got, expected, rtol=1e-12)
     assert np.allclose(got, [0.6722689075630253, 0.3025210084033614, 0.025210084033613446])
-    # the first-factor-only bug (SPEC §3) gives something else
+    # the first-factor-only bug (docs/environment.md#flow-field) gives something else
     first_only = np.array([e2 / (e2 + e1), e1 / (e1 + e2), e1 / (e1 + e3)])
     assert not np.allclose(got, first_only / first_only.sum(), atol=1e-3)
 
@@ -237,7 +237,7 @@ def _zero_action_world_flight(start_y, start_z, v_max, max_steps=1500):
 
 
 # 34 evenly spaced lines plus the default start lines; the exact head-on line of the middle cylinder
-# (y = 3.0, a saddle of the flow field, SPEC §3) has its own test below
+# (y = 3.0, a saddle of the flow field, docs/environment.md#flow-field) has its own test below
 START_LINES = tuple(sorted(set(np.round(np.linspace(0.25, 5.75, 34), 6)) | {1.5, 2.5, 3.5, 4.5}))
 
 
@@ -255,8 +255,8 @@ def test_zero_action_flight_never_enters_grown_cylinder(v_max, start_z, record_p
 
 
 def test_zero_action_head_on_line_does_not_enter_grown_cylinder():
-    """The exact head-on line of the middle cylinder (V = 0, tau = 0): SPEC §3 allows a stall on the surface,
-    and the SPEC's prototype flew it with no entry; the drone must not fly into the grown cylinder."""
+    """The exact head-on line of the middle cylinder (V = 0, tau = 0): docs/environment.md#flow-field allows a stall on the surface,
+    and the reference prototype flew it with no entry; the drone must not fly into the grown cylinder."""
     world, entered, _ = _zero_action_world_flight((3.0,), 0.5, 0.0, max_steps=800)
     assert not entered.any()
 
@@ -272,7 +272,7 @@ def _gap_to_solid_cylinder(positions, centres):
 @pytest.mark.parametrize("v_max", [0.0, 0.1])
 @pytest.mark.parametrize("start_z", [0.5, 0.8, 0.95])
 def test_zero_action_drone_sphere_never_touches_a_cylinder(v_max, start_z):
-    """The drone's sphere must stay out of the solid cylinder everywhere, lid and rim included (SPEC §3: the
+    """The drone's sphere must stay out of the solid cylinder everywhere, lid and rim included (docs/environment.md#flow-field: the
     flow field keeps the drone's centre out of the obstacle grown by the drone's radius)."""
     cfg = UAVConfig(n_per_team=len(START_LINES), start_y=START_LINES, start_z=start_z, p_hit=0.0,
                     obstacle_max_speed=v_max)
@@ -327,10 +327,10 @@ def test_zero_action_flight_with_pure_functions():
 
 # ---------------------------------------------------------------------------------------------- M_k by hand
 def _hand_modulation(p, target, alpha, centre, velocity, cfg):
-    """M_k of SPEC §3 for one drone and one cylinder, written out from the formulas with plain floats (no
+    """M_k of docs/environment.md#flow-field for one drone and one cylinder, written out from the formulas with plain floats (no
     code of :mod:`envs.flow_field`). Returns (M, rho_k, sigma_k, tau, n·w)."""
     a = b = cfg.obstacle_radius + cfg.drone_radius + cfg.safety_margin  # R_eff
-    c = cfg.obstacle_height / 2 + cfg.drone_radius + cfg.safety_margin  # README: grown upward too
+    c = cfg.obstacle_height / 2 + cfg.drone_radius + cfg.safety_margin  # docs/design.md: grown upward too
     r = cfg.cylinder_z_exponent
     x, y, z = p - centre
     gamma = (x / a) ** 2 + (y / b) ** 2 + (z / c) ** (2 * r)
@@ -340,8 +340,8 @@ def _hand_modulation(p, target, alpha, centre, velocity, cfg):
         [np.cos(alpha), np.sin(alpha), 0.0])
     d = np.linalg.norm(p - target)
     u = -cfg.speed * (p - target) / d
-    w = u - velocity  # README: the relative flow is modulated against a moving cylinder
-    d_k = np.hypot(x, y)  # distance to the cylinder's axis (SPEC §3, chosen)
+    w = u - velocity  # docs/design.md: the relative flow is modulated against a moving cylinder
+    d_k = np.hypot(x, y)  # distance to the cylinder's axis (docs/environment.md#flow-field, chosen)
     rho = cfg.rho0 * np.exp(1 - 1 / (d_k * d))
     sigma = cfg.sigma0 * np.exp(1 - 1 / (d_k * d))
     v = (w @ t) * (n @ w)
@@ -356,7 +356,7 @@ def _hand_modulation(p, target, alpha, centre, velocity, cfg):
 
 @pytest.mark.parametrize("moving", [False, True])
 def test_modulation_matches_the_spec_formulas_written_by_hand(moving):
-    """rho_k, sigma_k and tau (all three branches) and M_k, built by hand from SPEC §3 in the test, against
+    """rho_k, sigma_k and tau (all three branches) and M_k, built by hand from docs/environment.md#flow-field in the test, against
     :func:`modulation_matrices`. Targets near the cylinder make rho_k and sigma_k far from rho0 and sigma0."""
     cfg = CFG
     g = np.random.default_rng(11)

@@ -1,4 +1,4 @@
-"""The folders are the layers (issue 11): nothing below imports what is above it, and no modules import each
+"""The folders are the layers: nothing below imports what is above it, and no modules import each
 other in a circle. ``selfplay.cli`` (the ``selfplay`` command) and ``selfplay.__main__`` sit above the layers."""
 
 from __future__ import annotations

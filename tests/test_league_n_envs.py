@@ -1,5 +1,5 @@
-"""The league with ``--n-envs``: with 1 arena it gives the rounds.csv it gave before issue 14 (the files in
-tests/data/rounds_before_issue14 were written by commit e5a9eb1 with the same arguments, 2 torch threads);
+"""The league with ``--n-envs``: with 1 arena it gives the rounds.csv it gave before arenas existed (the files in
+tests/data/rounds_one_arena were written by commit e5a9eb1 with the same arguments, 2 torch threads);
 with several it trains from a TeamVecEnv, resumes, and rejects bad values."""
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import torch as th
 from selfplay.league import League, LeagueConfig, LeagueError, main
 from selfplay.teamview.opponents import FrozenPolicy
 
-DATA = Path(__file__).parent / "data" / "rounds_before_issue14"
+DATA = Path(__file__).parent / "data" / "rounds_one_arena"
 TIMING = ("train_seconds", "eval_seconds")
 TINY = ["--preset", "actor_hidden=[16]", "--preset", "critic_hidden=[32]", "--preset", "learning_starts=100",
         "--preset", "batch_size=8", "--preset", "preactivation_penalty=1.0", "--training", "potential_shaping=false",

@@ -63,7 +63,7 @@ def test_potential_shaping_changes_discounted_returns_only_by_the_start_potentia
     shaped, paper, _, terminated = _episode(shaped_env, seed=5)
     plain, _, _, _ = _episode(plain_env, seed=5)
     assert terminated
-    np.testing.assert_array_equal(paper, plain)  # the reported reward is SPEC §7's
+    np.testing.assert_array_equal(paper, plain)  # the reported reward is docs/environment.md#rewards's
     discounts = gamma ** np.arange(len(shaped))
     start_potential = -2.0 / (1.0 - gamma)  # both drones start at d = d_es: r_e = -1 each
     assert float(discounts @ shaped) == pytest.approx(float(discounts @ plain) - start_potential, rel=1e-9)
@@ -124,7 +124,7 @@ def test_training_against_idle_beats_the_flow_field_on_the_real_scenario():
     """The default 4v4 scenario and the default ``maddpg`` preset, nothing cut: after 40,000 env steps
     against ``idle`` (about 130 episodes, a little more than a 100-round paper league gives a team), the
     trained red team's margin over idle beats idle's own margin on the same 30 evaluation seeds. The old
-    learner (PyTorch init, no penalty) fell about 140 below idle within 20,000 steps (README, "Learning")."""
+    learner (PyTorch init, no penalty) fell about 140 below idle within 20,000 steps (docs/experiments.md)."""
     from selfplay.analysis.evaluation import evaluate_matchup, summarize_matches
     from selfplay.teamview.opponents import FrozenPolicy, IdleTeam
 

@@ -1,4 +1,4 @@
-"""Per-run metrics (SPEC §9) on a hand-computed example, windows, CSV parsing and the small statistics."""
+"""Per-run metrics (docs/environment.md#metrics) on a hand-computed example, windows, CSV parsing and the small statistics."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """Opponent sampling for training (``--opponents pool --window K --latest-ratio p``): the draws follow the
 ratio and the window, the league trains each episode against its draw and records it, resumes exactly,
-and the default ``latest`` leaves rounds.csv as it was (the fixtures of tests/data/rounds_before_issue14)."""
+and the default ``latest`` leaves rounds.csv as it was (the fixtures of tests/data/rounds_one_arena)."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ import torch as th
 from selfplay.league import League, LeagueConfig, main
 from selfplay.league.controller import draw_opponent_rounds
 
-DATA = Path(__file__).parent / "data" / "rounds_before_issue14"
+DATA = Path(__file__).parent / "data" / "rounds_one_arena"
 TIMING = ("train_seconds", "eval_seconds")
 TINY = ["--env", "max_steps=40", "--preset", "actor_hidden=[16]", "--preset", "critic_hidden=[32]",
         "--preset", "learning_starts=10", "--preset", "buffer_size=5000", "--quiet"]

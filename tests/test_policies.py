@@ -331,7 +331,7 @@ def _common_preset_checks(model: TD3) -> None:
     assert model.gamma == pytest.approx(0.95)
     assert model.tau == pytest.approx(0.01)
     assert model.buffer_size == 1_000_000
-    assert model.learning_starts == 2000  # [chosen], README "Learning"
+    assert model.learning_starts == 2000  # chosen: docs/experiments.md
     assert model.actor.preactivation_penalty == pytest.approx(0.1)
     assert model.actor.output_init_scale == 0.0
     assert isinstance(model.action_noise, NormalActionNoise)

@@ -1,4 +1,4 @@
-"""The analysis tools on a scenario other than the UAVs (issue 11): replay writes a trajectory and a picture of an
+"""The analysis tools on a scenario other than the UAVs: replay writes a trajectory and a picture of an
 mpe2_simple_tag match and replays it exactly, the report speaks the scenario's teams and facts, bad input is
 refused in one line. (The tournament over a tag run is in tests/test_ratings.py.)"""
 

@@ -1,4 +1,4 @@
-"""The league over other scenarios (issue 11): a short mpe2_simple_tag league runs, resumes and reports, and a
+"""The league over other scenarios: a short mpe2_simple_tag league runs, resumes and reports, and a
 user-registered tiny scenario runs through the league."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Scenarios (issue 11): the registry, the generic team view over mpe2, and the policy without kwargs."""
+"""Scenarios: the registry, the generic team view over mpe2, and the policy without kwargs."""
 
 from __future__ import annotations
 

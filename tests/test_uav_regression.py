@@ -2,11 +2,11 @@
 view's per-step numbers must equal the fixtures in ``tests/data/uav_rounds/``: integers and text exactly,
 floats to a relative 1e-7 (``conftest.FIXTURE_REL``).
 
-The fixtures were written by the code of commit e5a9eb1 (before the scenario layer of issue 11) with
+The fixtures were written by the code of commit e5a9eb1 (before the scenario layer) with
 ``python3 tests/test_uav_regression.py --regenerate``; any later change that moves a UAV number fails here.
 ``semi_static_default_prior`` (the scenario's training defaults: the residual over the intercept prior,
 zero-sum) was added with ``--regenerate semi_static_default_prior`` by the commit that made them the default.
-Regenerate only for a change that is meant to change the numbers, and say so in the README.
+Regenerate only for a change that is meant to change the numbers, and say so in docs/experiments.md.
 
 On the machine that wrote them, with the same package versions and torch thread count (the test pins 1
 thread), the numbers are the same to the last bit; another CPU's kernels round differently in the last bits
@@ -31,12 +31,12 @@ ROOT = Path(__file__).resolve().parent
 FIXTURES = ROOT / "data" / "uav_rounds"
 TIMING_COLUMNS = ("train_seconds", "eval_seconds")
 # the learner's values of the commit that wrote the fixtures, pinned: the fixtures check the code path, and a
-# change of the presets' or the scenario's training defaults (README, "Learning") must not move them
+# change of the presets' or the scenario's training defaults (docs/experiments.md) must not move them
 PRESET = {"actor_hidden": [16], "critic_hidden": [32], "learning_starts": 10, "buffer_size": 5000,
           "preactivation_penalty": 1.0}
 TRAINING = {"potential_shaping": False, **UAV_BARE_LEARNER}
 # the scenario's training defaults (the residual over the intercept prior, zero-sum), pinned from the commit that
-# made them the default (its fixture written then; README "Choices")
+# made them the default (its fixture written then; docs/design.md)
 PRIOR_PRESET = {"actor_hidden": [16], "critic_hidden": [32], "learning_starts": 10, "buffer_size": 5000}
 CASES = {
     "semi_static_maddpg": dict(mode="semi-static", rounds=5, eval_noise=0.3),

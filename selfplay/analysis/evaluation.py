@@ -1,7 +1,7 @@
 """Evaluation matches between two teams over fixed seeds, with confidence intervals.
 
 :func:`evaluate_matchup` plays one episode per seed with :func:`selfplay.teamview.match.play_match` (both teams
-with evaluation noise ``noise``, as the league's evaluation plays them, SPEC §8) and :func:`summarize_matches`
+with evaluation noise ``noise``, as the league's evaluation plays them, docs/environment.md#training-protocol) and :func:`summarize_matches`
 turns the episodes into the figures a learning curve needs: the red − blue margin with a 95 % Student-t
 interval, red's win rate with a 95 % Wilson interval (a tie is no win), kills per episode with a 95 % Student-t
 interval, losses per episode, and

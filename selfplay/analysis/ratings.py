@@ -22,7 +22,7 @@ players; the scripted teams are ``idle`` (the zero action: the centre of each ag
 
 Matches: ``--episodes`` evaluation episodes per pairing and side, played by
 :func:`selfplay.teamview.match.play_match` with both teams under Gaussian action noise ``--noise`` (the
-league's evaluation noise, SPEC §8). Episode k of every pairing has the seed ``derive_seed(--seed, 200, k)``,
+league's evaluation noise, docs/environment.md#training-protocol). Episode k of every pairing has the seed ``derive_seed(--seed, 200, k)``,
 so all pairings meet the same initial states and hit rolls (common random numbers). The env config is the
 runs' ``config["env_resolved"]``; every run of one tournament must share it. The higher team cumulative
 reward wins an episode; equal rewards are a tie.

@@ -978,7 +978,7 @@ def _notes_md(data: ReportData) -> list[str]:
                "evaluation episodes, totalled over the window. Training time: mean wall seconds per round spent "
                "training (evaluation apart).",
                "* Tournament ratings of these runs: `python -m selfplay.analysis.ratings RUN ...` writes "
-               "`ratings.csv` / `winrate.csv` (README, \"Scenarios\")."]
+               "`ratings.csv` / `winrate.csv` (docs/guide.md)."]
     notes = [f"At obstacle speed {_fmt_speed(section.speed)} m/s the paper states no numbers; its column shows the "
              "same estimator applied to its tables (if it has that speed)."
              for section in data.paper_sections if section.speed != STATED_SPEED]

@@ -151,7 +151,7 @@ def render_strength(tournaments: Sequence[Path], results: Sequence[Mapping[str, 
     if not tournaments:
         md += ["No tournament ratings found under the runs folder. To rate the runs, play a tournament per obstacle "
                "speed, e.g. `python -m selfplay.analysis.ratings RUNS_DIR/*_v0.05_* --out RUNS_DIR/ratings/v0.05` "
-               "(README, \"Strength\"), then rebuild this report.", ""]
+               "(docs/guide.md), then rebuild this report.", ""]
         return md, []
     if not results:
         md += [f"The tournaments found ({', '.join(str(t) for t in tournaments)}) rate none of these runs.", ""]

@@ -1,4 +1,4 @@
-"""Per-run metrics of a league run (SPEC §9) and the small statistics the report needs (from scipy.stats).
+"""Per-run metrics of a league run (docs/environment.md#metrics) and the small statistics the report needs (from scipy.stats).
 
 A run directory holds ``rounds.csv``, one row per round::
 
@@ -92,7 +92,7 @@ def teams_of(columns: Iterable[str]) -> tuple[str, str]:
 
 
 def wins_key(team: str) -> str:
-    """The metric key of a team's wins: SPEC §9's ``r_wins`` / ``b_wins`` for the UAVs, else ``<team>_wins``."""
+    """The metric key of a team's wins: docs/environment.md#metrics's ``r_wins`` / ``b_wins`` for the UAVs, else ``<team>_wins``."""
     return {"red": "r_wins", "blue": "b_wins"}.get(team, f"{team}_wins")
 
 
@@ -247,7 +247,7 @@ def _mean(values: Sequence[float]) -> float | None:
 
 def compute_metrics(rows: Iterable[Mapping[str, Any]], window: range | str = "all",
                     teams: tuple[str, str] | None = None) -> dict[str, Any]:
-    """SPEC §9 metrics of the rounds of ``rows`` that fall in ``window``.
+    """docs/environment.md#metrics metrics of the rounds of ``rows`` that fall in ``window``.
 
     :param rows: typed rounds (from :func:`read_rounds`); only ``round``, ``red_reward``, ``blue_reward``
         and ``winner`` are required, ``train_seconds``, ``eval_seconds``, ``env_steps``, ``gradient_steps``

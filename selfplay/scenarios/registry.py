@@ -14,7 +14,7 @@ two-team env:
 ``step_facts``       ``step_facts(env, rewards) -> {column: number}``, summed over the episode
 ``end_facts``        ``end_facts(env) -> {column: number}``, read at the episode's end
 ``make_game``        ``make_game(scenario, **env_config) -> TeamGame``: a scenario that needs its own game
-                     (the UAVs: SPEC §7's team reward, shaping, the fast path) replaces the generic
+                     (the UAVs: docs/environment.md#rewards's team reward, shaping, the fast path) replaces the generic
                      :class:`ParallelGame`
 ``description``      one line for ``--help`` and the report
 ``positions``        optional ``positions(env) -> {entity: position}``: where every agent (keyed by its

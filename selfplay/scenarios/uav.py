@@ -6,8 +6,8 @@ UAVs had before the scenario layer, to the last bit (``tests/test_uav_regression
 * observation: the team's drones' local observations (drone 0 first), then the team's own view of
   :meth:`envs.world.World.state` (own drones first, mirrored in x for blue), bounded by
   :func:`envs.observations.observation_bound`;
-* action: 3 numbers per drone, passed to the env as they are (the env maps them, SPEC §4);
-* reward: SPEC §7's team reward (own drone rewards, destroyed drones' r_e included, minus the enemy's
+* action: 3 numbers per drone, passed to the env as they are (the env maps them, docs/environment.md#action-and-constraints);
+* reward: docs/environment.md#rewards's team reward (own drone rewards, destroyed drones' r_e included, minus the enemy's
   attack rewards: the λ term), not a plain sum over the drones;
 * shaping level: the team's summed r_e (minus the enemy's when zero-sum), for ``TeamEnv(shaping_gamma=...)``;
 * ``info``: the team's per-drone facts (arrays in drone order); at the episode's end ``kills``,
@@ -20,7 +20,7 @@ Env config: every field of :class:`envs.config.UAVConfig`, or ``config=UAVConfig
 
 Training defaults (:data:`UAV_TRAINING_DEFAULTS`, the scenario's ``training_defaults``): the actor learns a
 residual over the scripted ``intercept`` team at a quarter of the action's authority, on the zero-sum training
-reward (the reported reward stays the paper's; ``docs/design.md#training-defaults``).
+reward (the reported reward stays the paper's; ``docs/design.md#learner``).
 ``--training action_prior=null --training zero_sum=false`` trains the paper's bare actor over the flow field (the
 scale falls back to 1 without a prior).
 """

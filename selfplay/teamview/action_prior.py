@@ -3,7 +3,7 @@
 Residual policy learning (Silver et al. 2018, "Residual Policy Learning"; Johannink et al. 2019): the
 learner's action is an offset over a hand-written controller, so an actor that starts at action 0 (the
 presets' residual initialisation) starts at the controller instead of the bare flow field. The UAV action is
-already an offset over the flow field (SPEC §4); a prior adds a second scripted layer between the two.
+already an offset over the flow field (docs/environment.md#action-and-constraints); a prior adds a second scripted layer between the two.
 
 :class:`PriorActionEnv` wraps a :class:`~selfplay.teamview.team_env.TeamEnv` (same spaces; the reward, the
 observation and the opponent are the env's own), :class:`PriorActionVecEnv` a

@@ -182,7 +182,7 @@ class InterceptTeam(SteeringTeam):
     with the flow's heading taken from its own velocity minus its last commanded offset.
 
     :param intercept_radius: turn only toward enemies nearer than this (m); default 1.5, the radius at which
-        this rule beat idle and out-killed it (``benchmarks/bench_intercept.py``, README "Learning", "Fights").
+        this rule beat idle and out-killed it (``benchmarks/bench_intercept.py``, docs/experiments.md).
     :raises ValueError: for an ``intercept_radius`` that is not a positive number.
     """
 

@@ -13,7 +13,7 @@ The observation space is a :class:`policies.central_critic.TeamObservationSpace`
 ``n_agents``, ``local_obs_dim``, ``state_dim``, ``agent_action_dim`` attributes give the same numbers.
 Action: the agents' actions concatenated in the same order, ``Box(-1, 1, (A n,))``; the scenario maps each
 block onto its agent's action space. Reward: the scenario game's team reward (the sum over the team's
-agents, except where a scenario defines its own: the UAVs pay SPEC §7's team reward, see
+agents, except where a scenario defines its own: the UAVs pay docs/environment.md#rewards's team reward, see
 :mod:`selfplay.scenarios.uav`). ``info`` holds the game's team facts, ``paper_reward`` (the untransformed
 team reward) and, at the episode's end, the game's end facts and ``episode_reward`` (the sum of
 ``paper_reward``). :meth:`TeamEnv.episode_facts` gives the scenario's ``rounds.csv`` facts, and
@@ -194,7 +194,7 @@ class TeamEnv(gym.Env):
             reward = reward - float(outcome.rewards[self.enemy])
         if self.shaping_gamma is not None:
             # potential-based shaping r + gamma Phi(s') - Phi(s) (Ng et al. 1999), Phi = 0 at termination, so the
-            # optimal policy of the discounted task is unchanged; see the README, "Learning"
+            # optimal policy of the discounted task is unchanged; docs/experiments.md
             next_potential = 0.0 if terminated else self._potential_of(
                 self.game.shaping_level(self.team, self.zero_sum))
             reward = reward + self.shaping_gamma * next_potential - self._potential

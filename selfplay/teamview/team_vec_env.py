@@ -52,7 +52,7 @@ def training_reward(team_reward: np.ndarray, r_distance: np.ndarray, terminated,
                     own_index: np.ndarray, enemy_index: np.ndarray, shaping_gamma: float | None, zero_sum: bool):
     """(paper reward, training reward, next potential) of one step, for one arena or B (leading axes).
 
-    The paper reward is SPEC §7's team reward; the training reward subtracts the enemy's when zero-sum and adds
+    The paper reward is docs/environment.md#rewards's team reward; the training reward subtracts the enemy's when zero-sum and adds
     the shaping ``γ Phi(s') - Phi(s)`` (``Phi = 0`` at termination) when ``shaping_gamma`` is set.
     """
     paper = team_reward[..., team_id]
@@ -60,7 +60,7 @@ def training_reward(team_reward: np.ndarray, r_distance: np.ndarray, terminated,
     next_potential = potential
     if shaping_gamma is not None:
         # potential-based shaping r + gamma Phi(s') - Phi(s) (Ng et al. 1999), Phi = 0 at termination, so the
-        # optimal policy of the discounted task is unchanged; see the README, "Learning"
+        # optimal policy of the discounted task is unchanged; docs/experiments.md
         level = distance_level(r_distance, own_index, enemy_index, zero_sum) / (1.0 - shaping_gamma)
         next_potential = np.where(terminated, 0.0, level)
         reward = reward + shaping_gamma * next_potential - potential

@@ -3,7 +3,7 @@
 The league, :func:`selfplay.train_team` and the benchmarks build a team's training env with
 :func:`make_training_env` from a :class:`TrainingConfig`, so what trains and what plays cannot drift apart.
 The reported reward never changes: these settings only shape what the learner is paid in training
-(``docs/design.md#training-defaults``).
+(``docs/design.md#learner``).
 
 =====================  ===================================================================================
 ``action_prior``       ``None`` or a scripted prior (``"intercept"``): the team flies
