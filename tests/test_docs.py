@@ -261,7 +261,7 @@ def project_invocation(command: list[str]) -> tuple[list[str], list[str]] | None
 
 def _env() -> dict[str, str]:
     env = dict(os.environ)
-    env["PYTHONPATH"] = str(ROOT) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    env["PYTHONPATH"] = str(ROOT)
     env.setdefault("MPLBACKEND", "Agg")
     return env
 
@@ -294,9 +294,8 @@ def test_readme_commands_print_help():
 
 _HELP_SCRIPT = r"""
 import contextlib, io, json, re, runpy, sys, warnings
-out = {}
-for module, args in json.loads(sys.argv[1]):
-    key = json.dumps([module, args])
+
+def run_help(module, args):
     buffer, code = io.StringIO(), 0
     sys.argv = [module, *args, "--help"]
     with contextlib.redirect_stdout(buffer), contextlib.redirect_stderr(buffer), warnings.catch_warnings():
@@ -307,13 +306,26 @@ for module, args in json.loads(sys.argv[1]):
             code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
         except Exception as exc:  # noqa: BLE001  (reported as a failure of that command)
             code, _ = 1, buffer.write(f"{type(exc).__name__}: {exc}")
-    out[key] = [code, buffer.getvalue()]
+    return [code, buffer.getvalue()]
+
+out = {}
+for module, args, words in json.loads(sys.argv[1]):
+    key = json.dumps([module, args])
+    if key not in out:
+        out[key] = run_help(module, args)
+    choices = re.search(r"\{([\w,-]+)\}", out[key][1])  # a sub-subcommand, as {export,list} in the usage
+    for word in words:
+        deeper = json.dumps([module, [*args, word]])
+        if choices and word in choices.group(1).split(",") and deeper not in out:
+            out[deeper] = run_help(module, [*args, word])
 print(json.dumps(out))
 """
 
 
-def _helps(requests: list[tuple[str, list[str]]]) -> dict[tuple[str, tuple[str, ...]], tuple[int, str]]:
-    """``--help`` of many commands in one Python process (one torch import): (module, args) -> (status, text)."""
+def _helps(requests: list[tuple[str, list[str], list[str]]]) -> dict[tuple[str, tuple[str, ...]], tuple[int, str]]:
+    """``--help`` of many commands in one Python process (one torch import). A request is (module, arguments up
+    to the subcommand, the first positional words that follow); a word that the usage offers as a choice is a
+    sub-subcommand, whose ``--help`` is taken too. Returns (module, arguments) -> (exit status, text)."""
     result = subprocess.run([sys.executable, "-c", _HELP_SCRIPT, json.dumps(requests)], cwd=ROOT, env=_env(),
                             capture_output=True, text=True, timeout=HELP_TIMEOUT_S)
     assert result.returncode == 0, result.stderr[-3000:]
@@ -337,17 +349,12 @@ def test_doc_commands_use_real_flags():
                 prefix, rest = invocation
                 uses.append((name, " ".join(command), prefix[1], prefix[2:], rest))
     assert uses, "no project commands found in the README and the guide"
-    base = sorted({(module, tuple(sub)) for _, _, module, sub, _ in uses})
-    helps = _helps([(module, list(sub)) for module, sub in base])
-    # a first positional word that the usage offers as a choice ({export,list}) is a sub-subcommand
-    deeper = set()
+    words: dict[tuple[str, tuple[str, ...]], set[str]] = {}
     for _, _, module, sub, rest in uses:
-        _, text = helps[(module, tuple(sub))]
-        choices = re.search(r"\{([\w,-]+)\}", text)
-        if rest and choices and rest[0] in choices.group(1).split(","):
-            deeper.add((module, (*sub, rest[0])))
-    if deeper:
-        helps.update(_helps([(module, list(sub)) for module, sub in sorted(deeper)]))
+        found = words.setdefault((module, tuple(sub)), set())
+        if rest and not rest[0].startswith("-"):
+            found.add(rest[0])
+    helps = _helps([(module, list(sub), sorted(found)) for (module, sub), found in sorted(words.items())])
     problems = []
     for name, text, module, sub, rest in uses:
         key = (module, tuple(sub))
@@ -359,7 +366,7 @@ def test_doc_commands_use_real_flags():
             continue
         for flag in _flag_names(rest):
             if not re.search(rf"(?<![\w-]){re.escape(flag)}(?![\w-])", help_text):
-                problems.append(f"{name}: `{text}`: {flag} is not an option of `{' '.join(key[1]) or module}`")
+                problems.append(f"{name}: `{text}`: {flag} is not an option of `python -m {module} {' '.join(key[1])}`")
     assert not problems, "\n".join(problems)
 
 
