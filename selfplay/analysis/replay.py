@@ -109,11 +109,14 @@ def _player(spec: Any, team: str, scenario: Scenario, action_dim: int, config: A
     :class:`ReplayError` naming the team."""
     from selfplay.teamview.match import load_player, resolve_player
 
+    from selfplay.teamview.opponents import SCRIPTED_TEAMS
+
+    scripted = isinstance(spec, str) and spec in SCRIPTED_TEAMS
     try:
-        return resolve_player(load_player(spec) if not isinstance(spec, str) or spec.endswith((".safetensors", ".zip"))
-                              or os.sep in spec else spec, action_dim, scenario=scenario, config=config, seed=seed)
+        return resolve_player(spec if scripted else load_player(spec), action_dim, scenario=scenario, config=config,
+                              seed=seed)
     except (ValueError, OSError) as exc:
-        raise ReplayError(f"{team} team {spec if isinstance(spec, str) else type(spec).__name__}: {exc}") from exc
+        raise ReplayError(f"{team} team {spec!r}: {exc}" if scripted else f"{team} snapshot: {exc}") from exc
 
 
 def _check_fits(player: Any, team: str, side: Any) -> None:
