@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 import numbers
+from collections.abc import Mapping
 from typing import Any
 
 import torch as th
@@ -40,16 +41,15 @@ from stable_baselines3.common.torch_layers import (
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from stable_baselines3.td3.policies import TD3Policy
 from torch import nn
-from torch.nn import functional as F
-from torch.nn.modules import module as _torch_module
 
 __all__ = [
     "ACTION_PRIORS",
     "BatchedLinear",
-    "run_layers",
     "CentralCriticTD3Policy",
     "CentralizedCritic",
     "DecentralizedActor",
+    "REMOVED_POLICY_KWARGS",
+    "drop_removed_options",
     "TeamLayout",
     "TeamObservationSpace",
     "validate_team_layout",
@@ -76,6 +76,30 @@ def check_action_prior(action_prior: Any, action_prior_scale: Any = 1.0) -> None
     if action_prior is None and action_prior_scale != 1.0:
         raise ValueError(f"action_prior_scale={action_prior_scale!r} scales the residual over a prior: it needs "
                          "an action_prior")
+
+
+REMOVED_POLICY_KWARGS: dict[str, Any] = {"actor_average_tau": None, "critic_layer_norm": False}
+"""Keyword arguments :class:`CentralCriticTD3Policy` no longer takes, each with its "off" value: a policy saved
+with one at that value loads as before; one switched on is refused (:func:`drop_removed_options`)."""
+
+
+def _is_off(value: Any, off: Any) -> bool:
+    if off is None or isinstance(off, bool):
+        return value is off
+    return not isinstance(value, bool) and value == off
+
+
+def drop_removed_options(values: Mapping[str, Any], removed: Mapping[str, Any], where: str) -> dict[str, Any]:
+    """``values`` without the keys of ``removed`` (removed options, each mapped to its "off" value).
+
+    :raises ValueError: naming ``where`` and the option when one of them holds another value than "off".
+    """
+    out = dict(values)
+    for name, off in removed.items():
+        if name in out and not _is_off(out.pop(name), off):
+            raise ValueError(f"{where}: the option {name}={values[name]!r} was removed (only {name}={off!r} "
+                             "is still understood); it cannot be loaded or used")
+    return out
 
 
 class TeamObservationSpace(spaces.Box):
@@ -240,64 +264,6 @@ class BatchedLinear(nn.Module):
         return f"n_groups={self.n_groups}, in_features={self.in_features}, out_features={self.out_features}"
 
 
-def _has_hooks(module: nn.Module) -> bool:
-    return bool(module._forward_hooks or module._forward_pre_hooks or module._backward_hooks
-                or getattr(module, "_backward_pre_hooks", None))
-
-
-def run_layers(layers: nn.Sequential, x: th.Tensor, stop: int | None = None) -> th.Tensor:
-    """``layers(x)`` (or ``layers[:stop](x)``) with the same operations and less Python per call.
-
-    ``nn.Linear``, ``nn.ReLU`` and ``nn.Tanh`` without hooks run as the functions their ``forward`` calls
-    (``F.linear``, ``torch.relu``, ``torch.tanh``); any other layer, or any layer with a hook (or with global
-    module hooks registered), is called as a module. For a small network at batch 32 the module calls are a
-    measurable share of a gradient step.
-    """
-    modules = list(layers._modules.values())
-    if stop is not None:
-        modules = modules[:stop]
-    plain = not (_global_module_hooks() or _has_hooks(layers))
-    for layer in modules:
-        kind = type(layer)
-        if plain and not _has_hooks(layer):
-            if kind is nn.Linear:
-                x = F.linear(x, layer.weight, layer.bias)
-                continue
-            if kind is nn.ReLU and not layer.inplace:
-                x = th.relu(x)
-                continue
-            if kind is nn.Tanh:
-                x = th.tanh(x)
-                continue
-        x = layer(x)
-    return x
-
-
-def _global_module_hooks() -> bool:
-    return bool(_torch_module._global_forward_hooks or _torch_module._global_forward_pre_hooks
-                or _torch_module._global_backward_hooks or _torch_module._global_backward_pre_hooks)
-
-
-def plain_mlp_layers(sequential: nn.Sequential, linear: type[nn.Module],
-                     output: type[nn.Module] | None) -> list[nn.Module] | None:
-    """The linear layers of ``[linear, ReLU] * k + [linear, output]`` (``output`` None: no output
-    activation), or None when ``sequential`` is anything else or has a hook."""
-    modules = list(sequential)
-    if _has_hooks(sequential) or any(_has_hooks(m) for m in modules):
-        return None
-    tail = [] if output is None else [output]
-    body = modules[:len(modules) - len(tail)]
-    if not body or len(body) % 2 != 1 or any(type(m) is not o for m, o in zip(modules[len(body):], tail)):
-        return None
-    linears = body[0::2]
-    activations = body[1::2]
-    if any(type(m) is not linear or m.bias is None for m in linears):
-        return None
-    if any(type(a) is not nn.ReLU or a.inplace for a in activations):
-        return None
-    return linears
-
-
 def _make_per_drone_mlp(
     n_groups: int, input_dim: int, output_dim: int, net_arch: list[int], activation_fn: type[nn.Module]
 ) -> nn.Sequential:
@@ -320,12 +286,6 @@ def _check_output_init_scale(value: Any) -> None:
 def _check_preactivation_penalty(value: Any) -> None:
     if not (isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value) and value >= 0.0):
         raise ValueError(f"preactivation_penalty must be a finite number >= 0, got {value!r}")
-
-
-def _check_actor_average_tau(value: Any) -> None:
-    if value is not None and not (isinstance(value, numbers.Real) and not isinstance(value, bool)
-                                  and math.isfinite(value) and 0.0 < value <= 1.0):
-        raise ValueError(f"actor_average_tau must be None or a number in (0, 1], got {value!r}")
 
 
 def _init_output_layer(layer: nn.Module, scale: float) -> None:
@@ -447,90 +407,28 @@ class DecentralizedActor(BasePolicy):
         observation (what the identity extractor returns), so a caller holding one may skip the extractor."""
         local = self._local_slices(features)
         if self.preactivation_penalty > 0.0 and th.is_grad_enabled():
-            pre_tanh = run_layers(self.mu, local, stop=-1)
+            *hidden, squash = self.mu
+            pre_tanh = local
+            for layer in hidden:
+                pre_tanh = layer(pre_tanh)
             if pre_tanh.requires_grad:
                 # The original MADDPG code's actor regulariser, c * mean(pre_tanh^2), added as its gradient
                 # 2c * pre_tanh / numel at the pre-tanh output: only a backward pass through the actor (the
                 # actor loss) meets it, and the loss value SB3 logs stays the critic's -Q.
                 scale = 2.0 * self.preactivation_penalty / pre_tanh.numel()
                 pre_tanh.register_hook(lambda grad, pre=pre_tanh.detach(): grad + scale * pre)
-            per_drone = th.tanh(pre_tanh)
+            per_drone = squash(pre_tanh)
         else:
             if not th.is_grad_enabled():
                 # inference: a contiguous copy of the drones' slices makes the first layer one plain matrix
                 # product (about twice as fast for many rows; the same values here, tests/test_policies.py)
                 local = local.contiguous()
-            per_drone = run_layers(self.mu, local)  # (batch, n, A)
+            per_drone = self.mu(local)  # (batch, n, A)
         return per_drone.reshape(per_drone.shape[0], self.layout.action_dim)
-
-    def _play_plan(self, observations: th.Tensor) -> list[tuple[nn.Module, th.Tensor, th.Tensor]] | None:
-        """(layer, weight, bias) of each linear layer for :meth:`play`, or None where :meth:`forward` must run.
-
-        The layers' structure is read once and kept; each call checks that the same layers and parameter
-        tensors are still in place and that no hook was registered since."""
-        if not (observations.dtype == th.float32 and observations.dim() == 2
-                and observations.shape[1] == self.layout.obs_dim and not th.is_grad_enabled()
-                and not _global_module_hooks() and not _has_hooks(self)):
-            return None
-        modules = self._modules
-        extractor, mu = modules["features_extractor"], modules["mu"]
-        cached = self.__dict__.get("_play_cache")
-        if cached is None or cached[0] is not mu or cached[1] != tuple(mu._modules.values()):
-            linear = nn.Linear if self.share_actor_weights else BatchedLinear
-            layers = plain_mlp_layers(mu, linear, nn.Tanh)
-            plan = None if layers is None else [(m, m.weight, m.bias) for m in layers]
-            cached = (mu, tuple(mu._modules.values()), plan)
-            self.__dict__["_play_cache"] = cached
-        plan = cached[2]
-        if (plan is None or type(extractor) is not FlattenExtractor or _has_hooks(extractor) or _has_hooks(mu)
-                or any(_has_hooks(m) for m in cached[1])):
-            return None
-        for layer, weight, bias in plan:
-            parameters = layer._parameters
-            if parameters["weight"] is not weight or parameters["bias"] is not bias:
-                self.__dict__.pop("_play_cache")
-                return self._play_plan(observations)
-        return plan
-
-    def play(self, observations: th.Tensor) -> th.Tensor:
-        """:meth:`forward` for play, with autograd off (call it under ``th.inference_mode()`` or ``th.no_grad()``).
-
-        It makes the ATen calls :meth:`forward` makes on the same operands (the drones' slices copied contiguous,
-        then ``F.linear`` or the per-drone ``einsum`` and the activations), so the actions are the same bit for bit
-        (``tests/test_policies.py``), without the Python of the module calls, SB3's preprocessing and the
-        features extractor, which are the identity on a flat float32 observation (at one row that Python is
-        most of the call: ``benchmarks/bench_throughput.py --part predict``). Where that does not hold (another
-        dtype or shape, grad mode on, a module hook, layers other than linear / ReLU / tanh) it calls
-        :meth:`forward`.
-        """
-        plan = self._play_plan(observations)
-        if plan is None:
-            return self(observations)
-        batch = observations.shape[0]
-        x = observations[:, :self.layout.local_block_dim].reshape(batch, self.n_agents, self.local_obs_dim).contiguous()
-        last = len(plan) - 1
-        for i, (_, weight, bias) in enumerate(plan):
-            if self.share_actor_weights:
-                x = F.linear(x, weight, bias)
-            else:  # BatchedLinear.forward
-                x = th.einsum("bni,nio->bno", x, weight) + bias
-            x = th.relu(x) if i < last else th.tanh(x)
-        return x.reshape(batch, self.layout.action_dim)
 
     def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
         # The TD3 actor is deterministic; ``deterministic`` is ignored as in SB3.
         return self(observation)
-
-
-def _with_layer_norms(layers: list[nn.Module]) -> list[nn.Module]:
-    """``layers`` with an ``nn.LayerNorm`` after every linear layer but the last (the same module objects)."""
-    last = max(i for i, layer in enumerate(layers) if isinstance(layer, nn.Linear))
-    out: list[nn.Module] = []
-    for i, layer in enumerate(layers):
-        out.append(layer)
-        if isinstance(layer, nn.Linear) and i < last:
-            out.append(nn.LayerNorm(layer.out_features))
-    return out
 
 
 class CentralizedCritic(ContinuousCritic):
@@ -553,9 +451,6 @@ class CentralizedCritic(ContinuousCritic):
     :param normalize_images: kept for SB3 API compatibility.
     :param n_critics: number of independent Q-networks (2 for TD3, 1 for DDPG).
     :param share_features_extractor: whether the features extractor is shared with the actor.
-    :param layer_norm: a ``LayerNorm`` after each hidden linear layer, before its activation (Ba et al. 2016;
-        the variance-reducing critic normalisation of Bjorck et al. 2022). The linear layers keep the weights
-        they were drawn with; the norms start at gain 1, bias 0 and draw no random numbers.
     """
 
     def __init__(
@@ -572,11 +467,8 @@ class CentralizedCritic(ContinuousCritic):
         normalize_images: bool = True,
         n_critics: int = 2,
         share_features_extractor: bool = True,
-        layer_norm: bool = False,
     ) -> None:
         layout = validate_team_layout(observation_space, action_space, n_agents, local_obs_dim)
-        if not isinstance(layer_norm, bool):
-            raise ValueError(f"layer_norm must be a bool, got {layer_norm!r}")
         if features_dim != layout.obs_dim:
             raise ValueError(
                 f"features_dim={features_dim} must equal the observation length {layout.obs_dim}: "
@@ -605,12 +497,6 @@ class CentralizedCritic(ContinuousCritic):
         self.local_obs_dim = layout.local_obs_dim
         self.critic_uses_local_obs = bool(critic_uses_local_obs)
         self.critic_obs_dim = critic_obs_dim
-        self.layer_norm = layer_norm
-        if layer_norm:
-            for index, q_net in enumerate(self.q_networks):
-                normed = nn.Sequential(*_with_layer_norms(list(q_net)))
-                self.add_module(f"qf{index}", normed)
-                self.q_networks[index] = normed
 
     def critic_observation(self, features: th.Tensor) -> th.Tensor:
         """Select the critic's observation input from the flat team observation features."""
@@ -638,7 +524,7 @@ class CentralizedCritic(ContinuousCritic):
     def q_values_from_features(self, features: th.Tensor, actions: th.Tensor) -> tuple[th.Tensor, ...]:
         """:meth:`forward` after the features extractor (``features``: the flat float32 observation)."""
         qvalue_input = self.q_input(features, actions)
-        return tuple(run_layers(q_net, qvalue_input) for q_net in self.q_networks)
+        return tuple(q_net(qvalue_input) for q_net in self.q_networks)
 
     def q1_forward(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
         """Q-value of the first Q-network only (used for the actor loss)."""
@@ -648,7 +534,7 @@ class CentralizedCritic(ContinuousCritic):
 
     def q1_from_features(self, features: th.Tensor, actions: th.Tensor) -> th.Tensor:
         """:meth:`q1_forward` after the features extractor."""
-        return run_layers(self.q_networks[0], self.q_input(features, actions))
+        return self.q_networks[0](self.q_input(features, actions))
 
 
 class CentralCriticTD3Policy(TD3Policy):
@@ -681,12 +567,6 @@ class CentralCriticTD3Policy(TD3Policy):
     :param output_init_scale: initial range of the actor's last layer (``None``: PyTorch's default; 0: zeros,
         so every action starts at 0, the pure flow field). See :class:`DecentralizedActor`.
     :param preactivation_penalty: weight of the actor's pre-tanh penalty ``c * mean(pre_tanh^2)`` (0: off).
-    :param actor_average_tau: ``None`` (default) or the Polyak coefficient of ``actor_average``, a running
-        average of the actor kept beside the target actor, for play only (no loss reads it): after every
-        actor update ``avg <- (1 - tau) avg + tau actor`` (:meth:`update_actor_average`). It starts as a
-        copy of the actor and draws no random numbers, so the other networks are built as without it.
-    :param critic_layer_norm: a ``LayerNorm`` after each hidden layer of every Q-network (see
-        :class:`CentralizedCritic`'s ``layer_norm``); the fast step then runs autograd's backward.
     :param action_prior: ``None`` (default) or a name of :data:`ACTION_PRIORS`: the actor's action is then a
         residual that the team flies over that scripted prior, ``clip(prior(obs) + actor(obs), -1, 1)``. The
         networks are the same; the name is recorded (snapshots keep it), and whoever flies the policy adds the
@@ -694,7 +574,11 @@ class CentralCriticTD3Policy(TD3Policy):
         :class:`selfplay.teamview.opponents.FrozenPolicy` in play. ``predict`` returns the residual.
     :param action_prior_scale: the residual's authority over the prior: the team flies
         ``clip(prior(obs) + action_prior_scale * actor(obs), -1, 1)`` (default 1; needs ``action_prior``).
-    :raises ValueError: naming the offending keyword argument when the layout does not fit the spaces.
+    :param removed_kwargs: only :data:`REMOVED_POLICY_KWARGS` at their "off" value (what a policy saved with
+        them records); they change nothing.
+    :raises ValueError: naming the offending keyword argument when the layout does not fit the spaces, or a
+        removed keyword argument that is switched on.
+    :raises TypeError: for any other keyword argument.
     """
 
     actor: DecentralizedActor  # type: ignore[assignment]
@@ -722,11 +606,14 @@ class CentralCriticTD3Policy(TD3Policy):
         share_features_extractor: bool = False,
         output_init_scale: float | None = None,
         preactivation_penalty: float = 0.0,
-        actor_average_tau: float | None = None,
-        critic_layer_norm: bool = False,
         action_prior: str | None = None,
         action_prior_scale: float = 1.0,
+        **removed_kwargs: Any,
     ) -> None:
+        unknown = sorted(set(removed_kwargs) - set(REMOVED_POLICY_KWARGS))
+        if unknown:
+            raise TypeError(f"CentralCriticTD3Policy got an unexpected keyword argument {unknown[0]!r}")
+        drop_removed_options(removed_kwargs, REMOVED_POLICY_KWARGS, "CentralCriticTD3Policy")
         carried = layout_of_space(observation_space)
         if carried is not None:
             n_agents = carried[0] if n_agents is None else n_agents
@@ -769,11 +656,6 @@ class CentralCriticTD3Policy(TD3Policy):
         _check_preactivation_penalty(preactivation_penalty)
         self.output_init_scale = output_init_scale
         self.preactivation_penalty = float(preactivation_penalty)
-        _check_actor_average_tau(actor_average_tau)
-        self.actor_average_tau = None if actor_average_tau is None else float(actor_average_tau)
-        if not isinstance(critic_layer_norm, bool):
-            raise ValueError(f"critic_layer_norm must be a bool, got {critic_layer_norm!r}")
-        self.critic_layer_norm = critic_layer_norm
         check_action_prior(action_prior, action_prior_scale)
         self.action_prior = action_prior
         self.action_prior_scale = float(action_prior_scale)
@@ -803,43 +685,11 @@ class CentralCriticTD3Policy(TD3Policy):
                 critic_uses_local_obs=self.critic_uses_local_obs,
                 output_init_scale=self.output_init_scale,
                 preactivation_penalty=self.preactivation_penalty,
-                actor_average_tau=self.actor_average_tau,
-                critic_layer_norm=self.critic_layer_norm,
                 action_prior=self.action_prior,
                 action_prior_scale=self.action_prior_scale,
             )
         )
         return data
-
-    def _build(self, lr_schedule: Schedule) -> None:
-        super()._build(lr_schedule)
-        if self.actor_average_tau is not None:
-            with th.random.fork_rng(devices=[]):  # the fresh actor's init draws are thrown away
-                average = self.make_actor(features_extractor=None)
-            average.load_state_dict(self.actor.state_dict())
-            average.set_training_mode(False)
-            for parameter in average.parameters():
-                parameter.requires_grad_(False)
-            self.actor_average = average
-
-    def update_actor_average(self, actor_updates: int = 1) -> None:
-        """Move ``actor_average`` toward the actor as ``actor_updates`` Polyak steps of ``actor_average_tau``
-        would if the actor had held its present weights through them: ``avg <- (1 - tau)^k avg + (1 - (1 -
-        tau)^k) actor`` (exact for one update; the training loop calls it after every actor update).
-
-        :raises ValueError: when the policy keeps no average, or ``actor_updates`` is not an int >= 0.
-        """
-        if self.actor_average_tau is None:
-            raise ValueError("this policy keeps no actor average: build it with actor_average_tau")
-        if not isinstance(actor_updates, numbers.Integral) or isinstance(actor_updates, bool) or actor_updates < 0:
-            raise ValueError(f"actor_updates must be an int >= 0, got {actor_updates!r}")
-        if actor_updates == 0:
-            return
-        weight = 1.0 - (1.0 - self.actor_average_tau) ** int(actor_updates)
-        with th.no_grad():
-            averaged = list(self.actor_average.parameters())
-            th._foreach_mul_(averaged, 1.0 - weight)
-            th._foreach_add_(averaged, list(self.actor.parameters()), alpha=weight)
 
     def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> DecentralizedActor:  # type: ignore[override]
         actor_kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
@@ -858,7 +708,6 @@ class CentralCriticTD3Policy(TD3Policy):
             n_agents=self.n_agents,
             local_obs_dim=self.local_obs_dim,
             critic_uses_local_obs=self.critic_uses_local_obs,
-            layer_norm=self.critic_layer_norm,
             **critic_kwargs,
         ).to(self.device)
 

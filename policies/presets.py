@@ -8,9 +8,7 @@ so a new team flies the pure flow field (action 0); the actor loss carries the p
 ``0.1 * mean(pre_tanh^2)``, which keeps the actions out of tanh's saturated ends; 2,000 warm-up steps of
 random actions fill the buffer before the first update; the team view trains on the potential-shaped
 team reward (``potential_shaping``: the distance term becomes progress, the optimal policy unchanged).
-Zero-sum training (``zero_sum``), Ornstein-Uhlenbeck exploration (``action_noise_kind``), per-tensor gradient
-clipping (``grad_clip_norm``), the actor's own learning rate (``actor_learning_rate``) and the critic's LayerNorm
-(``critic_layer_norm``) are options, off by default (README, "Learning", has what each did).
+Zero-sum training (``zero_sum``) is an option, off by default (README, "Learning").
 
 * ``maddpg``: SB3 :class:`~stable_baselines3.DDPG` (one critic, no delay, no target smoothing).
 * ``matd3``: SB3 :class:`~stable_baselines3.TD3` (twin critics, policy delay 2, target smoothing 0.2 / 0.5).
@@ -31,24 +29,30 @@ from typing import Any, Literal
 import numpy as np
 from gymnasium import spaces
 from stable_baselines3 import TD3
-from stable_baselines3.common.noise import ActionNoise, NormalActionNoise, OrnsteinUhlenbeckActionNoise
+from stable_baselines3.common.noise import ActionNoise, NormalActionNoise
 from stable_baselines3.common.type_aliases import GymEnv
 
 from envs.rewards import check_attack_bonus
-from policies.central_critic import CentralCriticTD3Policy, check_action_prior
-from policies.fast_update import (CentralCriticDDPG, CentralCriticTD3, check_actor_learning_rate,
-                                  check_grad_clip_norm)
+from policies.central_critic import CentralCriticTD3Policy, check_action_prior, drop_removed_options
+from policies.fast_update import CentralCriticDDPG, CentralCriticTD3
 
-__all__ = ["PRESETS", "AlgoPreset", "make_action_noise", "make_model"]
+__all__ = ["PRESETS", "REMOVED_FIELDS", "AlgoPreset", "make_action_noise", "make_model", "without_removed_fields"]
 
-# SB3's DDPG / TD3 with the fast, arithmetic-preserving gradient step (policies.fast_update)
+# SB3's DDPG / TD3 with the leaner, arithmetic-preserving train (policies.fast_update)
 _ALGORITHMS: dict[str, type[TD3]] = {"DDPG": CentralCriticDDPG, "TD3": CentralCriticTD3}
-_NOISE_KINDS = ("normal", "ornstein_uhlenbeck")
 
 # Keys of ``policy_kwargs`` that make_model sets itself; they cannot come through ``**policy_overrides``.
 _RESERVED_POLICY_KWARGS = ("net_arch", "n_critics", "n_agents", "local_obs_dim", "output_init_scale",
-                           "preactivation_penalty", "actor_average_tau", "critic_layer_norm", "action_prior",
-                           "action_prior_scale")
+                           "preactivation_penalty", "action_prior", "action_prior_scale")
+
+REMOVED_FIELDS: dict[str, Any] = {
+    "critic_layer_norm": False, "actor_learning_rate": None, "grad_clip_norm": None, "actor_average_tau": None,
+    "action_noise_kind": "normal", "ou_theta": 0.15, "ou_dt": 1e-2, "n_steps": 1, "adam_fused": False,
+    "fast_arithmetic": False,
+}
+"""Former :class:`AlgoPreset` fields, each with its default: a recorded preset (a snapshot's description, a run's
+``config.json``) that holds one at that value reads as without it; any other value is refused
+(:func:`without_removed_fields`)."""
 
 
 def _check_pos_int(name: str, value: Any) -> None:
@@ -80,12 +84,8 @@ class AlgoPreset:
     """Hidden layer sizes of the drone-level actor MLP."""
     critic_hidden: tuple[int, ...] = (512,)
     """Hidden layer sizes of each centralized Q-network."""
-    critic_layer_norm: bool = False
-    """A LayerNorm after each hidden layer of every Q-network (before its activation); off: Table 2's plain MLP."""
     learning_rate: float = 1e-3
-    """Adam learning rate of the critic, and of the actor unless ``actor_learning_rate`` is set."""
-    actor_learning_rate: float | None = None
-    """None (the actor's rate is ``learning_rate``, Table 2), or the actor's own Adam rate (two time scales)."""
+    """Adam learning rate of the actor and the critic."""
     batch_size: int = 32
     """Minibatch size of each gradient step."""
     train_freq: int = 5
@@ -97,13 +97,7 @@ class AlgoPreset:
     tau: float = 0.01
     """Polyak coefficient of the target-network soft update."""
     action_noise_sigma: float = 0.1
-    """Scale sigma of the exploration noise added to every action entry (the Gaussian's standard deviation)."""
-    action_noise_kind: Literal["normal", "ornstein_uhlenbeck"] = "normal"
-    """Exploration noise: independent Gaussian draws, or SB3's Ornstein-Uhlenbeck process (temporally correlated)."""
-    ou_theta: float = 0.15
-    """Mean-reversion rate theta of the Ornstein-Uhlenbeck noise (SB3's default)."""
-    ou_dt: float = 1e-2
-    """Time step dt of the Ornstein-Uhlenbeck noise (SB3's default; 1 / (theta dt) steps of memory)."""
+    """Standard deviation sigma of the Gaussian exploration noise added to every action entry."""
     buffer_size: int = 1_000_000
     """Replay buffer capacity (transitions)."""
     learning_starts: int = 2000
@@ -116,15 +110,10 @@ class AlgoPreset:
     """Std of the target-policy smoothing noise (0 disables smoothing)."""
     target_noise_clip: float = 0.0
     """Absolute clip of the target-policy smoothing noise."""
-    n_steps: int = 1
-    """n of the n-step returns in the critic's target (SB3's ``n_steps``; 1 = one-step TD)."""
     output_init_scale: float | None = 0.0
     """Initial range of the actor's last layer: None = PyTorch's default, 0 = zeros (actions start at 0, the flow field)."""
     preactivation_penalty: float = 0.1
     """Weight c of the actor's pre-tanh penalty c * mean(pre_tanh^2) (the original MADDPG code: 1e-3; see README)."""
-    actor_average_tau: float | None = None
-    """None, or the Polyak coefficient of a running average of the actor kept for play (``policy.actor_average``;
-    the league's ``--snapshot-actor average``); no loss reads it, so training is the same with or without it."""
     zero_sum: bool = False
     """Train on the margin (own team reward minus the enemy's, ``TeamEnv(zero_sum=True)``); the league applies it."""
     attack_bonus: float = 0.0
@@ -132,22 +121,12 @@ class AlgoPreset:
     the UAVs only; the paper's reward is still what is reported); the league applies it."""
     potential_shaping: bool = True
     """Train on the potential-shaped team reward (``TeamEnv(shaping_gamma=gamma)``); the league applies it."""
-    grad_clip_norm: float | None = None
-    """None, or the largest L2 norm of each parameter tensor's gradient before Adam's step, as the original
-    MADDPG code clips each variable (``tf.clip_by_norm``, 0.5 there); needs the fast gradient step."""
     action_prior: str | None = None
     """None, or a scripted prior the actor learns a residual over (``policies.central_critic.ACTION_PRIORS``:
     ``"intercept"``); the team then flies ``clip(prior + actor, -1, 1)`` in training and play (README, "Learning")."""
     action_prior_scale: float = 1.0
     """The residual's authority over the prior: the team flies ``clip(prior + scale * actor, -1, 1)`` (needs
     ``action_prior``; 1: the plain residual)."""
-    adam_fused: bool = False
-    """Opt-in: Adam's fused kernel (``torch.optim.Adam(fused=True)``) instead of the multi-tensor one. A faster
-    update, but not the same floating-point arithmetic (results differ in the last bits from step one)."""
-    fast_arithmetic: bool = False
-    """Opt-in: the fastest gradient step, not SB3's floating-point arithmetic: the fused Adam (as ``adam_fused``),
-    the actor loss's critic input gradient at the action's columns only and a one-call Polyak update
-    (``policies.fast_update``); the same algorithm, other last bits from the first update on."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -158,36 +137,23 @@ class AlgoPreset:
         _check_hidden("critic_hidden", self.critic_hidden)
         if not (isinstance(self.learning_rate, numbers.Real) and self.learning_rate > 0):
             raise ValueError(f"learning_rate must be > 0, got {self.learning_rate!r}")
-        for field_name in ("batch_size", "train_freq", "gradient_steps", "buffer_size", "n_critics", "policy_delay",
-                           "n_steps"):
+        for field_name in ("batch_size", "train_freq", "gradient_steps", "buffer_size", "n_critics", "policy_delay"):
             _check_pos_int(field_name, getattr(self, field_name))
         _check_nonneg_int("learning_starts", self.learning_starts)
         if not (isinstance(self.gamma, numbers.Real) and 0.0 <= self.gamma <= 1.0):
             raise ValueError(f"gamma must be in [0, 1], got {self.gamma!r}")
         if not (isinstance(self.tau, numbers.Real) and 0.0 < self.tau <= 1.0):
             raise ValueError(f"tau must be in (0, 1], got {self.tau!r}")
-        for field_name in ("potential_shaping", "zero_sum", "adam_fused", "fast_arithmetic", "critic_layer_norm"):
+        for field_name in ("potential_shaping", "zero_sum"):
             if not isinstance(getattr(self, field_name), bool):
                 raise ValueError(f"{field_name} must be a bool, got {getattr(self, field_name)!r}")
         if self.potential_shaping and self.gamma >= 1.0:
             raise ValueError(f"potential_shaping needs gamma < 1, got gamma={self.gamma!r}")
-        if self.actor_average_tau is not None and not (
-                isinstance(self.actor_average_tau, numbers.Real) and not isinstance(self.actor_average_tau, bool)
-                and 0.0 < self.actor_average_tau <= 1.0):
-            raise ValueError(f"actor_average_tau must be None or in (0, 1], got {self.actor_average_tau!r}")
-        check_grad_clip_norm(self.grad_clip_norm)
-        check_actor_learning_rate(self.actor_learning_rate)
         check_action_prior(self.action_prior, self.action_prior_scale)
         check_attack_bonus(self.attack_bonus)
         if self.output_init_scale is not None and not (
                 isinstance(self.output_init_scale, numbers.Real) and self.output_init_scale >= 0.0):
             raise ValueError(f"output_init_scale must be None or >= 0, got {self.output_init_scale!r}")
-        if self.action_noise_kind not in _NOISE_KINDS:
-            raise ValueError(f"action_noise_kind must be one of {list(_NOISE_KINDS)}, got {self.action_noise_kind!r}")
-        for field_name in ("ou_theta", "ou_dt"):
-            value = getattr(self, field_name)
-            if not (isinstance(value, numbers.Real) and value > 0.0):
-                raise ValueError(f"{field_name} must be > 0, got {value!r}")
         for field_name in ("action_noise_sigma", "target_policy_noise", "target_noise_clip", "preactivation_penalty"):
             value = getattr(self, field_name)
             if not (isinstance(value, numbers.Real) and value >= 0.0):
@@ -206,7 +172,7 @@ class AlgoPreset:
     @property
     def algo_class(self) -> type[TD3]:
         """The algorithm class: :class:`~policies.fast_update.CentralCriticDDPG` or
-        :class:`~policies.fast_update.CentralCriticTD3` (SB3's DDPG / TD3 with the fast gradient step)."""
+        :class:`~policies.fast_update.CentralCriticTD3` (SB3's DDPG / TD3 with the leaner ``train``)."""
         return _ALGORITHMS[self.algorithm]
 
     def net_arch(self) -> dict[str, list[int]]:
@@ -245,15 +211,19 @@ def _resolve_preset(preset: str | AlgoPreset) -> AlgoPreset:
     raise ValueError(f"preset must be a preset name or an AlgoPreset, got {preset!r}")
 
 
-def make_action_noise(spec: AlgoPreset, action_dim: int) -> ActionNoise:
-    """The preset's exploration noise for a flat action of ``action_dim`` entries.
+def without_removed_fields(values: dict[str, Any], where: str = "preset") -> dict[str, Any]:
+    """A recorded preset's field values without the :data:`REMOVED_FIELDS` that hold their default.
 
-    SB3 resets it at every episode end, so an Ornstein-Uhlenbeck process starts each episode at 0.
+    :raises ValueError: naming ``where`` and the field when a removed field holds another value (an option
+        that was switched on, which this code no longer has).
     """
+    return drop_removed_options(values, REMOVED_FIELDS, where)
+
+
+def make_action_noise(spec: AlgoPreset, action_dim: int) -> ActionNoise:
+    """The preset's Gaussian exploration noise for a flat action of ``action_dim`` entries."""
     mean = np.zeros(action_dim, dtype=np.float64)
     sigma = np.full(action_dim, spec.action_noise_sigma, dtype=np.float64)
-    if spec.action_noise_kind == "ornstein_uhlenbeck":
-        return OrnsteinUhlenbeckActionNoise(mean=mean, sigma=sigma, theta=spec.ou_theta, dt=spec.ou_dt)
     return NormalActionNoise(mean=mean, sigma=sigma)
 
 
@@ -287,14 +257,15 @@ def make_model(
         hidden sizes; anything else goes into ``policy_kwargs`` (e.g. ``share_actor_weights=False``,
         ``critic_uses_local_obs=False``, ``activation_fn=nn.Tanh``).
     :return: the model (a :class:`~stable_baselines3.TD3`; :class:`~stable_baselines3.DDPG` subclasses it).
-    :raises ValueError: on an unknown preset name, a bad preset value or a reserved policy keyword.
+    :raises ValueError: on an unknown preset name, a bad preset value, a reserved policy keyword or a
+        :data:`REMOVED_FIELDS` field switched on.
     """
     spec = _resolve_preset(preset)
     field_names = {f.name for f in dataclasses.fields(AlgoPreset)}
 
     preset_changes: dict[str, Any] = {}
     algo_extra: dict[str, Any] = {}
-    for key, value in (overrides or {}).items():
+    for key, value in without_removed_fields(dict(overrides or {}), "overrides").items():
         (preset_changes if key in field_names else algo_extra)[key] = value
     for key in ("actor_hidden", "critic_hidden"):
         if key in policy_overrides:
@@ -321,17 +292,13 @@ def make_model(
     policy_kwargs.update(
         net_arch=spec.net_arch(),
         n_critics=spec.n_critics,
-        # Adam's multi-tensor path: the same update as the default one, fewer small ops; fused: opt-in, other bits
-        optimizer_kwargs={"fused": True} if spec.adam_fused or spec.fast_arithmetic else {"foreach": True},
+        # Adam's multi-tensor path: the same update as the default one, fewer small ops
+        optimizer_kwargs={"foreach": True},
     )
     if spec.output_init_scale is not None:
         policy_kwargs["output_init_scale"] = spec.output_init_scale
     if spec.preactivation_penalty:
         policy_kwargs["preactivation_penalty"] = spec.preactivation_penalty
-    if spec.actor_average_tau is not None:
-        policy_kwargs["actor_average_tau"] = spec.actor_average_tau
-    if spec.critic_layer_norm:
-        policy_kwargs["critic_layer_norm"] = True
     if spec.action_prior is not None:
         policy_kwargs["action_prior"] = spec.action_prior
     if spec.action_prior_scale != 1.0:
@@ -347,19 +314,12 @@ def make_model(
         gamma=spec.gamma,
         train_freq=(spec.train_freq, "step"),
         gradient_steps=spec.gradient_steps,
-        n_steps=spec.n_steps,
         action_noise=action_noise,
         policy_kwargs=policy_kwargs,
         tensorboard_log=tensorboard_log,
         seed=seed,
         device=device,
     )
-    if spec.grad_clip_norm is not None:
-        algo_kwargs["grad_clip_norm"] = spec.grad_clip_norm
-    if spec.actor_learning_rate is not None:
-        algo_kwargs["actor_learning_rate"] = spec.actor_learning_rate
-    if spec.fast_arithmetic:
-        algo_kwargs["fast_arithmetic"] = True
     if spec.algorithm == "TD3":
         algo_kwargs.update(
             policy_delay=spec.policy_delay,

@@ -1,4 +1,4 @@
-"""The fast gradient step (policies.fast_update) is SB3's step bit for bit; the opt-in fused Adam trains."""
+"""The leaner ``train`` (policies.fast_update) is SB3's ``TD3.train`` bit for bit, and steps aside where it does not fit."""
 
 from __future__ import annotations
 
@@ -6,10 +6,13 @@ import numpy as np
 import pytest
 import torch as th
 from stable_baselines3 import DDPG, TD3
+from stable_baselines3.common.buffers import NStepReplayBuffer
+from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 from policies import make_model
 from policies.fast_update import CentralCriticDDPG, CentralCriticTD3
+from selfplay.teamview.opponents import FrozenPolicy, NoisyTeam
 from selfplay.teamview.snapshots import load_replay_buffer, save_replay_buffer
 from selfplay.teamview.team_env import TeamEnv, team_layout
 
@@ -83,7 +86,6 @@ def test_fast_step_equals_sb3_step_bit_for_bit_paper_nets(preset):
     assert type(fast) is (CentralCriticDDPG if preset == "maddpg" else CentralCriticTD3)
     for model in (fast, sb3):
         _fill(model, 300)
-    # first train() call creates Adam's state through optimizer.step(); the later ones take the lean path
     after_fast = _train(fast, sb3_step=False, calls=3, steps=7)
     after_sb3 = _train(sb3, sb3_step=True, calls=3, steps=7)
     assert after_fast["n_updates"] == 21
@@ -94,7 +96,7 @@ def test_fast_step_equals_sb3_step_bit_for_bit_paper_nets(preset):
 
 @pytest.mark.parametrize("preset", ["maddpg", "matd3"])
 @pytest.mark.parametrize("variant", [
-    dict(policy=dict(share_actor_weights=False)),  # BatchedLinear actor, called as modules
+    dict(policy=dict(share_actor_weights=False)),  # BatchedLinear actor
     dict(policy=dict(critic_uses_local_obs=False)),
     dict(overrides=dict(optimize_memory_usage=True, replay_buffer_kwargs=dict(handle_timeout_termination=False)),
          fill=600),  # next observations from the next row; the buffer wraps
@@ -114,18 +116,55 @@ def test_fast_step_equals_sb3_step_in_every_variant(preset, variant):
     _assert_same(fast, sb3, _train(fast, False, calls=2, steps=9), _train(sb3, True, calls=2, steps=9))
 
 
+def _learned(preset: str, fast_update: bool, steps: int, n_envs: int = 0, **kwargs):
+    """A preset model built and trained (``learn``) against a frozen, noisy opponent; its random streams after."""
+    def env():
+        team = TeamEnv("red", "idle", shaping_gamma=0.95, **SHORT)
+        other = _model("maddpg", TeamEnv("blue", "idle", **SHORT), seed=3, overrides=dict(output_init_scale=None))
+        team.set_opponent(NoisyTeam(FrozenPolicy.from_model(other), 0.3, seed=3))
+        return team
+    model = _model(preset, DummyVecEnv([lambda: Monitor(env())] * n_envs) if n_envs else env(), seed=4, **kwargs,
+                   overrides={"fast_update": fast_update, "batch_size": 16,
+                              "replay_buffer_kwargs": {"handle_timeout_termination": True}})
+    model.learn(steps)
+    return model, dict(numpy_rng=np.random.get_state()[1].copy(), torch_rng=th.get_rng_state().clone())
+
+
+def _assert_same_run(a, b, after_a: dict, after_b: dict) -> None:
+    buffer_a, buffer_b = a.replay_buffer, b.replay_buffer
+    assert (buffer_a.pos, buffer_a.full) == (buffer_b.pos, buffer_b.full)
+    for name in ("observations", "next_observations", "actions", "rewards", "dones", "timeouts"):
+        array_a, array_b = getattr(buffer_a, name), getattr(buffer_b, name)
+        assert array_a.dtype == array_b.dtype and array_a.tobytes() == array_b.tobytes(), name
+    state_a, state_b = a.policy.state_dict(), b.policy.state_dict()
+    for key in state_a:
+        assert state_a[key].numpy().tobytes() == state_b[key].numpy().tobytes(), key
+    for part in ("actor", "critic"):
+        opt_a, opt_b = getattr(a, part).optimizer.state_dict(), getattr(b, part).optimizer.state_dict()
+        for index, entry in opt_a["state"].items():
+            for name, value in entry.items():
+                assert th.equal(value, opt_b["state"][index][name]), (part, index, name)
+    np.testing.assert_array_equal(after_a["numpy_rng"], after_b["numpy_rng"])
+    assert th.equal(after_a["torch_rng"], after_b["torch_rng"])
+    assert a.num_timesteps == b.num_timesteps and a._n_updates == b._n_updates and a._episode_num == b._episode_num
+    episodes_a = [(e["r"], e["l"]) for e in a.ep_info_buffer]
+    assert episodes_a == [(e["r"], e["l"]) for e in b.ep_info_buffer] and episodes_a
+
+
 @pytest.mark.parametrize("preset", ["maddpg", "matd3"])
-def test_learn_with_the_fast_step_equals_learn_with_sb3s(preset):
+@pytest.mark.parametrize("variant", [
+    dict(paper_nets=True),
+    dict(share_actor_weights=False),
+    dict(n_envs=3),  # three arenas: env indices drawn per sample
+])
+def test_learn_with_the_fast_step_equals_learn_with_sb3s(preset, variant):
     # each built and trained in turn: building seeds numpy's and torch's global generators
-    fast = _model(preset, seed=4)
-    fast.learn(260)
-    sb3 = _model(preset, seed=4, overrides=dict(fast_update=False))
-    sb3.learn(260)
-    assert fast.fast_update and not sb3.fast_update
-    assert fast._n_updates == sb3._n_updates > 30
-    for key, value in fast.policy.state_dict().items():
-        assert th.equal(value, sb3.policy.state_dict()[key]), key
-    np.testing.assert_array_equal(fast.replay_buffer.observations, sb3.replay_buffer.observations)
+    fast, after_fast = _learned(preset, True, 160, **variant)
+    sb3, after_sb3 = _learned(preset, False, 160, **variant)
+    assert fast.fast_update_applies() and not sb3.fast_update_applies()
+    assert fast._n_updates >= 8 and fast._episode_num >= 3  # warm-up, policy steps, episode ends, updates
+    assert fast.replay_buffer.timeouts[: fast.replay_buffer.pos].any()  # truncations stored as timeouts
+    _assert_same_run(fast, sb3, after_fast, after_sb3)
 
 
 def test_a_replaced_buffer_and_a_reloaded_model_are_picked_up(tmp_path):
@@ -141,13 +180,13 @@ def test_a_replaced_buffer_and_a_reloaded_model_are_picked_up(tmp_path):
     for model in (fast, sb3):
         load_replay_buffer(model.replay_buffer, tmp_path / "buffer.npz")
     _assert_same(fast, sb3, _train(fast, False, 1, 5), _train(sb3, True, 1, 5))
-    # save / load: the class, the option and the arithmetic survive; the fast step's cache is not saved
+    # save / load: the class, the option and the arithmetic survive
     fast.save(tmp_path / "fast.zip")
     sb3.save(tmp_path / "sb3.zip")
     loaded_fast = CentralCriticDDPG.load(tmp_path / "fast.zip", env=TeamEnv("red", "idle", **SHORT))
     loaded_sb3 = CentralCriticDDPG.load(tmp_path / "sb3.zip", env=TeamEnv("red", "idle", **SHORT))
     assert type(loaded_fast) is CentralCriticDDPG and isinstance(loaded_fast, DDPG) and loaded_fast.fast_update
-    assert "_fast_update_cache" not in loaded_fast.__dict__
+    assert DDPG.load(tmp_path / "fast.zip").fast_update  # SB3's own class loads it too
     for model in (loaded_fast, loaded_sb3):
         load_replay_buffer(model.replay_buffer, tmp_path / "buffer.npz")
         model._logger = fast.logger
@@ -156,65 +195,41 @@ def test_a_replaced_buffer_and_a_reloaded_model_are_picked_up(tmp_path):
 
 def test_what_the_fast_step_cannot_take_falls_back_to_sb3s():
     # n-step returns (SB3's NStepReplayBuffer) and VecNormalize: SB3's own train() runs, with its results
-    fast, sb3 = _pair("matd3", overrides=dict(n_steps=3))
-    assert not fast._fast_update_applies()
+    n_step = dict(replay_buffer_class=NStepReplayBuffer, replay_buffer_kwargs=dict(n_steps=3, gamma=0.95))
+    fast, sb3 = _pair("matd3", overrides=n_step)
+    assert _model("matd3").fast_update_applies() and not fast.fast_update_applies()
     for model in (fast, sb3):
         _fill(model, 120)
     _assert_same(fast, sb3, _train(fast, False, 1, 6), _train(sb3, True, 1, 6))
     normalized = _model("maddpg", VecNormalize(DummyVecEnv([lambda: TeamEnv("red", "idle", **SHORT)])))
-    assert normalized._vec_normalize_env is not None and not normalized._fast_update_applies()
+    assert normalized.get_vec_normalize_env() is not None and not normalized.fast_update_applies()
     normalized.learn(80)
     assert normalized._n_updates > 0
+    assert not _model("maddpg", overrides=dict(fast_update=False)).fast_update_applies()
 
 
-def test_an_optimizer_hook_or_another_optimizer_takes_the_optimizers_own_step():
-    from policies.fast_update import _LeanAdam
+def test_the_fast_step_computes_no_critic_gradient_from_the_actor_loss():
+    """What it leaves out: SB3's actor-loss backward also fills the critic's .grad; the fast one does not
+    (the critic's gradients are those of the critic loss)."""
+    fast, sb3 = _pair("maddpg")
+    for model in (fast, sb3):
+        _fill(model, 150)
+    _train(fast, False, 1, 1)
+    _train(sb3, True, 1, 1)
+    critic_loss_grads = [p.grad for p in fast.critic.parameters()]
+    assert all(g is not None for g in critic_loss_grads)
+    assert any(not th.equal(a, b.grad) for a, b in zip(critic_loss_grads, sb3.critic.parameters()))
 
-    model = _model("maddpg")
-    assert _LeanAdam.applies(model.actor.optimizer)
-    calls = []
-    handle = model.actor.optimizer.register_step_post_hook(lambda *_: calls.append(1))
-    assert not _LeanAdam.applies(model.actor.optimizer)
-    _fill(model, 100)
-    model.train(gradient_steps=4, batch_size=8)
-    assert len(calls) == 4  # the hook ran on every step: optimizer.step() was called
-    handle.remove()
-    sgd = _model("maddpg", optimizer_class=th.optim.SGD, optimizer_kwargs={})
-    assert not _LeanAdam.applies(sgd.actor.optimizer)
+
+def test_another_optimizer_trains_with_the_fast_step_and_sb3s_results():
+    fast = _model("maddpg", optimizer_class=th.optim.SGD, optimizer_kwargs={})
+    sb3 = _model("maddpg", optimizer_class=th.optim.SGD, optimizer_kwargs={})
+    assert type(fast.actor.optimizer) is th.optim.SGD and fast.fast_update_applies()
+    for model in (fast, sb3):
+        _fill(model, 100)
+    _assert_same(fast, sb3, _train(fast, False, 2, 4), _train(sb3, True, 2, 4))
 
 
 def test_fast_update_must_be_a_bool():
     with pytest.raises(ValueError, match="fast_update"):
         _model("maddpg", overrides=dict(fast_update="yes"))
-
-
-@pytest.mark.parametrize("preset", ["maddpg", "matd3"])
-def test_opt_in_fused_adam_trains(preset):
-    model = _model(preset, overrides=dict(adam_fused=True))
-    for part in ("actor", "critic"):
-        group = getattr(model, part).optimizer.param_groups[0]
-        assert group["fused"] is True and not group["foreach"]
-    before = {k: v.clone() for k, v in model.policy.state_dict().items()}
-    model.learn(200)
-    after = model.policy.state_dict()
-    assert model._n_updates > 30
-    assert all(th.isfinite(v).all() for v in after.values())
-    assert any(not th.equal(before[k], after[k]) for k in after if k.startswith("critic."))
-    assert any(not th.equal(before[k], after[k]) for k in after if k.startswith("actor."))
-
-
-@pytest.mark.parametrize("value", ["true", 1, None])
-def test_adam_fused_must_be_a_bool(value):
-    with pytest.raises(ValueError, match="adam_fused"):
-        _model("maddpg", overrides=dict(adam_fused=value))
-
-
-def test_fused_adam_is_not_the_same_arithmetic():
-    """Why it is opt-in; and the comparison above can tell two updates apart."""
-    fused, sb3 = _model("maddpg", overrides=dict(adam_fused=True)), _model("maddpg")
-    for model in (fused, sb3):
-        _fill(model, 200)
-    after_fused, after_sb3 = _train(fused, False, 2, 9), _train(sb3, True, 2, 9)
-    with pytest.raises(AssertionError):
-        _assert_same(fused, sb3, after_fused, after_sb3)
-    np.testing.assert_array_equal(after_fused["numpy_rng"], after_sb3["numpy_rng"])  # the same minibatches

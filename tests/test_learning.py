@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 
 import numpy as np
 import pytest
@@ -97,27 +96,6 @@ def test_preactivation_penalty_pulls_the_pre_tanh_outputs_toward_zero():
     (before_off, after_off), (before_on, after_on) = sizes
     assert after_off == pytest.approx(before_off, rel=1e-7)
     assert after_on < 0.9 * before_on
-
-
-def test_ornstein_uhlenbeck_noise_is_correlated_in_time_and_restarts_each_episode():
-    from stable_baselines3.common.noise import NormalActionNoise, OrnsteinUhlenbeckActionNoise
-
-    from policies.presets import make_action_noise
-
-    base = PRESETS["maddpg"]
-    assert isinstance(make_action_noise(base, 12), NormalActionNoise)
-    spec = dataclasses.replace(base, action_noise_kind="ornstein_uhlenbeck")
-    noise = make_action_noise(spec, 12)
-    assert isinstance(noise, OrnsteinUhlenbeckActionNoise)
-    np.random.seed(0)
-    draws = np.array([noise() for _ in range(300)])
-    lag_one = np.corrcoef(draws[:-1].ravel(), draws[1:].ravel())[0, 1]
-    assert lag_one > 0.9  # a slowly drifting offset, unlike independent Gaussian draws
-    noise.reset()
-    np.testing.assert_array_equal(noise.noise_prev, np.zeros(12))
-    env = TeamEnv("red", "idle")
-    model = _model(env, action_noise_kind="ornstein_uhlenbeck")
-    assert isinstance(model.action_noise, OrnsteinUhlenbeckActionNoise)
 
 
 def test_training_against_idle_beats_the_flow_field_on_the_real_scenario():

@@ -341,7 +341,7 @@ def _common_preset_checks(model: TD3) -> None:
 
 def test_preset_maddpg_builds_ddpg() -> None:
     model = make_model("maddpg", TeamEnv(), n_agents=N, local_obs_dim=L, seed=0)
-    # SB3's DDPG with the fast, arithmetic-preserving gradient step (tests/test_fast_update.py)
+    # SB3's DDPG with the leaner, arithmetic-preserving train (tests/test_fast_update.py)
     assert type(model) is CentralCriticDDPG and isinstance(model, DDPG)
     assert len(model.critic.q_networks) == 1
     assert model.policy_delay == 1
@@ -454,8 +454,6 @@ def test_make_model_unknown_preset_names_it() -> None:
         (dict(algorithm="SAC"), "algorithm"),
         (dict(policy_delay=2), "policy_delay"),  # DDPG cannot delay
         (dict(target_policy_noise=0.2), "target_policy_noise"),  # DDPG has no smoothing
-        (dict(action_noise_kind="pink"), "action_noise_kind"),
-        (dict(ou_theta=0.0), "ou_theta"),
     ],
 )
 def test_preset_bad_values_raise_value_error(changes: dict, field: str) -> None:
@@ -492,64 +490,38 @@ def test_inference_forward_equals_the_training_forward_bit_for_bit(share_actor_w
         assert th.equal(fast.view(th.int32), trained.view(th.int32)), batch
 
 
-def _paper_actor(share_actor_weights: bool, **overrides):
-    from selfplay.teamview.team_env import TeamEnv, team_layout
+def test_removed_preset_fields_read_as_absent_at_their_default_and_are_refused_when_on() -> None:
+    from policies.presets import REMOVED_FIELDS, without_removed_fields
 
-    env = TeamEnv("red", "idle")
-    n, local, _ = team_layout(env.config)
-    model = make_model("maddpg", env, n_agents=n, local_obs_dim=local, seed=0,
-                       overrides={"output_init_scale": None, **overrides}, share_actor_weights=share_actor_weights)
-    return model.policy.actor, env.observation_space.shape[0]
-
-
-@pytest.mark.parametrize("share_actor_weights", [True, False])
-@pytest.mark.parametrize("hidden", [(256,), (16, 8)])
-def test_play_equals_the_module_forward_bit_for_bit(share_actor_weights: bool, hidden: tuple) -> None:
-    """``DecentralizedActor.play`` (the module calls' Python left out) gives ``forward``'s bits, under
-    ``inference_mode`` and ``no_grad``, at one row and at many."""
-    actor, obs_dim = _paper_actor(share_actor_weights, actor_hidden=hidden)
-    for batch in (1, 5, 64):
-        obs = th.as_tensor(np.random.default_rng(batch).normal(size=(batch, obs_dim)).astype(np.float32))
-        with th.inference_mode():
-            reference = actor(obs)
-            fast = actor.play(obs)
-        with th.no_grad():
-            no_grad = actor.play(obs)
-        assert fast.shape == reference.shape == (batch, actor.layout.action_dim)
-        for result in (fast, no_grad):
-            assert th.equal(result.view(th.int32), reference.view(th.int32)), batch
+    recorded = {**dataclasses.asdict(PRESETS["maddpg"]), **REMOVED_FIELDS}
+    assert without_removed_fields(recorded) == dataclasses.asdict(PRESETS["maddpg"])
+    for name, on in (("grad_clip_norm", 0.5), ("adam_fused", True), ("action_noise_kind", "ornstein_uhlenbeck"),
+                     ("n_steps", 3), ("critic_layer_norm", 1), ("actor_average_tau", 0.001)):
+        with pytest.raises(ValueError, match=f"{name}={on!r} was removed"):
+            without_removed_fields({**recorded, name: on}, "snapshot x")
+    assert not set(REMOVED_FIELDS) & {f.name for f in dataclasses.fields(AlgoPreset)}
+    # make_model's overrides: dropped at their default, refused when on
+    model = make_model("maddpg", TeamEnv(), n_agents=N, local_obs_dim=L, overrides={"n_steps": 1, "adam_fused": False})
+    assert model.n_steps == 1
+    with pytest.raises(ValueError, match="fast_arithmetic"):
+        make_model("maddpg", TeamEnv(), n_agents=N, local_obs_dim=L, overrides={"fast_arithmetic": True})
 
 
-def test_play_runs_the_modules_wherever_its_shortcut_does_not_hold(monkeypatch) -> None:
-    actor, obs_dim = _paper_actor(True)
-    calls = []
-    original = DecentralizedActor.forward
-    monkeypatch.setattr(DecentralizedActor, "forward", lambda self, obs: calls.append(1) or original(self, obs))
-    obs = th.randn(3, obs_dim)
-    with th.no_grad():
-        actor.play(obs)
-        assert calls == []
-        handle = actor.mu[0].register_forward_hook(lambda module, args, out: calls.append("hook"))
-        actor.play(obs)
-        assert calls == [1, "hook"]  # a hook added after the plan was cached is honoured
-        handle.remove()
-        calls.clear()
-        assert th.equal(actor.play(obs.double()), actor(obs.double()))  # float64: forward (SB3 casts it)
-        assert calls == [1, 1]
-    calls.clear()
-    actor.play(obs)  # grad mode on: the training forward (the pre-tanh penalty's hook path)
-    assert calls == [1]
-
-
-def test_play_follows_replaced_parameters() -> None:
-    """The cached plan notices a layer whose weight tensor was replaced (not only updated in place)."""
-    actor, obs_dim = _paper_actor(True)
-    obs = th.randn(2, obs_dim)
-    with th.no_grad():
-        actor.play(obs)
-        actor.mu[-2].weight = nn.Parameter(actor.mu[-2].weight * 2 + 0.1)
-        assert th.equal(actor.play(obs), actor(obs))
-        actor.mu[-2].weight.mul_(0.5)  # in place: the same tensor
-        assert th.equal(actor.play(obs), actor(obs))
-        actor.mu = nn.Sequential(*list(actor.mu))  # a new container of the same layers
-        assert th.equal(actor.play(obs), actor(obs))
+def test_removed_policy_kwargs_load_at_their_default_and_are_refused_when_on(tmp_path) -> None:
+    obs_space, act_space = _spaces()
+    policy = CentralCriticTD3Policy(obs_space, act_space, lambda _: 1e-3, n_agents=N, local_obs_dim=L,
+                                    actor_average_tau=None, critic_layer_norm=False)
+    assert "actor_average_tau" not in policy._get_constructor_parameters()
+    for name, on in (("actor_average_tau", 0.01), ("critic_layer_norm", True)):
+        with pytest.raises(ValueError, match=name):
+            CentralCriticTD3Policy(obs_space, act_space, lambda _: 1e-3, n_agents=N, local_obs_dim=L, **{name: on})
+    with pytest.raises(TypeError, match="no_such_kwarg"):
+        CentralCriticTD3Policy(obs_space, act_space, lambda _: 1e-3, n_agents=N, local_obs_dim=L, no_such_kwarg=1)
+    # a policy saved with them at their default (what the code before wrote) loads
+    path = tmp_path / "policy.pth"
+    policy.save(str(path))
+    saved = th.load(str(path), weights_only=False)
+    saved["data"].update(actor_average_tau=None, critic_layer_norm=False)
+    th.save(saved, str(path))
+    loaded = CentralCriticTD3Policy.load(str(path), device="cpu")
+    _assert_state_dicts_equal(policy.state_dict(), loaded.state_dict())

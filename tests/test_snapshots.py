@@ -497,8 +497,7 @@ def test_export_then_load_gives_bit_identical_actions(tmp_path, trained):
         kept = [k for k in original if k.split(".")[0] in parts]  # a critic left out is freshly drawn on each load
         assert exported.keys() == original.keys() and all(th.equal(exported[k], original[k]) for k in kept)
         info = read_info(new)
-        held = [p for p in parts if p != "actor_average"]  # this policy keeps no actor average
-        assert info.metadata["parts"] == held and info.round == 4 and info.algorithm == "TD3"
+        assert info.metadata["parts"] == list(parts) and info.round == 4 and info.algorithm == "TD3"
         assert info.env_config is None and info.preset is None  # not in a run directory: nothing to read them from
         rebuilt = load_model(new)
         assert rebuilt.batch_size == model.batch_size and rebuilt.learning_starts == model.learning_starts

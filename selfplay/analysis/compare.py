@@ -363,9 +363,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="arenas each training team steps at once (the league's --n-envs; 1 = the paper's protocol)")
     parser.add_argument("--eval-episodes", type=int, default=1, help="evaluation episodes per round")
     parser.add_argument("--snapshot-actor", default="online",
-                        help="the league's --snapshot-actor: online (the actor that trains), target (its Polyak "
-                             "average) or average (needs --preset actor_average_tau=T) plays as opponent, in the "
-                             "evaluation and in the snapshots")
+                        help="the league's --snapshot-actor: online (the actor that trains) or target (its Polyak "
+                             "average) plays as opponent, in the evaluation and in the snapshots")
     parser.add_argument("--eval-noise", type=float, default=None,
                         help="std of the evaluation action noise (default: the training noise; 0: deterministic)")
     parser.add_argument("--env", action="append", default=[], metavar="KEY=VALUE",

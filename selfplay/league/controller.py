@@ -83,7 +83,7 @@ from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import VecMonitor
 
 from envs.config import UAVConfig, parse_env_overrides
-from policies.presets import PRESETS, AlgoPreset, make_model
+from policies.presets import PRESETS, AlgoPreset, make_model, without_removed_fields
 from selfplay import scenarios
 from selfplay.league.metrics import summarize
 from selfplay.teamview.opponents import (
@@ -129,9 +129,7 @@ ADDED_KEYS = {"n_envs": 1, "scenario": UAV_SCENARIO, "opponents": "latest", "win
               "snapshot_actor": "online", "gate_episodes": 0, "gate_opponent": "latest",
               "gate_criterion": "margin"}
 # AlgoPreset fields added after runs were written, with the value such runs had
-ADDED_PRESET_FIELDS = {"adam_fused": False, "fast_arithmetic": False, "actor_average_tau": None, "grad_clip_norm": None,
-                       "action_prior": None, "action_prior_scale": 1.0, "attack_bonus": 0.0,
-                       "actor_learning_rate": None, "critic_layer_norm": False}
+ADDED_PRESET_FIELDS = {"action_prior": None, "action_prior_scale": 1.0, "attack_bonus": 0.0}
 _PURPOSE = {"model": 0, "train": 1, "eval": 2, "noise": 3, "opponents": 4, "gate": 5, "gate_opponent": 6}
 OPPONENT_MODES = ("latest", "pool")
 GATE_OPPONENTS = ("latest", *SCRIPTED_TEAMS)
@@ -371,9 +369,6 @@ class LeagueConfig:
             preset = self.preset()
         except (ValueError, TypeError) as exc:
             raise LeagueError(f"--preset: {exc}") from exc
-        if self.snapshot_actor == "average" and preset.actor_average_tau is None:
-            raise LeagueError("--snapshot-actor average needs an actor average: add --preset actor_average_tau=T "
-                              "(e.g. 0.001)")
         if not self.is_uav and self.gate_criterion in KILL_CRITERIA:
             raise LeagueError(f"--gate-criterion {self.gate_criterion} counts kills: it needs {UAV_SCENARIO!r}, not "
                               f"{self.scenario!r}")
@@ -946,7 +941,11 @@ def prepare_run_dir(config: LeagueConfig, out: Path, resume: bool) -> None:
         # a key added after a run was written takes the value such runs had (a run written before the scenario
         # layer played the UAVs; one written before n_envs had one arena)
         if isinstance(stored.get("preset_resolved"), dict):
-            stored["preset_resolved"] = {**ADDED_PRESET_FIELDS, **stored["preset_resolved"]}
+            try:  # a removed field at its default reads as absent; one switched on cannot resume
+                stored["preset_resolved"] = {**ADDED_PRESET_FIELDS,
+                                             **without_removed_fields(stored["preset_resolved"], "--resume")}
+            except ValueError as exc:
+                raise LeagueError(str(exc)) from exc
         identity = config.identity()
         mismatched = sorted(k for k, v in identity.items() if stored.get(k, ADDED_KEYS.get(k)) != v)
         if mismatched:
@@ -1053,8 +1052,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="pool: probability that a training episode meets the latest opponent")
     parser.add_argument("--snapshot-actor", default="online",
                         help="the actor a team plays as opponent, in the evaluation and in its snapshots: online "
-                             "(the actor that trains), target (its Polyak average) or average (the longer average "
-                             "kept with --preset actor_average_tau=T)")
+                             "(the actor that trains) or target (its Polyak average)")
     parser.add_argument("--gate-episodes", type=int, default=0,
                         help="0: off (the paper's protocol); G: a team keeps what it learned in a round only if its "
                              "new actor plays the opponent at least as well as its round-start actor over G episodes")

@@ -283,7 +283,7 @@ class PriorTeam:
         return self.prior.over(observation, residual), state
 
 
-ACTOR_MODULES = {"online": "actor", "target": "actor_target", "average": "actor_average"}
+ACTOR_MODULES = {"online": "actor", "target": "actor_target"}
 """The actors :class:`FrozenPolicy` can copy, and the policy module that holds each."""
 FROZEN_ACTORS = tuple(ACTOR_MODULES)
 """Which of a model's actors :class:`FrozenPolicy` copies."""
@@ -292,13 +292,10 @@ FROZEN_ACTORS = tuple(ACTOR_MODULES)
 def actor_of(policy: th.nn.Module, actor: str) -> th.nn.Module:
     """The actor module of ``policy`` that :data:`FROZEN_ACTORS` names.
 
-    :raises ValueError: for another name, or ``"average"`` where the policy keeps no ``actor_average``.
+    :raises ValueError: for another name.
     """
     if actor not in FROZEN_ACTORS:
         raise ValueError(f"actor must be one of {FROZEN_ACTORS}, got {actor!r}")
-    if actor == "average" and getattr(policy, "actor_average_tau", None) is None:
-        raise ValueError("actor='average' needs a policy that keeps an actor average "
-                         "(a preset with actor_average_tau set)")
     return getattr(policy, ACTOR_MODULES[actor])
 
 
@@ -312,7 +309,7 @@ def copy_actor_weights(policy: th.nn.Module, modules: tuple[str, ...] | None = N
 
 def restore_actor_weights(policy: th.nn.Module, weights: dict[str, dict[str, th.Tensor]]) -> None:
     """Load :func:`copy_actor_weights`' copies back into ``policy``'s modules in place (the same parameter
-    tensors: the optimizers and the fast gradient step keep their references)."""
+    tensors: the optimizers keep their references)."""
     with th.no_grad():
         for name, state in weights.items():
             getattr(policy, name).load_state_dict(state)
@@ -322,8 +319,7 @@ class FrozenPolicy:
     """A private copy of an SB3 TD3/DDPG policy's actor, in eval mode, with gradients off: later training
     of the source model does not change it, and it cannot be trained. Its actions equal the source
     policy's deterministic ``predict`` bit for bit. With ``actor="target"`` it copies the target actor
-    (the Polyak average the critic's targets use) instead, with ``actor="average"`` the policy's
-    ``actor_average`` (a longer Polyak average kept for play, ``actor_average_tau``).
+    (the Polyak average the critic's targets use) instead.
 
     A policy with an ``action_prior`` (a residual over a scripted prior) is flown over a fresh prior of that
     name (``self.prior``), built for ``prior_config`` (default: the scenario of its snapshot or model, else the
@@ -361,10 +357,9 @@ class FrozenPolicy:
         """Freeze a (live) SB3 model's policy (its ``action_prior`` built for ``prior_config``, default the
         model's env's ``config``).
 
-        :param actor: ``"online"`` (the actor that trains, what ``model.predict`` uses), ``"target"`` (its
-            Polyak average, ``policy.actor_target``, the actor the critic's targets use) or ``"average"``
-            (``policy.actor_average``, kept where the policy was built with ``actor_average_tau``).
-        :raises ValueError: for another ``actor``, or ``"average"`` of a policy that keeps none.
+        :param actor: ``"online"`` (the actor that trains, what ``model.predict`` uses) or ``"target"`` (its
+            Polyak average, ``policy.actor_target``, the actor the critic's targets use).
+        :raises ValueError: for another ``actor``.
         """
         if prior_config is None and getattr(model.policy, "action_prior", None) is not None:
             env = model.get_env()
@@ -395,7 +390,7 @@ class FrozenPolicy:
         single = obs.ndim == 1
         with th.inference_mode():
             tensor = th.as_tensor(obs[None] if single else obs, device=self.device)
-            actions = self.actor.play(tensor).cpu().numpy()
+            actions = self.actor(tensor).cpu().numpy()
         if self._unit_box and actions.dtype == self._low.dtype:
             actions = unit_rescale(actions)  # unscale_action and the clip, the same bits (policies.action_scaling)
         else:

@@ -18,8 +18,7 @@ Header             ``__metadata__["uav_selfplay"]``: a JSON object (format ``uav
                    (``{"id": "uav_confrontation_v0", "revision": 2}``), ``scenario``, ``env_config`` (the
                    :class:`envs.config.UAVConfig` it was trained in, or null), ``parts``, ``team`` and
                    ``round`` (league snapshots), ``actor_source`` (``online``; ``target`` where the stored
-                   actor is the model's Polyak-averaged target actor, ``average`` where it is the policy's
-                   ``actor_average``; absent in older files = online),
+                   actor is the model's Polyak-averaged target actor; absent in older files = online),
                    ``written_by``.
 Integrity          ``__metadata__["content_sha256"]``: SHA-256 of the JSON text and of every tensor (name,
                    dtype, shape, bytes, in name order). A changed byte anywhere that matters is refused.
@@ -27,9 +26,10 @@ Integrity          ``__metadata__["content_sha256"]``: SHA-256 of the JSON text 
                    (numbers and JSON only), not from the hash.
 Refusals           :class:`ValueError` naming the file and the problem: a truncated file, a file that is
                    not a snapshot, a hash mismatch, an unknown class name, tensors that do not fit the
-                   described policy, and (:meth:`SnapshotInfo.check_fits`) a snapshot that does not fit
-                   the env it is asked to play in (another env id or revision, another team layout,
-                   another observation or action size).
+                   described policy, a preset with a removed option switched on
+                   (:data:`policies.presets.REMOVED_FIELDS`), and (:meth:`SnapshotInfo.check_fits`) a
+                   snapshot that does not fit the env it is asked to play in (another env id or
+                   revision, another team layout, another observation or action size).
 =================  ==========================================================================================
 
 * :func:`save_snapshot` writes one (atomic); ``parts=("actor",)`` keeps what is needed to play (the league's
@@ -79,6 +79,7 @@ from torch import nn
 
 from envs.uav_confrontation_v0 import ENV_NAME, ENV_REVISION
 from policies.central_critic import CentralCriticTD3Policy
+from policies.presets import without_removed_fields
 from selfplay.teamview.opponents import ACTOR_MODULES, FROZEN_ACTORS
 
 __all__ = ["ALGORITHMS", "FORMAT", "FORMAT_VERSION", "SUFFIX", "LEGACY_SUFFIX", "SNAPSHOT_PARTS", "SnapshotEntry",
@@ -95,8 +96,8 @@ LEGACY_SUFFIX = ".zip"
 """Older snapshots: SB3 zips (pickled)."""
 DEFAULT_SCENARIO = ENV_NAME
 """The scenario of every snapshot written before scenarios had names of their own."""
-SNAPSHOT_PARTS = ("actor", "actor_target", "critic", "critic_target", "actor_average")
-"""The sub-networks a snapshot can hold (``actor_average`` only where the policy keeps one)."""
+SNAPSHOT_PARTS = ("actor", "actor_target", "critic", "critic_target")
+"""The sub-networks a snapshot can hold."""
 ACTOR_SOURCES = FROZEN_ACTORS
 """Which of the model's actors a snapshot stores as its ``actor`` (:func:`save_snapshot`): the ones a
 :class:`~selfplay.teamview.opponents.FrozenPolicy` can freeze."""
@@ -346,8 +347,7 @@ def save_snapshot(model, path: str | Path, parts: tuple[str, ...] = SNAPSHOT_PAR
     """Write a weights-only snapshot of an SB3 TD3/DDPG model with a :class:`CentralCriticTD3Policy` (atomic).
 
     :param path: the file, ending in ``.safetensors``.
-    :param parts: which sub-networks to keep. The default keeps all of them (``actor_average`` where the
-        policy keeps one), so the policy round-trips exactly; ``("actor",)`` keeps what is needed to play
+    :param parts: which sub-networks to keep. The default keeps all of them, so the policy round-trips exactly; ``("actor",)`` keeps what is needed to play
         (the league's per-round snapshots, ~36 kB at the paper preset instead of ~1 MB). Missing parts are rebuilt as SB3 builds them: targets as copies
         of their networks, the critic freshly initialised.
     :param preset: the :class:`policies.presets.AlgoPreset` the model was built from (recorded; optional).
@@ -355,8 +355,8 @@ def save_snapshot(model, path: str | Path, parts: tuple[str, ...] = SNAPSHOT_PAR
     :param scenario: the scenario's name (default ``uav_confrontation_v0``).
     :param team, round_index: recorded as they are (the league's snapshots name both).
     :param actor_source: ``"online"`` stores the actor as it is; ``"target"`` stores the target actor (the
-        Polyak average) as the snapshot's ``actor``, the one a loaded snapshot plays, and ``"average"`` the
-        policy's ``actor_average`` (recorded as ``actor_source``; the league's ``snapshot_actor``).
+        Polyak average) as the snapshot's ``actor``, the one a loaded snapshot plays (recorded as
+        ``actor_source``; the league's ``snapshot_actor``).
     :raises ValueError: for another suffix, unknown parts, another actor source, or a model this format
         cannot describe.
     """
@@ -370,8 +370,6 @@ def save_snapshot(model, path: str | Path, parts: tuple[str, ...] = SNAPSHOT_PAR
     if env_config is None:
         env_config = _env_config_of(model)
     state = model.policy.state_dict()
-    if not any(k.startswith("actor_average.") for k in state):  # a part only some policies keep
-        parts = tuple(p for p in parts if p != "actor_average")
     metadata = _describe(model.policy, model.policy_kwargs, algorithm, _algorithm_kwargs(algorithm, vars(model)),
                          parts, preset, env_config, scenario, team, round_index)
     if actor_source not in ACTOR_SOURCES:
@@ -380,9 +378,6 @@ def save_snapshot(model, path: str | Path, parts: tuple[str, ...] = SNAPSHOT_PAR
     tensors = {k: v for k, v in state.items() if k.split(".")[0] in parts}
     if actor_source != "online":
         source = ACTOR_MODULES[actor_source] + "."
-        if not any(k.startswith(source) for k in state):
-            raise ValueError(f"actor_source {actor_source!r} needs a policy that keeps {source[:-1]} "
-                             "(a preset with actor_average_tau set)")
         tensors.update({"actor." + k[len(source):]: v for k, v in state.items() if k.startswith(source)})
     _write(path, metadata, tensors)
 
@@ -448,7 +443,11 @@ def _is_zip(path: Path) -> bool:
 
 
 def _build_policy(metadata: Mapping[str, Any], where: str) -> CentralCriticTD3Policy:
-    """A fresh policy as the description says (weights still to load)."""
+    """A fresh policy as the description says (weights still to load); a recorded preset with a removed
+    option switched on is refused."""
+    preset = metadata.get("preset")
+    if isinstance(preset, dict) and isinstance(preset.get("values"), dict):
+        without_removed_fields(preset["values"], f"{where}: its preset")
     name = metadata.get("policy_class")
     if not isinstance(name, str) or name not in _POLICY_CLASSES:
         raise ValueError(f"{where}: unknown policy class {_short(name)} (known: {', '.join(_POLICY_CLASSES)})")
@@ -487,7 +486,7 @@ def _load_parts(policy, state: Mapping[str, th.Tensor], where: str = "snapshot")
             raise ValueError(f"{where}: parameter {key} is {tensor.dtype} {tuple(tensor.shape)}, its policy needs "
                              f"{expected[key].dtype} {tuple(expected[key].shape)}")
     policy.load_state_dict(state, strict=False)
-    for net, copy in (("actor", "actor_target"), ("critic", "critic_target"), ("actor", "actor_average")):
+    for net, copy in (("actor", "actor_target"), ("critic", "critic_target")):
         if net in present and copy not in present and hasattr(policy, copy):
             getattr(policy, copy).load_state_dict(getattr(policy, net).state_dict())
 
