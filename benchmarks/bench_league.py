@@ -3,7 +3,7 @@
 Usage::
 
     python benchmarks/bench_league.py [--rounds 6] [--seed 1] [--obstacle-speed 0.05] [--threads 1]
-                                      [--modes semi-static simultaneous] [--paths lean autograd fast-step sb3]
+                                      [--modes semi-static simultaneous] [--paths fast sb3]
                                       [--repeats 1] [--learners default bare]
 
 Runs ``--rounds`` rounds of the default league (preset ``maddpg``, full-length episodes, SPEC §8
@@ -28,15 +28,10 @@ physics, observations and rewards) and the rest (the team view, the episode loop
 around those calls.
 
 ``--paths`` picks the code paths the models take, each measured in turn within one repeat (``--repeats``
-times, so the comparison is paired on the same machine load; the results are the same numbers on every path):
-``lean`` (the default: the fast gradient step, hand-written backward, and the lean collection,
-``policies.fast_update``), ``autograd`` (the same with autograd's backward, ``manual_backward=False``), ``fast-step``
-(the fast step with SB3's own collection, ``fast_collect=False``: the code before the lean collection) and
-``sb3`` (SB3's step and collection, ``fast_update=False, fast_collect=False``), and ``fast-arithmetic`` (the
-opt-in preset field ``fast_arithmetic``: the lean path with the fused Adam, the action-column input gradient and
-the one-call Polyak update, other last bits, so other rounds: its rounds are checked against its own first
-repeat, the others' against the first exact path's). With several paths the training rounds of all repeats are
-summarised per path at the end.
+times, so the comparison is paired on the same machine load; every path must play the same rounds, which the
+script checks): ``fast`` (the default: the leaner ``train`` of ``policies.fast_update``) and ``sb3`` (SB3's own
+``TD3.train``, ``fast_update=False``). With several paths the training rounds of all repeats are summarised per
+path at the end.
 
 ``--learners`` picks the league's learner, also measured in turn: ``default`` (the UAV scenario's training
 defaults: the residual over the intercept prior at scale 0.25, zero-sum; every step also computes the prior for
@@ -61,13 +56,10 @@ from selfplay.league import controller
 from selfplay.scenarios.uav import UAV_BARE_LEARNER
 
 PAPER_SECONDS = {"semi-static": 13.1, "simultaneous": 22.4}
-PATH_OPTIONS = {"lean": {}, "autograd": {"manual_backward": False}, "fast-step": {"fast_collect": False},
-                "sb3": {"fast_collect": False, "fast_update": False}, "fast-arithmetic": {"fast_arithmetic": True}}
+PATH_OPTIONS = {"fast": {}, "sb3": {"fast_update": False}}
 """The models' keyword arguments of each ``--paths`` choice."""
 LEARNERS = {"default": {}, "bare": dict(UAV_BARE_LEARNER)}
 """The league's preset overrides of each ``--learners`` choice."""
-OTHER_BITS = {"fast-arithmetic"}
-"""Paths with other floating-point results than SB3's (their rounds are checked only against themselves)."""
 
 
 @contextlib.contextmanager
@@ -85,7 +77,7 @@ def code_path(path: str):
         controller.make_model = original
 
 
-def measure(mode: str, rounds: int, seed: int, speed: float, path: str = "lean",
+def measure(mode: str, rounds: int, seed: int, speed: float, path: str = "fast",
             learner: str = "default") -> dict[str, float]:
     config = LeagueConfig(mode=mode, rounds=rounds, seed=seed, obstacle_speed=speed, quiet=True,
                           preset_overrides=dict(LEARNERS[learner]))
@@ -185,7 +177,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
     parser.add_argument("--modes", nargs="+", default=["semi-static", "simultaneous"],
                         choices=["semi-static", "simultaneous"])
-    parser.add_argument("--paths", nargs="+", default=["lean"], choices=list(PATH_OPTIONS),
+    parser.add_argument("--paths", nargs="+", default=["fast"], choices=list(PATH_OPTIONS),
                         help="code paths, measured in turn in each repeat (module docstring)")
     parser.add_argument("--repeats", type=int, default=1, help="times each path is measured")
     parser.add_argument("--learners", nargs="+", default=["default"], choices=list(LEARNERS),
@@ -206,8 +198,8 @@ def main(argv: list[str] | None = None) -> None:
     print(f"python {platform.python_version()}, torch {torch.__version__} ({torch.get_num_threads()} threads), "
           f"numpy {np.__version__}; {args.rounds} rounds per mode, preset maddpg, seed {args.seed}")
     training: dict[tuple[str, str, str], list[float]] = {}
-    # every exact path and repeat must give these rounds.csv rows (no timings); an other-bits path its own
-    first_rows: dict[tuple[str, str, str], list[dict]] = {}
+    # every path and repeat must give these rounds.csv rows (no timings)
+    first_rows: dict[tuple[str, str], list[dict]] = {}
     variants = [(learner, path) for learner in args.learners for path in args.paths]
     for repeat in range(1, args.repeats + 1):
         for learner, path in variants:
@@ -218,8 +210,7 @@ def main(argv: list[str] | None = None) -> None:
                 results[mode] = m = measure(mode, args.rounds, args.seed, args.obstacle_speed, path, learner)
                 report(mode, m)
                 training.setdefault((mode, learner, path), []).extend(m["training_rounds"])
-                arithmetic = path if path in OTHER_BITS else "exact"
-                if m["rows"] != first_rows.setdefault((mode, learner, arithmetic), m["rows"]):
+                if m["rows"] != first_rows.setdefault((mode, learner), m["rows"]):
                     raise SystemExit(f"the {path} path played other {mode} rounds than the first run: a bug")
             if len(results) == 2:
                 semi, simul = results["semi-static"], results["simultaneous"]

@@ -22,9 +22,7 @@ both teams with evaluation noise ``--eval-noise`` (σ 0.1, as the league evaluat
 * the share of saturated action entries (``|a| > 0.95``, deterministic actions).
 
 With ``--also-target`` every point also evaluates the target actor (the Polyak average, τ, of the actor that
-the critic's targets use) on the same seeds, printed as ``target`` and stored as ``target_curve``; with
-``--also-average`` the policy's ``actor_average`` (a longer Polyak average kept for play, which needs
-``--preset actor_average_tau=T``), printed as ``average`` and stored as ``average_curve``.
+the critic's targets use) on the same seeds, printed as ``target`` and stored as ``target_curve``.
 
 With ``--select-episodes M`` (checkpoint selection, off by default) every ``--select-every`` env steps (default:
 every point) the run plays the online and the target actor for ``M`` validation episodes against idle on
@@ -266,8 +264,6 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--action-prior", default=None, choices=ACTION_PRIORS,
                         help="train and evaluate the actor as a residual over this scripted prior (the same as "
                              "--preset action_prior=NAME; default: the scenario's training defaults, intercept)")
-    parser.add_argument("--also-average", action="store_true",
-                        help="also evaluate the actor average kept for play (needs --preset actor_average_tau=T)")
     args = parser.parse_args(argv)
     try:
         for name in ("steps", "eval_every", "eval_episodes", "threads"):
@@ -301,8 +297,6 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError("--gate-episodes and --select-episodes are two different protocols: use one")
         prior_pairs = [] if args.action_prior is None else [f"action_prior={args.action_prior}"]
         preset = build_preset(args.algo, [*args.preset, *prior_pairs])
-        if args.also_average and preset.actor_average_tau is None:
-            raise ValueError("--also-average needs an actor average: add --preset actor_average_tau=T")
         config = UAVConfig.from_dict(parse_env_overrides(args.env))
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -330,7 +324,7 @@ def main(argv: list[str] | None = None) -> int:
                                           args.eval_noise, 0, 0.0, args.team), baseline)]
     print_point(points[0], "step 0")
     trained, seconds = 0, 0.0
-    extra_actors = [actor for actor, asked in (("target", args.also_target), ("average", args.also_average)) if asked]
+    extra_actors = ["target"] if args.also_target else []
     extra_points: dict[str, list[dict]] = {actor: [] for actor in extra_actors}
     selection = (CheckpointSelection(config, args.select_episodes, args.eval_noise, args.team)
                  if args.select_episodes else None)

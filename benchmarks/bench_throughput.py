@@ -19,17 +19,13 @@ median and the min-max over the repeats, and ratios are taken repeat by repeat (
   each B > 1 of ``--arenas``; target: B = 64 at >= 20x the single env.
 * ``update``: milliseconds per gradient step (``model.train(gradient_steps=20)`` on a filled replay
   buffer, batch 32) of the paper presets ``maddpg`` and ``matd3`` (CentralCriticTD3Policy, actor 256, critic
-  512, foreach Adam) with the fast step (``policies.fast_update`` with the hand-written backward pass of
-  ``policies.manual_step``, the default), the fast step with autograd's backward (``manual_backward=False``)
-  and SB3's own ``TD3.train`` (``fast_update=False``), all three the same numbers, against stock SB3 DDPG and
-  TD3 with ``MlpPolicy`` of the same hidden sizes, the fast step with the opt-in fused Adam
-  (``adam_fused``: other last bits) and with the opt-in ``fast_arithmetic`` (the fused Adam, the actor loss's
-  critic input gradient at the action columns only, a one-call Polyak update: other last bits); target: <= 0.5x
-  stock.
+  512, foreach Adam) with the leaner ``train`` (``policies.fast_update``, the default) and with SB3's own
+  ``TD3.train`` (``fast_update=False``), the same numbers, against stock SB3 DDPG and TD3 with ``MlpPolicy`` of
+  the same hidden sizes; target: <= 0.5x stock.
 
 * ``predict``: microseconds per call of a frozen paper-preset opponent's ``predict`` on one team observation
-  (``FrozenPolicy.predict``, which runs the actor's ``play``), against the same method calling the actor module
-  (the code before ``play``; the script checks the two actions are equal) and SB3's ``policy.predict``.
+  (``FrozenPolicy.predict``) against SB3's ``policy.predict`` of the model it was frozen from (the script checks
+  the two actions are equal).
 
 * ``prior``: microseconds per call of the intercept prior (``InterceptTeam.over`` at scale 0.25, one team
   observation), which every step of the drones' default learner runs twice, cycling through the 300-odd
@@ -183,8 +179,7 @@ def bench_team(arenas: list[int], seconds: float, repeats: int) -> None:
 
 # ---------------------------------------------------------------------------------------------- predict
 def predict_steppers(seed: int = 0) -> dict:
-    """A frozen paper-preset opponent's ``predict`` on one team observation: ``FrozenPolicy.predict`` (the actor's
-    ``play``) against the same method with the actor module called instead (the code before ``play``), and
+    """A frozen paper-preset opponent's ``predict`` on one team observation: ``FrozenPolicy.predict`` against
     SB3's ``policy.predict`` of the model it was frozen from."""
     from policies import make_model
     from selfplay.teamview.opponents import FrozenPolicy
@@ -197,16 +192,9 @@ def predict_steppers(seed: int = 0) -> dict:
     frozen = FrozenPolicy.from_model(model)
     obs, _ = env.reset(seed=seed)
 
-    def module_predict():  # FrozenPolicy.predict with self.actor(tensor) for self.actor.play(tensor)
-        array = np.asarray(obs, dtype=np.float32)
-        with th.inference_mode():
-            actions = frozen.actor(th.as_tensor(array[None], device=frozen.device)).cpu().numpy()
-        actions = frozen._low + (0.5 * (actions + 1.0) * (frozen._high - frozen._low))
-        return np.clip(actions, frozen._low, frozen._high)[0]
-    if not np.array_equal(module_predict(), frozen.predict(obs)[0]):
-        raise SystemExit("FrozenPolicy.predict and the module path disagree: a bug")
-    return {"FrozenPolicy.predict (play)": (lambda: frozen.predict(obs), 1),
-            "the same, actor module called": (module_predict, 1),
+    if not np.array_equal(model.policy.predict(obs, deterministic=True)[0], frozen.predict(obs)[0]):
+        raise SystemExit("FrozenPolicy.predict and SB3's policy.predict disagree: a bug")
+    return {"FrozenPolicy.predict": (lambda: frozen.predict(obs), 1),
             "SB3 policy.predict": (lambda: model.policy.predict(obs, deterministic=True), 1)}
 
 
@@ -222,7 +210,7 @@ def _print_microseconds(title: str, contenders: dict, seconds: float, repeats: i
 
 def bench_predict(seconds: float, repeats: int) -> None:
     _print_microseconds("frozen opponent's predict at one row", predict_steppers(), seconds, repeats,
-                        "the same, actor module called", "module path")
+                        "SB3 policy.predict", "SB3")
 
 
 # ---------------------------------------------------------------------------------------------- prior
@@ -309,9 +297,8 @@ def _filled(model, transitions: int = 2000, seed: int = 0):
 
 
 def update_steppers(steps_per_call: int = 20) -> dict:
-    """Contender name -> (step, gradient steps per call): the presets with the fast step (hand-written backward,
-    and autograd's) and with SB3's, stock SB3 with the same nets, and the presets with fused Adam (opt-in
-    ``adam_fused``) and with the opt-in ``fast_arithmetic``."""
+    """Contender name -> (step, gradient steps per call): the presets with the leaner ``train`` and with SB3's,
+    and stock SB3 with the same nets."""
     from stable_baselines3 import DDPG, TD3
 
     from policies import make_model
@@ -327,17 +314,11 @@ def update_steppers(steps_per_call: int = 20) -> dict:
                           overrides={"buffer_size": 10_000, **overrides})
     models = {
         "maddpg, fast step": preset("maddpg"),
-        "maddpg, fast, autograd": preset("maddpg", manual_backward=False),
         "maddpg, SB3 step": preset("maddpg", fast_update=False),
         "stock SB3 DDPG": DDPG("MlpPolicy", env, **stock_kwargs),
         "matd3, fast step": preset("matd3"),
-        "matd3, fast, autograd": preset("matd3", manual_backward=False),
         "matd3, SB3 step": preset("matd3", fast_update=False),
         "stock SB3 TD3": TD3("MlpPolicy", env, **stock_kwargs),
-        "maddpg, fast, fused Adam": preset("maddpg", adam_fused=True),
-        "matd3, fast, fused Adam": preset("matd3", adam_fused=True),
-        "maddpg, fast arithmetic": preset("maddpg", fast_arithmetic=True),
-        "matd3, fast arithmetic": preset("matd3", fast_arithmetic=True),
     }
     out = {}
     for name, model in models.items():

@@ -11,7 +11,7 @@ line per step with every seed's kills, its kills minus idle's paired by evaluati
 seeds with a 95 % t interval, and how many seeds are at least idle's and how many significantly below it (the
 seed's paired 95 % interval under zero). The runs must share their evaluation steps. ``--curve target``
 reads the target actor's points of runs made with ``bench_learning.py --also-target``, ``--curve average``
-the actor average's (``--also-average``), ``--curve selected`` the kept actor's of checkpoint selection
+the actor average's (stored by runs of earlier versions), ``--curve selected`` the kept actor's of checkpoint selection
 (``--select-episodes``). Nothing is asserted.
 """
 
@@ -68,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--label", default="", help="name of the configuration in the printout")
     parser.add_argument("--curve", choices=("actor", "target", "average", "selected"), default="actor",
                         help="the actor's points, the target actor's (runs made with --also-target), the actor "
-                             "average's (--also-average) or the selected actor's (--select-episodes)")
+                             "average's (runs of earlier versions) or the selected actor's (--select-episodes)")
     args = parser.parse_args(argv)
     try:
         curves = load_curves(args.runs, args.curve)

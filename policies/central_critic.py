@@ -29,6 +29,7 @@ import numbers
 from collections.abc import Mapping
 from typing import Any
 
+import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy, ContinuousCritic
@@ -41,6 +42,8 @@ from stable_baselines3.common.torch_layers import (
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from stable_baselines3.td3.policies import TD3Policy
 from torch import nn
+
+from policies.action_scaling import is_unit_box, unit_rescale
 
 __all__ = [
     "ACTION_PRIORS",
@@ -710,6 +713,34 @@ class CentralCriticTD3Policy(TD3Policy):
             critic_uses_local_obs=self.critic_uses_local_obs,
             **critic_kwargs,
         ).to(self.device)
+
+    def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
+        # TD3Policy's (the actor; deterministic either way): a flat float32 batch skips the features extractor,
+        # the identity on it, so the actions are the same numbers
+        if isinstance(observation, th.Tensor) and observation.dtype == th.float32 and observation.dim() == 2:
+            return self.actor.actions_from_features(observation)
+        return self.actor(observation)
+
+    def scale_action(self, action: np.ndarray) -> np.ndarray:
+        """SB3's ``scale_action``; on the unit box :func:`~policies.action_scaling.unit_rescale`, the same bits."""
+        if self._unit_box(action):
+            return unit_rescale(action)
+        return super().scale_action(action)
+
+    def unscale_action(self, scaled_action: np.ndarray) -> np.ndarray:
+        """SB3's ``unscale_action``; on the unit box :func:`~policies.action_scaling.unit_rescale`, the same bits."""
+        if self._unit_box(scaled_action):
+            return unit_rescale(scaled_action)
+        return super().unscale_action(scaled_action)
+
+    def _unit_box(self, action: Any) -> bool:
+        """``action`` is a float array of the action space's dtype and the space is the unit box (worked out once
+        per space object)."""
+        space = self.action_space
+        cached = self.__dict__.get("_unit_box_of")
+        if cached is None or cached[0] is not space:
+            cached = self.__dict__["_unit_box_of"] = (space, is_unit_box(space))
+        return cached[1] and isinstance(action, np.ndarray) and action.dtype == space.dtype
 
     def set_training_mode(self, mode: bool) -> None:
         """As SB3's, but a no-op when the mode is unchanged: SB3 calls it on every ``predict`` (each env

@@ -42,6 +42,14 @@ def test_unit_rescale_is_sb3s_unscale_and_scale_bit_for_bit(dtype):
     np.testing.assert_array_equal(ours.view(np.uint8), scaled.view(np.uint8))
     assert ours.min() >= -1.0 and ours.max() <= 1.0  # so the clip to the bounds after it changes nothing
     assert np.isnan(unit_rescale(np.array([np.nan], dtype=dtype)))[0]
+    # outside [-1, 1] too (the policy's scale_action / unscale_action take any action): the same bits
+    info = np.finfo(dtype)
+    wide = np.concatenate([rng.uniform(-1e6, 1e6, 120_000), rng.standard_cauchy(120_000) * 10.0,
+                           [info.max, -info.max, np.inf, -np.inf, info.tiny, -info.tiny, 2.0, -3.0]]).astype(dtype)
+    wide = wide[: wide.size // 12 * 12].reshape(-1, 12)
+    with np.errstate(over="ignore"):
+        for method in (BasePolicy.unscale_action, BasePolicy.scale_action):
+            np.testing.assert_array_equal(unit_rescale(wide).view(np.uint8), method(_sb3(space), wide).view(np.uint8))
 
 
 def test_is_unit_box():
@@ -80,6 +88,34 @@ def _sharp_model(env, team_env):
         for parameter in model.policy.actor.parameters():
             parameter.mul_(40.0)
     return model
+
+
+@pytest.mark.parametrize("unit", [True, False])
+def test_the_policys_rescaling_and_predict_are_sb3s_on_either_box(unit):
+    """CentralCriticTD3Policy's scale_action, unscale_action and predict give the bits of SB3's BasePolicy methods
+    and TD3Policy's actor call (its features extractor included)."""
+    import torch as th
+    from stable_baselines3.td3.policies import TD3Policy
+
+    from selfplay.teamview.team_env import TeamEnv
+
+    team_env = TeamEnv("red", "idle")
+    env = team_env if unit else _HalfBox(team_env)
+    policy = _sharp_model(env, team_env).policy
+    rng = np.random.default_rng(2)
+    actions = rng.uniform(-1.5, 1.5, size=(256, env.action_space.shape[0])).astype(np.float32)
+    for name in ("scale_action", "unscale_action"):
+        ours, sb3 = getattr(policy, name)(actions), getattr(BasePolicy, name)(policy, actions)
+        np.testing.assert_array_equal(ours.view(np.uint8), sb3.view(np.uint8), err_msg=name)
+    env.observation_space.seed(3)
+    observations = np.stack([env.observation_space.sample() for _ in range(64)])
+    observations *= rng.uniform(0.0, 1.0, size=(64, 1)).astype(np.float32)
+    with th.no_grad():
+        raw = TD3Policy._predict(policy, th.as_tensor(observations.copy())).numpy()
+    expected = BasePolicy.unscale_action(policy, raw)
+    ours, _ = policy.predict(observations, deterministic=True)
+    np.testing.assert_array_equal(ours.view(np.uint8), expected.view(np.uint8))
+    assert np.any(np.abs(raw) == 1.0) and np.any(np.abs(raw) < 1.0)  # saturated and unsaturated entries
 
 
 @pytest.mark.parametrize("unit", [True, False])

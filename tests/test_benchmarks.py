@@ -54,21 +54,6 @@ def test_bench_learning_writes_the_curve(tmp_path, capsys):
     assert (tmp_path / "curve.png").stat().st_size > 0
 
 
-def test_bench_learning_evaluates_the_average(tmp_path, capsys):
-    import json
-
-    script = _load_learning()
-    argv = ["--steps", "60", "--eval-every", "60", "--eval-episodes", "2", "--env", "max_steps=30",
-            "--preset", "learning_starts=20", "--preset", "actor_hidden=[8]", "--preset", "critic_hidden=[8]",
-            "--preset", "buffer_size=500", "--out", str(tmp_path)]
-    assert script.main([*argv, "--also-average"]) == 2
-    assert "actor_average_tau" in capsys.readouterr().err
-    assert script.main([*argv, "--also-average", "--preset", "actor_average_tau=0.01"]) == 0
-    assert capsys.readouterr().out.count("average  margin") == 1
-    record = json.loads((tmp_path / "curve.json").read_text())
-    assert len(record["average_curve"]) == 1 and record["preset"]["actor_average_tau"] == 0.01
-
-
 def test_bench_learning_selects_checkpoints_on_validation_seeds(tmp_path, capsys):
     import json
 
@@ -236,8 +221,8 @@ def test_bench_throughput_prints_every_part(capsys):
     out = capsys.readouterr().out
     for label in ("mpe2 simple_tag", "vector_env B=4", "x mpe2", "TeamVecEnv B=4", "x TeamEnv",
                   "stock SB3 DDPG", "/ stock DDPG", "/ stock TD3", "maddpg, SB3 step", "/ SB3 step",
-                  "matd3, fast, fused Adam", "maddpg, fast arithmetic", "FrozenPolicy.predict (play)",
-                  "/ module path", "SB3 policy.predict", "InterceptTeam.over (lean rule)", "/ plain rule"):
+                  "matd3, fast step", "FrozenPolicy.predict", "/ SB3", "SB3 policy.predict",
+                  "InterceptTeam.over (lean rule)", "/ plain rule"):
         assert label in out, label
 
 
@@ -254,9 +239,9 @@ def test_bench_league_measures_the_code_paths_in_turn_and_checks_they_play_the_s
     from selfplay.league import controller
 
     make_model = controller.make_model
-    bench.main(["--rounds", "1", "--modes", "semi-static", "--paths", "lean", "fast-step", "sb3"])
+    bench.main(["--rounds", "1", "--modes", "semi-static", "--paths", "fast", "sb3"])
     out = capsys.readouterr().out
-    for label in ("path lean, repeat 1", "path fast-step, repeat 1", "path sb3, repeat 1", "semi-static   train"):
+    for label in ("path fast, repeat 1", "path sb3, repeat 1", "semi-static   train"):
         assert label in out, label
     assert controller.make_model is make_model  # the league's model factory is restored
 
@@ -273,7 +258,7 @@ def test_bench_league_measures_each_learner(capsys, monkeypatch):
     bench.main(["--rounds", "1", "--modes", "semi-static", "--learners", "default", "bare"])
     out = capsys.readouterr().out
     assert seen == ["default", "bare"]
-    assert "learner default, path lean, repeat 1" in out and "learner bare, path lean, repeat 1" in out
+    assert "learner default, path fast, repeat 1" in out and "learner bare, path fast, repeat 1" in out
     assert bench.LEARNERS["bare"] == {"action_prior": None, "zero_sum": False}
 
 
@@ -316,17 +301,15 @@ def test_bench_league_builds_each_paths_models(tmp_path):
     bench = load_script("bench_league")
     from selfplay.league import League, LeagueConfig
 
-    for path, flags in {"lean": (True, True, False), "fast-step": (True, False, False), "sb3": (False, False, False),
-                        "fast-arithmetic": (True, True, True)}.items():
+    for path, fast in {"fast": True, "sb3": False}.items():
         with bench.code_path(path):
             league = League(LeagueConfig(rounds=1, quiet=True, preset_overrides=dict(
                 actor_hidden=(8,), critic_hidden=(8,), buffer_size=100)), tmp_path)
         for model in league.models.values():
-            assert (model.fast_update, model.fast_collect, model.fast_arithmetic) == flags, path
-            assert bool(model.actor.optimizer.param_groups[0]["fused"]) is flags[2], path
+            assert model.fast_update is fast and model.fast_update_applies() is fast, path
 
 
-@pytest.mark.parametrize("argv", [["--repeats", "0"], ["--paths", "fast"], ["--rounds", "0"]])
+@pytest.mark.parametrize("argv", [["--repeats", "0"], ["--paths", "lean"], ["--rounds", "0"]])
 def test_bench_league_rejects_bad_arguments(argv):
     with pytest.raises(SystemExit) as exc:
         load_script("bench_league").main(argv)

@@ -390,7 +390,8 @@ class FrozenPolicy:
         single = obs.ndim == 1
         with th.inference_mode():
             tensor = th.as_tensor(obs[None] if single else obs, device=self.device)
-            actions = self.actor(tensor).cpu().numpy()
+            # the actor's forward after its features extractor, the identity on this flat float32 batch
+            actions = self.actor.actions_from_features(tensor).cpu().numpy()
         if self._unit_box and actions.dtype == self._low.dtype:
             actions = unit_rescale(actions)  # unscale_action and the clip, the same bits (policies.action_scaling)
         else:
