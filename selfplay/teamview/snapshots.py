@@ -26,9 +26,10 @@ Integrity          ``__metadata__["content_sha256"]``: SHA-256 of the JSON text 
                    (numbers and JSON only), not from the hash.
 Refusals           :class:`ValueError` naming the file and the problem: a truncated file, a file that is
                    not a snapshot, a hash mismatch, an unknown class name, tensors that do not fit the
-                   described policy, and (:meth:`SnapshotInfo.check_fits`) a snapshot that does not fit
-                   the env it is asked to play in (another env id or revision, another team layout,
-                   another observation or action size).
+                   described policy, a preset with a removed option switched on
+                   (:data:`policies.presets.REMOVED_FIELDS`), and (:meth:`SnapshotInfo.check_fits`) a
+                   snapshot that does not fit the env it is asked to play in (another env id or
+                   revision, another team layout, another observation or action size).
 =================  ==========================================================================================
 
 * :func:`save_snapshot` writes one (atomic); ``parts=("actor",)`` keeps what is needed to play (the league's
@@ -71,6 +72,7 @@ from torch import nn
 
 from envs.uav_confrontation_v0 import ENV_NAME, ENV_REVISION
 from policies.central_critic import CentralCriticTD3Policy
+from policies.presets import without_removed_fields
 
 __all__ = ["ALGORITHMS", "FORMAT", "FORMAT_VERSION", "SUFFIX", "LEGACY_SUFFIX", "SNAPSHOT_PARTS", "SnapshotEntry",
            "SnapshotInfo", "atomic_write", "save_snapshot", "read_info", "load_policy", "load_model",
@@ -86,8 +88,8 @@ LEGACY_SUFFIX = ".zip"
 """Older snapshots: SB3 zips (pickled)."""
 DEFAULT_SCENARIO = ENV_NAME
 """The scenario of every snapshot written before scenarios had names of their own."""
-SNAPSHOT_PARTS = ("actor", "actor_target", "critic", "critic_target", "actor_average")
-"""The sub-networks a snapshot can hold (``actor_average`` only where the policy keeps one)."""
+SNAPSHOT_PARTS = ("actor", "actor_target", "critic", "critic_target")
+"""The sub-networks a snapshot can hold."""
 
 _META_KEY = "uav_selfplay"
 _HASH_KEY = "content_sha256"
@@ -334,8 +336,7 @@ def save_snapshot(model, path: str | Path, parts: tuple[str, ...] = SNAPSHOT_PAR
     """Write a weights-only snapshot of an SB3 TD3/DDPG model with a :class:`CentralCriticTD3Policy` (atomic).
 
     :param path: the file, ending in ``.safetensors``.
-    :param parts: which sub-networks to keep. The default keeps all of them (``actor_average`` where the
-        policy keeps one), so the policy round-trips exactly; ``("actor",)`` keeps what is needed to play
+    :param parts: which sub-networks to keep. The default keeps all of them, so the policy round-trips exactly; ``("actor",)`` keeps what is needed to play
         (the league's per-round snapshots, ~36 kB at the paper preset instead of ~1 MB). Missing parts are rebuilt as SB3 builds them: targets as copies
         of their networks, the critic freshly initialised.
     :param preset: the :class:`policies.presets.AlgoPreset` the model was built from (recorded; optional).
@@ -355,8 +356,6 @@ def save_snapshot(model, path: str | Path, parts: tuple[str, ...] = SNAPSHOT_PAR
     if env_config is None:
         env_config = _env_config_of(model)
     state = model.policy.state_dict()
-    if not any(k.startswith("actor_average.") for k in state):  # a part only some policies keep
-        parts = tuple(p for p in parts if p != "actor_average")
     metadata = _describe(model.policy, model.policy_kwargs, algorithm, _algorithm_kwargs(algorithm, vars(model)),
                          parts, preset, env_config, scenario, team, round_index)
     metadata["actor_source"] = "online"
@@ -425,7 +424,11 @@ def _is_zip(path: Path) -> bool:
 
 
 def _build_policy(metadata: Mapping[str, Any], where: str) -> CentralCriticTD3Policy:
-    """A fresh policy as the description says (weights still to load)."""
+    """A fresh policy as the description says (weights still to load); a recorded preset with a removed
+    option switched on is refused."""
+    preset = metadata.get("preset")
+    if isinstance(preset, dict) and isinstance(preset.get("values"), dict):
+        without_removed_fields(preset["values"], f"{where}: its preset")
     name = metadata.get("policy_class")
     if not isinstance(name, str) or name not in _POLICY_CLASSES:
         raise ValueError(f"{where}: unknown policy class {_short(name)} (known: {', '.join(_POLICY_CLASSES)})")
@@ -464,7 +467,7 @@ def _load_parts(policy, state: Mapping[str, th.Tensor], where: str = "snapshot")
             raise ValueError(f"{where}: parameter {key} is {tensor.dtype} {tuple(tensor.shape)}, its policy needs "
                              f"{expected[key].dtype} {tuple(expected[key].shape)}")
     policy.load_state_dict(state, strict=False)
-    for net, copy in (("actor", "actor_target"), ("critic", "critic_target"), ("actor", "actor_average")):
+    for net, copy in (("actor", "actor_target"), ("critic", "critic_target")):
         if net in present and copy not in present and hasattr(policy, copy):
             getattr(policy, copy).load_state_dict(getattr(policy, net).state_dict())
 
