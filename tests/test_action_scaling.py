@@ -119,6 +119,7 @@ def test_the_policys_rescaling_and_predict_are_sb3s_on_either_box(unit):
 
 
 @pytest.mark.parametrize("unit", [True, False])
+@pytest.mark.slow
 def test_frozen_policy_predicts_sb3s_actions_on_either_box(unit):
     from selfplay.teamview.opponents import FrozenPolicy
     from selfplay.teamview.team_env import TeamEnv
@@ -144,6 +145,7 @@ def test_frozen_policy_predicts_sb3s_actions_on_either_box(unit):
     assert np.any(np.abs(expected) == 1.0) and np.any(np.abs(expected) < 1.0) and np.any(expected == -bound)
 
 
+@pytest.mark.slow
 def test_an_observation_view_off_the_usual_alignment_gets_sb3s_bits():
     """MKL's products depend on the input's alignment; FrozenPolicy.predict copies a view that is off it."""
     from selfplay.teamview.opponents import FrozenPolicy

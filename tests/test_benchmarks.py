@@ -23,6 +23,7 @@ def _load():
     return load_script("bench_env")
 
 
+@pytest.mark.slow
 def test_bench_env_prints_rates_and_the_ratio(capsys):
     assert _load().main(["--steps", "20", "--repeats", "2", "--chunk-seconds", "0.005"]) == 0
     out = capsys.readouterr().out
@@ -216,6 +217,7 @@ def _throughput_module():
     return load_script("bench_throughput")
 
 
+@pytest.mark.slow
 def test_bench_throughput_prints_every_part(capsys):
     assert _throughput_module().main(["--seconds", "0.02", "--repeats", "1", "--arenas", "1", "4"]) == 0
     out = capsys.readouterr().out
@@ -427,6 +429,7 @@ def test_bench_league_strength_summaries_need_no_run_folder(tiny_league, tmp_pat
 
 
 @pytest.mark.parametrize("argv, message", [(["--round", "7"], "round 7"), (["--episodes", "0"], "--episodes")])
+@pytest.mark.slow
 def test_bench_league_strength_rejects_bad_input(tiny_league, capsys, argv, message):
     assert _load_strength().main([str(tiny_league), *argv]) == 2
     assert message in capsys.readouterr().err
@@ -466,6 +469,7 @@ def _load_mpe():
     return load_script("bench_mpe")
 
 
+@pytest.mark.slow
 def test_bench_mpe_runs_end_to_end(capsys, tmp_path):
     argv = ["--seeds", "0", "1", "--steps", "60", "--eval-every", "30", "--eval-episodes", "1",
             "--learning-starts", "20", "--league-rounds", "1", "--league-episodes", "2",

@@ -97,6 +97,7 @@ def test_each_checkpoint_adds_only_the_rows_collected_since_the_last(tmp_path):
         assert buffer.pos == files[-1]["end"]
 
 
+@pytest.mark.slow
 def test_resume_from_incremental_buffers_replays_the_run(tmp_path):
     reference = run_league(tiny(rounds=5), tmp_path / "reference")
     run_league(tiny(rounds=3), tmp_path / "resumed")

@@ -65,6 +65,7 @@ def local_grid(tmp_path_factory):
     return out, first, first_status
 
 
+@pytest.mark.slow
 def test_local_grid_runs_and_resumes(local_grid):
     out, first, first_status = local_grid
     assert sorted(r["status"] for r in first_status) == ["done"] * 4
@@ -139,6 +140,7 @@ def test_report_and_figures_match_the_run_directories(local_grid):
         assert fig["teams"]["blue"]["reached"] == again["blue_arrivals"]
 
 
+@pytest.mark.slow
 def test_a_finished_grid_is_not_redone(local_grid, capsys):
     out, _, _ = local_grid
     before = mtimes(out)
@@ -160,6 +162,7 @@ def corrupt_cell(out: Path, mode: str, seed: int) -> str:
     return config.run_name
 
 
+@pytest.mark.slow
 def test_ray_grid_reports_a_failing_run_and_completes_the_others(ray_session, local_grid, tmp_path, capsys):
     out = tmp_path / "ray"
     bad = corrupt_cell(out, "simultaneous", SEEDS[1])
@@ -188,6 +191,7 @@ def test_ray_grid_reports_a_failing_run_and_completes_the_others(ray_session, lo
     assert (out / "fig3_trajectories_speed0.05_simultaneous.png").is_file()  # from seed 2, which ran
 
 
+@pytest.mark.slow
 def test_local_failure_is_reported_and_others_go_on(tmp_path, capsys):
     out = tmp_path / "local"
     bad = corrupt_cell(out, "semi-static", SEEDS[0])
@@ -264,6 +268,7 @@ def test_n_envs_reaches_every_run_of_the_grid():
     assert {c.n_envs for c in plain} == {1}
 
 
+@pytest.mark.slow
 def test_equal_compute_gives_semi_static_the_gradient_steps_of_simultaneous(tmp_path):
     args = compare.build_parser().parse_args(["--seeds", "2", "--obstacle-speeds", "0.05", "--rounds", "4",
                                               "--episodes-per-round", "1", "--equal-compute", *TINY])
@@ -312,6 +317,7 @@ def test_longest_first_orders_runs_by_the_work_left(tmp_path):
     assert compare.longest_first([resumed, plan[0], plan[1]])[-1] is resumed
 
 
+@pytest.mark.slow
 def test_the_local_backend_starts_the_longest_runs_first(tmp_path):
     out = tmp_path / "out"
     seen: list[str] = []

@@ -42,6 +42,7 @@ EPISODES = [
 
 
 @pytest.mark.parametrize("v_max, kind, extra, seed", EPISODES)
+@pytest.mark.slow
 def test_kinematic_constraints_hold_over_random_rollouts(v_max, kind, extra, seed):
     env = uav_confrontation_v0.parallel_env(obstacle_max_speed=v_max, max_steps=1200, **extra)
     g = np.random.default_rng(100 + seed)
@@ -216,6 +217,7 @@ def test_done_drone_stays_at_its_target():
 
 
 @pytest.mark.parametrize("p_hit", [0.4, 1.0])
+@pytest.mark.slow
 def test_engagement_accounting_holds_every_step(p_hit):
     """docs/environment.md#engagement bookkeeping on every step, with and without enemies in a cone: hits only where there are
     detections (all of them at p_hit = 1), detections only between active enemies within R_u, one hit point

@@ -24,6 +24,7 @@ def _random_actions(env, g):
 
 # ---------------------------------------------------------------------------------------------- API check
 @pytest.mark.parametrize("obs_mode", OBS_MODES)
+@pytest.mark.slow
 def test_parallel_api_test(obs_mode):
     env = uav_confrontation_v0.parallel_env(obs_mode=obs_mode)
     with warnings.catch_warnings():
@@ -116,6 +117,7 @@ def _assert_identical(x, y, path="root"):
 
 
 @pytest.mark.parametrize("p_hit", [0.3, 0.5])
+@pytest.mark.slow
 def test_same_seed_is_bit_identical_and_different_seeds_differ(p_hit):
     a, env_a = _rollout(7, p_hit=p_hit)
     b, env_b = _rollout(7, p_hit=p_hit)

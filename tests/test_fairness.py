@@ -146,6 +146,7 @@ def _check_mirrored_obs(obs):
 
 @pytest.mark.parametrize("v_max", [0.0, 0.1])
 @pytest.mark.parametrize("action_kind", ["zero", "constant", "random"])
+@pytest.mark.slow
 def test_mirrored_play_with_certain_hits(action_kind, v_max):
     summary = _mirrored_play(1.0, v_max, action_kind)
     assert summary["steps"] >= 150
@@ -155,6 +156,7 @@ def test_mirrored_play_with_certain_hits(action_kind, v_max):
 
 @pytest.mark.parametrize("v_max", [0.05, 0.1])
 @pytest.mark.parametrize("action_kind", ["zero", "random"])
+@pytest.mark.slow
 def test_mirrored_play_without_hits(action_kind, v_max):
     summary = _mirrored_play(0.0, v_max, action_kind, steps=400)
     assert summary["hits"] == 0 and summary["destroyed"] == 0

@@ -104,6 +104,7 @@ def test_fast_step_equals_sb3_step_bit_for_bit_paper_nets(preset):
     dict(overrides=dict(preactivation_penalty=0.0, output_init_scale=None)),
     dict(n_envs=3),  # env indices drawn per sample
 ])
+@pytest.mark.slow
 def test_fast_step_equals_sb3_step_in_every_variant(preset, variant):
     def build():
         env = None
@@ -157,6 +158,7 @@ def _assert_same_run(a, b, after_a: dict, after_b: dict) -> None:
     dict(share_actor_weights=False),
     dict(n_envs=3),  # three arenas: env indices drawn per sample
 ])
+@pytest.mark.slow
 def test_learn_with_the_fast_step_equals_learn_with_sb3s(preset, variant):
     # each built and trained in turn: building seeds numpy's and torch's global generators
     fast, after_fast = _learned(preset, True, 160, **variant)

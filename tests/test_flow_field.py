@@ -243,6 +243,7 @@ START_LINES = tuple(sorted(set(np.round(np.linspace(0.25, 5.75, 34), 6)) | {1.5,
 
 @pytest.mark.parametrize("v_max", [0.0, 0.05, 0.1])
 @pytest.mark.parametrize("start_z", [0.3, 0.5, 0.8])
+@pytest.mark.slow
 def test_zero_action_flight_never_enters_grown_cylinder(v_max, start_z, record_property):
     assert len(START_LINES) >= 30 and 3.0 not in START_LINES
     world, entered, steps = _zero_action_world_flight(START_LINES, start_z, v_max)
@@ -271,6 +272,7 @@ def _gap_to_solid_cylinder(positions, centres):
 
 @pytest.mark.parametrize("v_max", [0.0, 0.1])
 @pytest.mark.parametrize("start_z", [0.5, 0.8, 0.95])
+@pytest.mark.slow
 def test_zero_action_drone_sphere_never_touches_a_cylinder(v_max, start_z):
     """The drone's sphere must stay out of the solid cylinder everywhere, lid and rim included (docs/environment.md#flow-field: the
     flow field keeps the drone's centre out of the obstacle grown by the drone's radius)."""

@@ -238,6 +238,7 @@ def test_the_uav_league_trains_over_the_prior_by_default():
 
 
 @pytest.mark.parametrize("n_envs", [1, 2])
+@pytest.mark.slow
 def test_a_fresh_default_league_team_is_the_intercept_team_and_trains_over_it(tmp_path, n_envs):
     from selfplay.league import League, LeagueConfig
     from selfplay.teamview.action_prior import PriorActionVecEnv
@@ -351,6 +352,7 @@ def _plain_rule():
     spec.loader.exec_module(module)
     return module.plain_intercept_actions
 
+@pytest.mark.slow
 def test_the_lean_intercept_rule_gives_the_plain_rules_bits():
     plain_rule = _plain_rule()
     config = UAVConfig()

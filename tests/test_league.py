@@ -50,6 +50,7 @@ def actor_state(path: Path):
     return load_policy(path).actor.state_dict()
 
 
+@pytest.mark.slow
 def test_semi_static_trains_only_the_last_loser_and_freezes_the_winner(tmp_path):
     rows = run_league(tiny(rounds=5, eval_noise=0.3), tmp_path)
     assert rows[0]["trained"] == "red+blue"
@@ -69,6 +70,7 @@ def test_semi_static_trains_only_the_last_loser_and_freezes_the_winner(tmp_path)
     assert frozen_checked >= 3
 
 
+@pytest.mark.slow
 def test_simultaneous_trains_both_every_round(tmp_path):
     rows = run_league(tiny(mode="simultaneous", rounds=3), tmp_path)
     assert [r["trained"] for r in rows] == ["red+blue"] * 3
@@ -138,6 +140,7 @@ def test_run_directory_contents_and_summary_match_rounds_csv(tmp_path):
         assert row["env_steps"] > 0 and row["gradient_steps"] > 0
 
 
+@pytest.mark.slow
 def test_same_seed_same_rounds_and_different_seed_differs(tmp_path):
     run_league(tiny(rounds=3), tmp_path / "a")
     run_league(tiny(rounds=3), tmp_path / "b")
@@ -147,6 +150,7 @@ def test_same_seed_same_rounds_and_different_seed_differs(tmp_path):
     assert a != c
 
 
+@pytest.mark.slow
 def test_resume_after_sigkill_equals_an_uninterrupted_run(tmp_path):
     # one torch thread in this process and in the child: the same arithmetic whatever else runs on the machine
     threads = th.get_num_threads()
@@ -183,6 +187,7 @@ def _resume_after_sigkill(tmp_path):
     assert all(th.equal(ref_actor[k], resumed_actor[k]) for k in ref_actor)
 
 
+@pytest.mark.slow
 def test_divergence_stops_with_a_clear_message_and_keeps_the_last_round(tmp_path, monkeypatch):
     real_train = League.train_team
 

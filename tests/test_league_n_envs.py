@@ -43,6 +43,7 @@ def two_threads():
 
 
 @pytest.mark.parametrize("name", sorted(BEFORE))
+@pytest.mark.slow
 def test_one_arena_gives_the_rounds_csv_of_before(name, tmp_path, two_threads, matches_fixture):
     out = tmp_path / name
     assert main(TINY + BEFORE[name] + ["--n-envs", "1", "--out", str(out)]) == 0
@@ -51,6 +52,7 @@ def test_one_arena_gives_the_rounds_csv_of_before(name, tmp_path, two_threads, m
     matches_fixture(_rows(out / "rounds.csv"), expected)
 
 
+@pytest.mark.slow
 def test_several_arenas_train_and_resume(tmp_path):
     out = tmp_path / "run"
     args = ["--seed", "4", "--n-envs", "3"] + TINY
@@ -69,6 +71,7 @@ def test_several_arenas_train_and_resume(tmp_path):
     assert main(["--seed", "4", "--n-envs", "2"] + TINY + ["--rounds", "4", "--out", str(out), "--resume"]) == 2
 
 
+@pytest.mark.slow
 def test_stop_counts_episodes_over_all_arenas(tmp_path):
     config = LeagueConfig(seed=1, n_envs=4, episodes_per_round=2, quiet=True,
                           preset_overrides={"actor_hidden": [8], "critic_hidden": [16], "learning_starts": 50})

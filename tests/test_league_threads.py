@@ -24,6 +24,7 @@ def _rows(path: Path) -> list[dict[str, str]]:
         return [{k: v for k, v in row.items() if k not in TIMING} for row in csv.DictReader(handle)]
 
 
+@pytest.mark.slow
 def test_threads_are_recorded_restored_and_leave_the_numbers_alone(tmp_path):
     before = th.get_num_threads()
     runs = {}
@@ -38,6 +39,7 @@ def test_threads_are_recorded_restored_and_leave_the_numbers_alone(tmp_path):
     assert runs[1] == runs[2]
 
 
+@pytest.mark.slow
 def test_threads_default_to_one_and_a_resume_may_change_them(tmp_path):
     out = tmp_path / "run"
     assert main(TINY + ["--rounds", "1", "--out", str(out)]) == 0

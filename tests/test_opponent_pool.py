@@ -66,6 +66,7 @@ def test_each_training_episode_meets_its_own_opponent(tmp_path):
     league.close()
 
 
+@pytest.mark.slow
 def test_pool_league_records_its_draws_and_resumes_exactly(tmp_path):
     args = ["--mode", "simultaneous", "--seed", "2", "--episodes-per-round", "2", "--opponents", "pool",
             "--window", "2", "--latest-ratio", "0.25"] + TINY
@@ -88,6 +89,7 @@ def test_pool_league_records_its_draws_and_resumes_exactly(tmp_path):
                                                                              "--resume"]) == 2
 
 
+@pytest.mark.slow
 def test_latest_is_the_default_and_leaves_rounds_csv_unchanged(tmp_path, matches_fixture):
     threads = th.get_num_threads()
     th.set_num_threads(2)  # the fixture's thread count

@@ -112,6 +112,7 @@ def torch_equal(x: th.Tensor, y: th.Tensor) -> bool:
 
 @pytest.mark.parametrize("algo_cls", [TD3, DDPG])
 @pytest.mark.parametrize("share_actor_weights", [True, False])
+@pytest.mark.slow
 def test_learn_runs_and_changes_weights(algo_cls: type[TD3], share_actor_weights: bool) -> None:
     model = _tiny_model(algo_cls, share_actor_weights=share_actor_weights)
     assert isinstance(model.policy, CentralCriticTD3Policy)

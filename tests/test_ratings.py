@@ -28,6 +28,7 @@ def _ratings(path: Path) -> dict[str, dict[str, str]]:
         return {row["player"]: row for row in csv.DictReader(handle)}
 
 
+@pytest.mark.slow
 def test_a_clearly_stronger_team_is_rated_higher(run_dir, tmp_path):
     # in 40-step episodes nobody meets: the distance reward decides, and random actions wander off the flow
     # field's straight line to the target that idle flies, a handicap by construction
@@ -56,6 +57,7 @@ def test_a_clearly_stronger_team_is_rated_higher(run_dir, tmp_path):
     assert {(m["red"], m["blue"]) for m in rows} >= {("idle", "random"), ("random", "idle")}  # both sides
 
 
+@pytest.mark.slow
 def test_resumed_tournament_plays_nothing_twice_and_rates_the_same(run_dir, tmp_path):
     straight = run_tournament([run_dir], tmp_path / "straight", rounds=[1, 2], scripted=["idle", "pursuit"],
                               episodes=2, plots=False)
@@ -128,6 +130,7 @@ def tag_run(tmp_path_factory) -> Path:
     return out
 
 
+@pytest.mark.slow
 def test_a_tag_tournament_plays_each_snapshot_on_its_own_side_and_resumes(tag_run, tmp_path):
     straight = run_tournament([tag_run], tmp_path / "straight", rounds=[1, 2], episodes=2)
     assert straight["teams"] == ("adversary", "good")

@@ -75,6 +75,7 @@ def test_play_match_is_deterministic_and_records(run):
     assert n1["rewards"] == n2["rewards"]
 
 
+@pytest.mark.slow
 def test_cli_writes_an_animated_gif(run, tmp_path, capsys):
     out = tmp_path / "sub" / "match.gif"
     rc = replay.main([str(snap(run, "red", 2)), str(snap(run, "blue", 1)), "--out", str(out), "--every", "10",
@@ -139,6 +140,7 @@ def test_play_match_rejects_bad_snapshots(run, tmp_path):
         record_match(snap(run, "red", 1), snap(run, "blue", 1), {**env_of(run), "obs_mode": "paper"})
 
 
+@pytest.mark.slow
 def test_cli_writes_an_h264_mp4(run, tmp_path, capsys):
     # imageio-ffmpeg (a dependency) brings ffmpeg, so this runs everywhere the suite runs
     assert replay.find_ffmpeg() is not None

@@ -122,6 +122,7 @@ def test_report_end_to_end(grid, tmp_path):
     assert "Learner of every run: `maddpg`, the bare actor over the flow field, the team's own training reward." in md
 
 
+@pytest.mark.slow
 def test_computing_writes_nothing_and_rendering_writes_the_report(grid, tmp_path):
     before = sorted(grid.rglob("*"))
     data = compute_report(grid)
@@ -262,6 +263,7 @@ def test_cli(grid, tmp_path, capsys):
     assert main([str(empty)]) == 2
 
 
+@pytest.mark.slow
 def test_cli_module_bad_dir(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "selfplay.analysis.report", str(tmp_path / "nope")], cwd=ROOT,
                           capture_output=True, text=True, timeout=120)

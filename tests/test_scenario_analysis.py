@@ -59,6 +59,7 @@ def test_play_match_on_tag_reproduces_the_league_evaluation(tag_run):
         assert trajectory["rewards"].sum(axis=0) == pytest.approx([row["adversary_reward"], row["good_reward"]])
 
 
+@pytest.mark.slow
 def test_cli_writes_a_trajectory_and_a_gif_and_replays_exactly(tag_run, tmp_path, capsys):
     out = tmp_path / "a" / "match.gif"
     argv = [str(snap(tag_run, "adversary", 2)), "random", "--out", str(out), "--seed", "11", "--noise", "0.2"]

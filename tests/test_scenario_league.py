@@ -32,6 +32,7 @@ def without_times(rows):
     return [{k: v for k, v in r.items() if k not in ("train_seconds", "eval_seconds")} for r in rows]
 
 
+@pytest.mark.slow
 def test_a_short_simple_tag_league_runs_resumes_and_reports(tmp_path):
     def config(rounds):
         return LeagueConfig(scenario="mpe2_simple_tag", mode="simultaneous", rounds=rounds, seed=2,

@@ -120,6 +120,7 @@ def test_decentralized_execution_on_simple_tag():
 @pytest.mark.parametrize("scenario, team", [("uav_confrontation_v0", "red"), ("mpe2_simple_tag", "adversary"),
                                             ("mpe2_simple_tag", "good")])
 @pytest.mark.parametrize("algo", [TD3, DDPG])
+@pytest.mark.slow
 def test_policy_builds_and_learns_with_no_policy_kwargs(scenario, team, algo):
     env_config = {"max_steps": 30} if scenario == "uav_confrontation_v0" else {}
     env = TeamEnv(team, "random", scenario=scenario, **env_config)

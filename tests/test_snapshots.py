@@ -561,6 +561,7 @@ def test_export_refusals_exit_2_with_one_line(tmp_path, trained, capsys, case):
         assert zipped.with_suffix(".safetensors").read_bytes() == b"mine"
 
 
+@pytest.mark.slow
 def test_the_short_module_name_and_its_command_line(tmp_path, trained):
     import subprocess
     import sys

@@ -26,6 +26,7 @@ def grid(tmp_path_factory) -> Path:
     return root
 
 
+@pytest.mark.slow
 def test_report_without_ratings_says_how_to_make_them(grid, tmp_path):
     result = write_report(grid, tmp_path / "report")
     text = Path(result["report_md"]).read_text()
@@ -33,6 +34,7 @@ def test_report_without_ratings_says_how_to_make_them(grid, tmp_path):
     assert result["strength_csv"] is None
 
 
+@pytest.mark.slow
 def test_report_strength_section_from_a_tournament(grid, tmp_path):
     runs = sorted(p for p in grid.iterdir() if p.is_dir())
     run_tournament(runs, grid / "ratings" / "v0.05", rounds=[1, 3], scripted=["idle", "random"], episodes=1,

@@ -121,6 +121,7 @@ def _evaluate(model, env, seed):
     return total
 
 
+@pytest.mark.slow
 def test_learning_against_idle_raises_the_evaluation_reward():
     # A short-horizon task the untrained policy fails: the idle enemy flies head-on down each red drone's
     # line, and only the collision penalty counts. Fixed seed; the learner must learn to dodge.
@@ -138,6 +139,7 @@ def test_learning_against_idle_raises_the_evaluation_reward():
     assert after > before + 1.0, f"training did not help: before {before}, after {after}"
 
 
+@pytest.mark.slow
 def test_frozen_opponent_stays_bit_identical_across_learn_calls():
     red_env = TeamEnv("red", "idle", **SHORT)
     blue_env = TeamEnv("blue", "idle", **SHORT)

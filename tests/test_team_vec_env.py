@@ -60,6 +60,7 @@ def _assert_same_run(vec, dummy, steps, action_seed=3, drone_facts=False):
     ("blue", "idle", {"shaping_gamma": 0.95}),
     ("red", "random", {"shaping_gamma": 0.9, "zero_sum": True}),
 ])
+@pytest.mark.slow
 def test_team_vec_env_matches_dummy_vec_env_of_team_envs(team, opponent, kwargs):
     vec, dummy = _pair(team, opponent, 3, seed=21, **kwargs)
     ended, truncated = _assert_same_run(vec, dummy, steps=240)

@@ -79,6 +79,7 @@ def run_case(case: str, out: Path) -> Path:
 
 
 @pytest.mark.parametrize("case", sorted(CASES))
+@pytest.mark.slow
 def test_uav_rounds_csv_is_unchanged(case, tmp_path, matches_fixture):
     expected_fields, expected = rows_without_timing(FIXTURES / f"{case}.csv")
     fields, rows = rows_without_timing(run_case(case, tmp_path / case))

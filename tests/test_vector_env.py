@@ -50,6 +50,7 @@ def _run_both(config: dict, n_arenas: int, steps: int, seed: int = 11):
 
 
 @pytest.mark.parametrize("name", sorted(CONFIGS))
+@pytest.mark.slow
 def test_vector_env_matches_single_envs_through_resets(name):
     n_arenas, episodes, truncated = 4, 0, 0
     for vec, singles, obs, single_obs, _ in _run_both(CONFIGS[name], n_arenas, steps=260):
