@@ -87,13 +87,13 @@ def test_frozen_policy_opponent_acts_in_one_batched_pass():
     source = _tiny_model(TeamEnv("red", "idle"))
     frozen = FrozenPolicy.from_model(source)
     calls = []
-    original = frozen.actor.play  # the actor's inference (DecentralizedActor.play: forward's ATen calls)
+    original = frozen.actor.actions_from_features  # the actor's inference after its identity features extractor
 
     def counting_play(obs, *args, **kwargs):
         calls.append(obs.shape[0])
         return original(obs, *args, **kwargs)
 
-    frozen.actor.play = counting_play
+    frozen.actor.actions_from_features = counting_play
     vec = TeamVecEnv("blue", frozen, num_envs=4)
     vec.seed(0)
     vec.reset()
