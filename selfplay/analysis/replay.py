@@ -770,16 +770,13 @@ def _run_dir_of(snapshot: Path) -> Path | None:
 
 def _json_overrides(pairs: list[str]) -> dict[str, Any]:
     """``--env key=value`` of a scenario other than the UAVs: values read as JSON, else kept as text."""
-    out: dict[str, Any] = {}
-    for pair in pairs:
-        if "=" not in pair:
-            raise ReplayError(f"--env expects key=value, got {pair!r}")
-        key, raw = (part.strip() for part in pair.split("=", 1))
-        try:
-            out[key] = json.loads(raw)
-        except ValueError:
-            out[key] = raw
-    return out
+    from selfplay.league import LeagueError
+    from selfplay.league.cli import parse_overrides
+
+    try:
+        return parse_overrides(pairs, "--env")
+    except LeagueError as exc:
+        raise ReplayError(str(exc)) from None
 
 
 def main(argv: list[str] | None = None) -> int:
