@@ -30,19 +30,20 @@ around those calls.
 ``--paths`` picks the code paths the models take, each measured in turn within one repeat (``--repeats``
 times, so the comparison is paired on the same machine load; every path must play the same rounds, which the
 script checks): ``fast`` (the default: the leaner ``train`` of ``policies.fast_update``) and ``sb3`` (SB3's own
-``TD3.train``, ``fast_update=False``). With several paths the training rounds of all repeats are summarised per
-path at the end.
+``TD3.train``: the league's models, built as the league builds them, with ``fast_update = False``, the switch
+``policies.fast_update`` reads at every ``train`` call). With several paths the training rounds of all repeats
+are summarised per path at the end.
 
 ``--learners`` picks the league's learner, also measured in turn: ``default`` (the UAV scenario's training
 defaults: the residual over the intercept prior at scale 0.25, zero-sum; every step also computes the prior for
-the trained team and for a prior-flying opponent) and ``bare`` (``--preset action_prior=null --preset
-zero_sum=false``: the paper's bare actor over the flow field, the league's default before the training defaults).
+the trained team and for a prior-flying opponent) and ``bare`` (the league's ``--training action_prior=null
+--training zero_sum=false``: the paper's bare actor over the flow field, the league's default before the training
+defaults).
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import platform
 import statistics
 import tempfile
@@ -52,37 +53,32 @@ import numpy as np
 import torch
 
 from selfplay.league import League, LeagueConfig
-from selfplay.league import controller
 from selfplay.scenarios.uav import UAV_BARE_LEARNER
 
 PAPER_SECONDS = {"semi-static": 13.1, "simultaneous": 22.4}
-PATH_OPTIONS = {"fast": {}, "sb3": {"fast_update": False}}
-"""The models' keyword arguments of each ``--paths`` choice."""
+PATH_FAST_UPDATE = {"fast": True, "sb3": False}
+"""The models' ``fast_update`` switch of each ``--paths`` choice (``policies.fast_update``)."""
 LEARNERS = {"default": {}, "bare": dict(UAV_BARE_LEARNER)}
-"""The league's preset overrides of each ``--learners`` choice."""
+"""The league's training overrides (``--training``) of each ``--learners`` choice."""
 
 
-@contextlib.contextmanager
-def code_path(path: str):
-    """Build the league's models with the options of ``path`` (:data:`PATH_OPTIONS`) while inside."""
-    original = controller.make_model
+def use_path(league: League, path: str) -> League:
+    """Let the league's models take the code path ``path`` (:data:`PATH_FAST_UPDATE`); returns the league.
 
-    def make_model(*args, overrides=None, **kwargs):
-        return original(*args, overrides={**(overrides or {}), **PATH_OPTIONS[path]}, **kwargs)
-
-    controller.make_model = make_model
-    try:
-        yield
-    finally:
-        controller.make_model = original
+    ``fast_update`` is read at every ``train`` call, so switching it on a built model is building it with
+    ``fast_update=...``: the league builds its models itself, the one way (``make_team_model``).
+    """
+    for model in league.models.values():
+        model.fast_update = PATH_FAST_UPDATE[path]
+    return league
 
 
 def measure(mode: str, rounds: int, seed: int, speed: float, path: str = "fast",
             learner: str = "default") -> dict[str, float]:
     config = LeagueConfig(mode=mode, rounds=rounds, seed=seed, obstacle_speed=speed, quiet=True,
-                          preset_overrides=dict(LEARNERS[learner]))
-    with tempfile.TemporaryDirectory() as out, code_path(path):
-        league = League(config, out)
+                          training_overrides=dict(LEARNERS[learner]))
+    with tempfile.TemporaryDirectory() as out:
+        league = use_path(League(config, out), path)
         eval_steps = _count_steps(league.eval_env)
         rows, file_seconds, round_eval_steps = [], [], []
         for r in range(1, rounds + 1):
@@ -134,7 +130,7 @@ def evaluation_breakdown(seed: int, speed: float, episodes: int, learner: str = 
     from selfplay.teamview.opponents import FrozenPolicy
 
     config = LeagueConfig(seed=seed, obstacle_speed=speed, rounds=episodes, quiet=True,
-                          preset_overrides=dict(LEARNERS[learner]))
+                          training_overrides=dict(LEARNERS[learner]))
     seconds = {"predict": 0.0, "game": 0.0}
 
     def timed(part, call):
@@ -177,7 +173,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
     parser.add_argument("--modes", nargs="+", default=["semi-static", "simultaneous"],
                         choices=["semi-static", "simultaneous"])
-    parser.add_argument("--paths", nargs="+", default=["fast"], choices=list(PATH_OPTIONS),
+    parser.add_argument("--paths", nargs="+", default=["fast"], choices=list(PATH_FAST_UPDATE),
                         help="code paths, measured in turn in each repeat (module docstring)")
     parser.add_argument("--repeats", type=int, default=1, help="times each path is measured")
     parser.add_argument("--learners", nargs="+", default=["default"], choices=list(LEARNERS),

@@ -8,7 +8,9 @@ Usage::
 For every run directory (``python -m selfplay.league --out RUN_DIR``) and both teams, the snapshot of
 ``--round`` (default: the run's last) plays ``--episodes`` episodes against ``idle`` on the seeds of
 ``benchmarks/bench_learning.py`` (10,000 + k), on its own side (a red snapshot flies red, a blue one
-blue), both teams with evaluation noise ``--noise``, in the run's own env config. Printed per snapshot,
+blue), both teams with evaluation noise ``--noise``, in the run's own env config (each snapshot loaded with
+:func:`selfplay.teamview.opponents.load_snapshot`, each episode played by :func:`selfplay.teamview.match.play_match`
+through :func:`selfplay.analysis.evaluation.evaluate_matchup`). Printed per snapshot,
 from its side: the margin over idle with a 95 % Student-t interval, the win rate with a 95 % Wilson
 interval, kills and losses per episode; idle against idle on the same seeds first. Then, per mode and
 obstacle speed (from each run's ``config.json``, stored with each result), over all snapshots of those runs:
@@ -37,7 +39,7 @@ from selfplay.analysis.evaluation import (episode_kills, episode_margins, evalua
                                          paired_interval, summarize_matches)
 from selfplay.analysis.replay import ReplayError, load_run_env
 from selfplay.teamview import snapshots
-from selfplay.teamview.opponents import IdleTeam
+from selfplay.teamview.opponents import IdleTeam, load_snapshot
 
 EVAL_SEED_BASE = 10_000
 
@@ -51,12 +53,12 @@ def last_round(run_dir: Path) -> int:
     return max(common)
 
 
-RUN_KEYS = ("mode", "obstacle_speed", "seed", "snapshot_actor")  # what the summaries group and pair by
+RUN_KEYS = ("mode", "obstacle_speed", "seed")  # what the summaries group and pair by
 
 
 def run_facts(run_dir: Path) -> dict:
-    """The run's :data:`RUN_KEYS` from its ``config.json`` (``snapshot_actor`` of older runs: ``online``)."""
-    config = {"snapshot_actor": "online", **json.loads((Path(run_dir) / "config.json").read_text())}
+    """The run's :data:`RUN_KEYS` from its ``config.json``."""
+    config = json.loads((Path(run_dir) / "config.json").read_text())
     return {key: config.get(key) for key in RUN_KEYS}
 
 
@@ -83,9 +85,7 @@ def strength(run_dir: Path, round_index: int | None, episodes: int, noise: float
            "idle": {**summarize_matches(rows), "episode_margins": episode_margins(rows, "red"),
                     "episode_kills": {team: episode_kills(rows, team) for team in ("red", "blue")}}}
     for team in ("red", "blue"):
-        if not snapshots.snapshot_path(run_dir, team, chosen).is_file():
-            raise ValueError(f"{str(run_dir)!r} has no {team} snapshot of round {chosen}")
-        player = snapshots.load(run_dir, team, chosen)
+        player = load_snapshot(run_dir, team, chosen)  # ValueError: no such round, or a refused file
         pair = (player, idle) if team == "red" else (idle, player)
         rows = evaluate_matchup(*pair, config, seeds, noise)
         out[team] = {**summarize_matches(rows, team=team), "episode_margins": episode_margins(rows, team),
@@ -117,7 +117,7 @@ def summarize(results: list[dict]) -> list[dict]:
     groups: dict[tuple, list[dict]] = {}
     for result in results:
         config = facts_of(result)
-        key = (config["mode"], config["obstacle_speed"], result["round"], config["snapshot_actor"])
+        key = (config["mode"], config["obstacle_speed"], result["round"])
         for team in ("red", "blue"):
             seat = result["idle"]["margin"] if team == "red" else -result["idle"]["margin"]
             groups.setdefault(key, []).append({"advantage": result[team]["margin"] - seat,
@@ -125,10 +125,9 @@ def summarize(results: list[dict]) -> list[dict]:
                                                "paired": paired_against_idle(result, team),
                                                "kills": paired_kills_against_idle(result, team)})
     rows = []
-    for (mode, speed, round_index, actor), snaps in sorted(groups.items(), key=lambda item: str(item[0])):
+    for (mode, speed, round_index), snaps in sorted(groups.items(), key=lambda item: str(item[0])):
         advantage = mean_interval([s["advantage"] for s in snaps])
-        rows.append({"mode": mode, "obstacle_speed": speed, "round": round_index, "snapshot_actor": actor,
-                     "snapshots": len(snaps),
+        rows.append({"mode": mode, "obstacle_speed": speed, "round": round_index, "snapshots": len(snaps),
                      "advantage": advantage[0], "advantage_low": advantage[1], "advantage_high": advantage[2],
                      "win_rate": sum(s["win_rate"] for s in snaps) / len(snaps),
                      "below_idle": sum(s["advantage"] < 0 for s in snaps)})
@@ -145,8 +144,7 @@ def summarize(results: list[dict]) -> list[dict]:
 
 def print_summary(rows: list[dict]) -> None:
     for row in rows:
-        actor = "" if row["snapshot_actor"] == "online" else f" ({row['snapshot_actor']} actor)"
-        print(f"{row['mode']} v_max {row['obstacle_speed']} round {row['round']}{actor}: {row['snapshots']} snapshots, "
+        print(f"{row['mode']} v_max {row['obstacle_speed']} round {row['round']}: {row['snapshots']} snapshots, "
               f"margin over idle's {row['advantage']:+6.1f} [{row['advantage_low']:+6.1f}, {row['advantage_high']:+6.1f}], "
               f"mean win rate {100 * row['win_rate']:4.1f} %, {row['below_idle']} below idle" + (
                   f" ({row['significantly_below_idle']} significantly, {row['significantly_above_idle']} significantly "

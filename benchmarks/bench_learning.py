@@ -3,113 +3,163 @@
 Usage::
 
     python benchmarks/bench_learning.py [--algo maddpg] [--steps 50000] [--eval-every 10000]
-        [--eval-episodes 100] [--seed 0] [--team red] [--preset key=value ...] [--env key=value ...] [--out DIR]
-        [--action-prior intercept]
+        [--eval-episodes 100] [--eval-noise 0.1] [--seed 0] [--team red] [--preset KEY=VALUE ...]
+        [--training KEY=VALUE ...] [--env KEY=VALUE ...] [--train-opponent-noise 0] [--also-target]
+        [--select-episodes M] [--select-every N] [--threads 1] [--out DIR]
 
-Trains the red team (``--team blue``: the blue one) of :class:`selfplay.teamview.team_env.TeamEnv` against the
-zero-action team ``idle`` (the pure flow field) for ``--steps`` env steps with a preset of :mod:`policies.presets`, the training env shaped as
-the preset says (``--train-opponent-noise S``: idle plays with Gaussian action noise of std S in training, as
-the evaluation's idle does; default 0, the pure flow field). Before training (step 0) and every ``--eval-every`` steps it plays ``--eval-episodes``
-evaluation episodes against ``idle`` on fixed seeds (10_000 + k, the same at every point and for every run),
-both teams with evaluation noise ``--eval-noise`` (σ 0.1, as the league evaluates), and prints:
+The learner is the league's. ``--algo``, ``--preset``, ``--training`` and ``--env`` are the league's flags of the same
+names (``docs/guide.md#league-flags``; an ``--env obstacle_max_speed=V`` is the league's ``--obstacle-speed V``): they
+make a :class:`~selfplay.league.config.LeagueConfig`, and :func:`~selfplay.league.training.make_team_env` and
+:func:`~selfplay.league.training.make_team_model` build the team's training env and model from it, as the league
+builds them. So by default the actor learns a residual over the scripted ``intercept`` team at a quarter of the
+authority on the zero-sum training reward (the drones' training defaults,
+:data:`selfplay.scenarios.uav.UAV_TRAINING_DEFAULTS`), and step 0 (action 0) is the intercept team itself;
+``--training action_prior=null --training zero_sum=false`` trains the paper's bare actor over the flow field, whose
+step 0 is the flow field (idle). Every evaluation and validation flies the actor as training flew it
+(:class:`~selfplay.teamview.opponents.FrozenPolicy` adds the prior the policy records).
 
-* the margin over idle: the mean own − enemy team cumulative reward (docs/environment.md#rewards, unshaped; red − blue for red)
-  with a 95 % Student-t interval;
-* the win rate against idle with a 95 % Wilson interval (idle against idle, on the same seeds, is printed
-  first: a coin flip up to the noise);
+Training. The red team (``--team blue``: the blue one) trains against ``idle`` (the pure flow field) for ``--steps``
+env steps (``--train-opponent-noise S``: idle plays with Gaussian action noise of std S in training, as the
+evaluation's idle does; default 0). The model is seeded from ``--seed`` and the team, and the training streams as
+the league seeds its first round (:func:`~selfplay.league.training.seed_training`), so one seed gives one run: the
+training of :func:`selfplay.league.train_team` with the same arguments, whatever is evaluated along the way (each
+evaluation leaves the global random streams as it found them).
+
+Evaluation. Before training (step 0) and every ``--eval-every`` steps the actor plays ``--eval-episodes`` episodes
+against ``idle`` (:func:`selfplay.teamview.match.play_match`, through
+:func:`selfplay.analysis.evaluation.evaluate_matchup`) on fixed seeds (10,000 + k, the same at every point and for
+every run), in its own seat, both teams with action noise ``--eval-noise`` (σ 0.1, as the league evaluates), and
+the script prints, from the trained team's side:
+
+* the margin over idle: the mean own − enemy cumulative team reward (the reported reward, never the training
+  reward; ``docs/environment.md#rewards``) with a 95 % Student-t interval;
+* the win rate against idle with a 95 % Wilson interval (idle against idle on the same seeds is printed first: a
+  coin flip up to the noise);
 * kills per episode with a 95 % t interval, and the trained team's kills minus idle's paired by evaluation seed
-  (``vs idle``, with its 95 % t interval; each point's ``episode_kills`` are stored), and losses per episode;
+  (``vs idle``, with its 95 % t interval; each point stores its ``episode_kills``), and losses per episode;
 * the share of saturated action entries (``|a| > 0.95``, deterministic actions).
 
-With ``--also-target`` every point also evaluates the target actor (the Polyak average, τ, of the actor that
-the critic's targets use) on the same seeds, printed as ``target`` and stored as ``target_curve``.
+``--also-target``: every point also evaluates the target actor (the Polyak average, τ, of the actor that the
+critic's targets use) on the same seeds, printed as ``target`` and stored as ``target_curve``.
 
-With ``--select-episodes M`` (checkpoint selection, off by default) every ``--select-every`` env steps (default:
-every point) the run plays the online and the target actor for ``M`` validation episodes against idle on
-other seeds (20_000 + k, never the evaluation seeds), keeps the best actor seen so far (highest validation
-win rate, then margin), and evaluates the kept actor on the evaluation seeds: printed as ``selected`` and stored as ``selected_curve`` (each point names the
-step and actor it keeps, and its validation figures). The validation episodes are env steps that train
-nothing; the run prints how many.
+Checkpoint selection (``--select-episodes M``, off by default): every ``--select-every`` env steps (default: every
+point) the online and the target actor play ``M`` validation episodes against idle on other seeds (20,000 + k,
+never the evaluation seeds); the best actor seen so far (highest validation win rate, then margin) is kept, and at
+every point it is evaluated on the evaluation seeds, printed as ``selected`` and stored as ``selected_curve`` (each
+point names the step and the actor it keeps, and its validation figures). The validation episodes are env steps that
+train nothing; the run prints how many.
 
-With ``--gate-every N --gate-episodes G`` (a gate, off by default; the league's ``--gate-episodes G
---gate-opponent idle`` in small) every N env steps the online actor plays G validation episodes against idle
-(validation seeds, fresh at every gate: 20_000 + g G + k at gate g) and so does the actor kept at the last
-gate (step 0: the flow field), on the same seeds; a lower mean margin (``--gate-criterion wins``: fewer episodes
-won, or as many with a lower margin; ``confident``: a paired per-episode margin gain not positive at one-sided
-95 %; ``fights``: what ``wins`` reverts, or fewer kills per episode than the kept actor or than the flow field,
-idle flying the trained team's seat, on the same seeds; ``confident_fights``: what ``confident`` reverts, or fewer
-kills per episode than the kept actor on the same seeds) loads the kept weights back into the actor and its target
-actor in place, and training goes on from them
-(critic, replay buffer and optimizers keep what they learned). The run prints how many gates reverted and their validation env steps.
-
-The preset is the league's: the named preset under the scenario's training defaults
-(:data:`selfplay.scenarios.uav.UAV_PRESET_DEFAULTS`), then ``--preset``. So by default the actor learns a residual
-over the scripted ``intercept`` team (:mod:`selfplay.teamview.action_prior`) at a quarter of the authority, on the
-zero-sum training reward: the training env flies ``clip(prior + 0.25 action, -1, 1)``, and every evaluation,
-selection and gate flies the actor the same way (:class:`~selfplay.teamview.opponents.FrozenPolicy` adds the
-prior the policy records). Step 0 (action 0) is then the intercept team itself. ``--preset action_prior_scale=S``
-gives the residual less (S < 1) or more authority; ``--preset action_prior=null --preset zero_sum=false`` trains
-the bare actor over the flow field (the default before the training defaults, and every run in
-``results/learning/`` whose ``curve.json`` preset has no prior). ``--action-prior NAME`` is ``--preset
-action_prior=NAME``.
-
-It writes ``curve.csv``, ``curve.json`` (with the run's arguments and preset) and ``curve.png`` into
-``--out`` (default ``runs/bench_learning/<algo>_seed<seed>``). Nothing is asserted: the figures are measured.
+Files: ``curve.csv``, ``curve.json`` (the run's arguments, the resolved preset, training settings and env config,
+the machine, every point) and ``curve.png`` in ``--out`` (default ``runs/bench_learning/<algo>_seed<seed>``);
+``benchmarks/summarize_learning.py`` puts several seeds side by side. What the runs measured, and the options
+removed since, are in ``docs/experiments.md``. Nothing is asserted: the figures are measured.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import dataclasses
 import json
 import platform
+import random
 import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from envs.config import UAVConfig, parse_env_overrides
-from policies.presets import AlgoPreset, make_model
-from selfplay.analysis.evaluation import (ActionRecorder, episode_kills, episode_margins, evaluate_matchup,
-                                         paired_interval, summarize_matches)
-from selfplay.league import LeagueConfig, LeagueError
-from selfplay.league.controller import (GATE_CRITERIA, MIN_GATE_EPISODES, GatePlay, _parse_overrides, machine_facts,
-                                       gate_decision)
-from selfplay.teamview.opponents import (FrozenPolicy, IdleTeam, NoisyTeam, copy_actor_weights,
-                                         restore_actor_weights)
-from selfplay.teamview.action_prior import ACTION_PRIORS, PriorActionEnv
-from selfplay.teamview.team_env import TeamEnv, team_layout
+from selfplay import scenarios
+from selfplay.analysis.evaluation import (ActionRecorder, episode_kills, evaluate_matchup, paired_interval,
+                                         summarize_matches)
+from selfplay.league.checkpoint import machine_facts
+from selfplay.league.cli import parse_overrides
+from selfplay.league.config import PURPOSE, LeagueConfig, LeagueError
+from selfplay.league.training import make_team_env, make_team_model, seed_training
+from selfplay.teamview.opponents import FrozenPolicy, IdleTeam, NoisyTeam
+from selfplay.teamview.seeding import derive_seed
 
 EVAL_SEED_BASE = 10_000
 VALIDATION_SEED_BASE = 20_000
 FIELDS = ("steps", "seconds", "margin", "margin_low", "margin_high", "win_rate", "win_rate_low", "win_rate_high",
           "ties", "kills", "losses", "red_reward", "saturated_share")
+ACTORS = ("online", "target")
+"""The actors a point can play: the one that trains, and its Polyak average the critic's targets use."""
 
 
-def build_preset(algo: str, pairs: list[str]) -> AlgoPreset:
-    """The named preset with ``key=value`` overrides, validated as the league validates ``--preset``."""
+def league_config(algo: str = "maddpg", seed: int = 0, preset: list[str] | None = None,
+                  training: list[str] | None = None, env: list[str] | None = None) -> LeagueConfig:
+    """The league's configuration of a run: ``--algo``, ``--seed`` and the ``KEY=VALUE`` pairs of ``--preset``,
+    ``--training`` and ``--env`` (``obstacle_max_speed`` is the league's ``obstacle_speed``), validated as the
+    league validates them.
+
+    :raises ValueError: for a bad pair or value, naming it.
+    """
     try:
-        return LeagueConfig(algo=algo, preset_overrides=_parse_overrides(pairs, "--preset")).preset()
+        env_overrides = parse_env_overrides(env or [])
+        speed = env_overrides.pop("obstacle_max_speed", LeagueConfig.obstacle_speed)
+        return LeagueConfig(algo=algo, seed=seed, obstacle_speed=speed, env=env_overrides, quiet=True,
+                            preset_overrides=parse_overrides(preset or [], "--preset"),
+                            training_overrides=parse_overrides(training or [], "--training"))
     except LeagueError as exc:
         raise ValueError(str(exc)) from exc
 
 
+def build(config: LeagueConfig, team: str, opponent_noise: float = 0.0):
+    """(training env, model) of ``team`` under ``config``, built and seeded as the league's first round builds and
+    seeds them, with ``idle`` as the opponent (``opponent_noise`` > 0: with Gaussian action noise of that std, from
+    its own stream of the run seed)."""
+    teams = scenarios.get(config.scenario).teams
+    env = make_team_env(config, team)
+    view = env.unwrapped
+    if opponent_noise > 0:
+        noise_seed = derive_seed(config.seed, PURPOSE["noise"], 0, teams.index(team))
+        view.set_opponent(NoisyTeam(IdleTeam(view.enemy_action_dim), opponent_noise, seed=noise_seed))
+    else:
+        view.set_opponent("idle")
+    model = make_team_model(config, team, env)
+    seed_training(model, derive_seed(config.seed, PURPOSE["train"], 1, teams.index(team)))
+    return env, model
+
+
+@contextlib.contextmanager
+def training_streams_kept():
+    """Inside, draw freely: on leaving, the global streams training draws from (numpy's, torch's CPU generator and
+    Python's) are as they were on entering. Freezing an actor draws from torch's (a fresh actor's initialisation),
+    which ``matd3``'s target smoothing noise draws from too: an evaluation in between changes no training."""
+    numpy_state, python_state = np.random.get_state(), random.getstate()
+    try:
+        with torch.random.fork_rng(devices=[]):
+            yield
+    finally:
+        np.random.set_state(numpy_state)
+        random.setstate(python_state)
+
+
+def frozen_actor(model, actor: str = "online") -> FrozenPolicy:
+    """A frozen copy of the model's ``online`` actor or of its ``target`` actor, flown as the model flies (over
+    the prior its policy records)."""
+    if actor not in ACTORS:
+        raise ValueError(f"actor must be one of {ACTORS}, got {actor!r}")
+    player = FrozenPolicy.from_model(model)
+    if actor == "target":
+        player.actor.load_state_dict(model.policy.actor_target.state_dict())
+    return player
+
+
 def evaluate(player, config: UAVConfig, episodes: int, noise: float, steps: int, seconds: float,
-             team: str = "red", seed_base: int = EVAL_SEED_BASE, margins: bool = False) -> dict:
+             team: str = "red", seed_base: int = EVAL_SEED_BASE) -> dict:
     """``player`` flies ``team`` against idle on the fixed seeds ``seed_base + k``; the figures from ``team``'s
-    side (``env_steps``: the episodes' length summed; ``margins``: also ``episode_margins``, each episode's own −
-    enemy team reward, in seed order)."""
+    side (``env_steps``: the episodes' length summed)."""
     recorder = ActionRecorder(player)
     idle = IdleTeam(3 * config.n_per_team)
     pair = (recorder, idle) if team == "red" else (idle, recorder)
     rows = evaluate_matchup(*pair, config, [seed_base + k for k in range(episodes)], noise)
-    point = {"steps": steps, "seconds": seconds, **summarize_matches(rows, recorder, team=team),
-             "env_steps": int(sum(row["steps"] for row in rows)), "episode_kills": tuple(episode_kills(rows, team))}
-    if margins:
-        point["episode_margins"] = tuple(episode_margins(rows, team))
-    return point
+    return {"steps": steps, "seconds": seconds, **summarize_matches(rows, recorder, team=team),
+            "env_steps": int(sum(row["steps"] for row in rows)), "episode_kills": tuple(episode_kills(rows, team))}
 
 
 class CheckpointSelection:
@@ -128,8 +178,8 @@ class CheckpointSelection:
         """Validate the model's online and target actors; keep either if it beats the kept one."""
         self.changed = False
         self.offers += 1
-        for actor in ("online", "target"):
-            player = FrozenPolicy.from_model(model, actor=actor)
+        for actor in ACTORS:
+            player = frozen_actor(model, actor)
             point = evaluate(player, self.config, self.episodes, self.noise, steps, seconds, self.team,
                              seed_base=VALIDATION_SEED_BASE)
             self.validation_env_steps += point["env_steps"]
@@ -138,48 +188,6 @@ class CheckpointSelection:
                 self.best, self.best_key, self.changed = player, key, True
                 self.best_from = {"kept_step": steps, "kept_actor": actor, "validation_win_rate": point["win_rate"],
                                   "validation_margin": point["margin"]}
-
-
-class ActorGate:
-    """Reverts the model's actors to the weights kept at the last gate when the trained actor plays idle worse.
-
-    As the league's gate, both actors play the same fresh validation seeds at every gate (gate g: seeds
-    ``20_000 + g * episodes + k``), so the kept actor's figure is measured anew, never the best of many draws.
-    """
-
-    ACTORS = ("actor", "actor_target")
-
-    def __init__(self, config: UAVConfig, episodes: int, noise: float, team: str, model,
-                 criterion: str = "margin") -> None:
-        self.config, self.episodes, self.noise, self.team = config, episodes, noise, team
-        self.criterion = criterion
-        self.validation_env_steps = 0
-        self.gates = self.reverted = 0
-        self.kept = copy_actor_weights(model.policy, self.ACTORS)
-
-    def _play(self, player: FrozenPolicy, seed_base: int) -> GatePlay:
-        point = evaluate(player, self.config, self.episodes, self.noise, 0, 0.0, self.team, seed_base=seed_base,
-                         margins=True)
-        self.validation_env_steps += point["env_steps"]
-        return GatePlay(point["margin"], round(point["win_rate"] * self.episodes), point["episode_margins"],
-                        point["kills"])
-
-    def check(self, model) -> bool:
-        """Validate the trained and the kept actor; keep the trained one (True) or load the kept weights back."""
-        seed_base = VALIDATION_SEED_BASE + self.gates * self.episodes
-        self.gates += 1
-        kept = FrozenPolicy.from_model(model)
-        kept.actor.load_state_dict(self.kept["actor"])
-        # fights: the floor is the flow field's kills (the idle team in the trained team's seat) on the same seeds
-        flow = self._play(IdleTeam(3 * self.config.n_per_team), seed_base) if self.criterion == "fights" else None
-        keep, _ = gate_decision(self.criterion, self._play(FrozenPolicy.from_model(model), seed_base),
-                                self._play(kept, seed_base), flow)
-        if keep:
-            self.kept = copy_actor_weights(model.policy, self.ACTORS)
-            return True
-        self.reverted += 1
-        restore_actor_weights(model.policy, self.kept)
-        return False
 
 
 def kills_against_idle(point: dict, baseline: dict) -> dict:
@@ -229,15 +237,20 @@ def plot(points: list[dict], baseline: dict, path: Path, title: str) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python benchmarks/bench_learning.py", description=__doc__.split("\n")[0])
-    parser.add_argument("--algo", default="maddpg", help="preset of policies.presets")
+    parser.add_argument("--algo", default="maddpg", help="preset of policies.presets (the league's --algo)")
     parser.add_argument("--steps", type=int, default=50_000, help="training env steps")
     parser.add_argument("--eval-every", type=int, default=10_000, help="env steps between evaluations")
     parser.add_argument("--eval-episodes", type=int, default=100, help="evaluation episodes per point")
     parser.add_argument("--eval-noise", type=float, default=0.1, help="evaluation action noise of both teams")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the model and the training env")
+    parser.add_argument("--seed", type=int, default=0, help="the one seed the model and the training derive from")
     parser.add_argument("--team", default="red", help="the team that trains (red or blue); margins from its side")
-    parser.add_argument("--preset", action="append", default=[], metavar="KEY=VALUE", help="preset field override")
-    parser.add_argument("--env", action="append", default=[], metavar="KEY=VALUE", help="UAVConfig override")
+    parser.add_argument("--preset", action="append", default=[], metavar="KEY=VALUE",
+                        help="algorithm preset override (repeatable; the league's --preset)")
+    parser.add_argument("--training", action="append", default=[], metavar="KEY=VALUE",
+                        help="training env setting over the scenario's defaults (repeatable; the league's --training), "
+                             "e.g. action_prior=null zero_sum=false for the bare actor")
+    parser.add_argument("--env", action="append", default=[], metavar="KEY=VALUE",
+                        help="UAVConfig override (repeatable; the league's --env, obstacle_max_speed included)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
     parser.add_argument("--out", default=None, help="output folder")
     parser.add_argument("--also-target", action="store_true",
@@ -250,27 +263,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--select-every", type=int, default=None,
                         help="env steps between validations of checkpoint selection (default: --eval-every; must "
                              "divide it)")
-    parser.add_argument("--gate-every", type=int, default=None,
-                        help="gate: env steps between validations of the trained actor (must divide --eval-every)")
-    parser.add_argument("--gate-episodes", type=int, default=0,
-                        help="gate: validation episodes against idle per gate (0: off)")
-    parser.add_argument("--gate-criterion", default="margin", choices=GATE_CRITERIA,
-                        help="gate: keep the trained actor on a margin at least the kept one's (margin), or on at least "
-                             "as many validation episodes won, the margin breaking ties (wins), or on a per-episode "
-                             "margin gain positive at one-sided 95 %% (confident), or on the wins rule and at least as "
-                             "many kills per episode as the kept actor and the flow field on the same seeds (fights), "
-                             "or on the confident test and at least the kept actor's kills (confident_fights; the "
-                             "league's --gate-criterion)")
-    parser.add_argument("--action-prior", default=None, choices=ACTION_PRIORS,
-                        help="train and evaluate the actor as a residual over this scripted prior (the same as "
-                             "--preset action_prior=NAME; default: the scenario's training defaults, intercept)")
     args = parser.parse_args(argv)
     try:
         for name in ("steps", "eval_every", "eval_episodes", "threads"):
             if getattr(args, name) < 1:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
-        if args.team not in ("red", "blue"):
-            raise ValueError(f"--team must be red or blue, got {args.team!r}")
         if not args.eval_noise >= 0:
             raise ValueError(f"--eval-noise must be >= 0, got {args.eval_noise}")
         if not args.train_opponent_noise >= 0:
@@ -282,22 +279,10 @@ def main(argv: list[str] | None = None) -> int:
         if args.select_every < 1 or args.eval_every % args.select_every:
             raise ValueError(f"--select-every must be >= 1 and divide --eval-every ({args.eval_every}), "
                              f"got {args.select_every}")
-        if args.gate_episodes < 0:
-            raise ValueError(f"--gate-episodes must be >= 0, got {args.gate_episodes}")
-        if args.gate_episodes and (args.gate_every is None or args.gate_every < 1
-                                   or args.eval_every % args.gate_every):
-            raise ValueError(f"--gate-episodes needs --gate-every N, N >= 1 dividing --eval-every ({args.eval_every}),"
-                             f" got {args.gate_every}")
-        if args.gate_criterion != "margin" and not args.gate_episodes:
-            raise ValueError(f"--gate-criterion {args.gate_criterion} needs a gate: add --gate-every N --gate-episodes G")
-        if 0 < args.gate_episodes < MIN_GATE_EPISODES[args.gate_criterion]:
-            raise ValueError(f"--gate-criterion {args.gate_criterion} needs --gate-episodes >= "
-                             f"{MIN_GATE_EPISODES[args.gate_criterion]} (a paired test), got {args.gate_episodes}")
-        if args.gate_episodes and args.select_episodes:
-            raise ValueError("--gate-episodes and --select-episodes are two different protocols: use one")
-        prior_pairs = [] if args.action_prior is None else [f"action_prior={args.action_prior}"]
-        preset = build_preset(args.algo, [*args.preset, *prior_pairs])
-        config = UAVConfig.from_dict(parse_env_overrides(args.env))
+        league = league_config(args.algo, args.seed, args.preset, args.training, args.env)
+        teams = scenarios.get(league.scenario).teams
+        if args.team not in teams:
+            raise ValueError(f"--team must be one of {', '.join(teams)}, got {args.team!r}")
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -305,94 +290,77 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out) if args.out else Path("runs") / "bench_learning" / f"{args.algo}_seed{args.seed}"
     out.mkdir(parents=True, exist_ok=True)
 
-    shaping = preset.gamma if preset.potential_shaping else None
-    n, local, _ = team_layout(config)
-    opponent = (NoisyTeam(IdleTeam(3 * n), args.train_opponent_noise, seed=args.seed)
-                if args.train_opponent_noise > 0 else "idle")
-    env = TeamEnv(args.team, opponent, config=config, shaping_gamma=shaping, zero_sum=preset.zero_sum,
-                  attack_bonus=preset.attack_bonus)
-    if preset.action_prior is not None:
-        env = PriorActionEnv(env, preset.action_prior, config, preset.action_prior_scale)
-    model = make_model(preset, env, n_agents=n, local_obs_dim=local, seed=args.seed,
-                       overrides={"replay_buffer_kwargs": {"handle_timeout_termination": True}})
-    print(f"preset {preset}\nenv overrides {parse_env_overrides(args.env)}; {platform.processor() or platform.machine()}, "
-          f"torch threads {args.threads}", flush=True)
+    preset, training, config = league.preset(), league.training(), league.env_config()
+    _, model = build(league, args.team, args.train_opponent_noise)
+    print(f"preset {preset}\ntraining {training}\nenv overrides {parse_env_overrides(args.env)}; "
+          f"{platform.processor() or platform.machine()}, torch threads {args.threads}", flush=True)
 
-    baseline = evaluate(IdleTeam(3 * n), config, args.eval_episodes, args.eval_noise, 0, 0.0, args.team)
-    print_point(baseline, "idle")
-    points = [kills_against_idle(evaluate(FrozenPolicy.from_model(model), config, args.eval_episodes,
-                                          args.eval_noise, 0, 0.0, args.team), baseline)]
-    print_point(points[0], "step 0")
+    def point_of(player, steps: int, seconds: float) -> dict:
+        return evaluate(player, config, args.eval_episodes, args.eval_noise, steps, seconds, args.team)
+
+    with training_streams_kept():
+        baseline = point_of(IdleTeam(3 * config.n_per_team), 0, 0.0)
+        print_point(baseline, "idle")
+        points = [kills_against_idle(point_of(frozen_actor(model), 0, 0.0), baseline)]
+        print_point(points[0], "step 0")
     trained, seconds = 0, 0.0
     extra_actors = ["target"] if args.also_target else []
     extra_points: dict[str, list[dict]] = {actor: [] for actor in extra_actors}
     selection = (CheckpointSelection(config, args.select_episodes, args.eval_noise, args.team)
                  if args.select_episodes else None)
-    gate = (ActorGate(config, args.gate_episodes, args.eval_noise, args.team, model, args.gate_criterion)
-            if args.gate_episodes else None)
     selected_points: list[dict] = []
     kept_changed = False  # the kept actor changed since its last evaluation
     while trained < args.steps:
         chunk = min(args.eval_every - trained % args.eval_every, args.steps - trained)
         if selection is not None:
             chunk = min(chunk, args.select_every - trained % args.select_every)
-        if gate is not None:
-            chunk = min(chunk, args.gate_every - trained % args.gate_every)
         start = time.perf_counter()
         model.learn(chunk, reset_num_timesteps=False, progress_bar=False)
         seconds += time.perf_counter() - start
         trained += chunk
-        if selection is not None and (trained % args.select_every == 0 or trained == args.steps):
-            selection.offer(model, trained, seconds)
-            kept_changed = kept_changed or selection.changed
-        if gate is not None and (trained % args.gate_every == 0 or trained == args.steps):
-            gate.check(model)
-        if trained % args.eval_every and trained != args.steps:
-            continue
-        points.append(kills_against_idle(evaluate(FrozenPolicy.from_model(model), config, args.eval_episodes,
-                                                  args.eval_noise, trained, seconds, args.team), baseline))
-        print_point(points[-1], f"step {trained}")
-        for actor in extra_actors:
-            extra_points[actor].append(kills_against_idle(evaluate(
-                FrozenPolicy.from_model(model, actor=actor), config, args.eval_episodes, args.eval_noise, trained,
-                seconds, args.team), baseline))
-            print_point(extra_points[actor][-1], actor)
-        if selection is not None:
-            if kept_changed or not selected_points:
-                point = kills_against_idle(evaluate(selection.best, config, args.eval_episodes, args.eval_noise,
-                                                    trained, seconds, args.team), baseline)
-            else:  # the same kept actor: the same evaluation
-                point = {**selected_points[-1], "steps": trained, "seconds": seconds}
-            kept_changed = False
-            selected_points.append({**point, **selection.best_from})
-            print_point(selected_points[-1], "selected")
-            print(f"{'':>12}  kept: the {selection.best_from['kept_actor']} actor of step "
-                  f"{selection.best_from['kept_step']} (validation win {100 * selection.best_key[0]:.0f} %)", flush=True)
+        with training_streams_kept():  # what is validated and evaluated changes no training
+            if selection is not None and (trained % args.select_every == 0 or trained == args.steps):
+                selection.offer(model, trained, seconds)
+                kept_changed = kept_changed or selection.changed
+            if trained % args.eval_every and trained != args.steps:
+                continue
+            points.append(kills_against_idle(point_of(frozen_actor(model), trained, seconds), baseline))
+            print_point(points[-1], f"step {trained}")
+            for actor in extra_actors:
+                extra_points[actor].append(kills_against_idle(point_of(frozen_actor(model, actor), trained, seconds),
+                                                              baseline))
+                print_point(extra_points[actor][-1], actor)
+            if selection is not None:
+                if kept_changed or not selected_points:
+                    point = kills_against_idle(point_of(selection.best, trained, seconds), baseline)
+                else:  # the same kept actor: the same evaluation
+                    point = {**selected_points[-1], "steps": trained, "seconds": seconds}
+                kept_changed = False
+                selected_points.append({**point, **selection.best_from})
+                print_point(selected_points[-1], "selected")
+                print(f"{'':>12}  kept: the {selection.best_from['kept_actor']} actor of step "
+                      f"{selection.best_from['kept_step']} (validation win {100 * selection.best_key[0]:.0f} %)",
+                      flush=True)
     print(f"training: {trained} env steps in {seconds:.0f} s ({trained / seconds:.0f} steps/s)")
     if selection is not None:
         print(f"checkpoint selection: {selection.validation_env_steps} validation env steps (no training), "
-              f"{args.select_episodes} episodes x 2 actors x {selection.offers} validations")
-    if gate is not None:
-        print(f"gate: {gate.reverted} of {gate.gates} gates reverted the actor; {gate.validation_env_steps} "
-              f"validation env steps (no training), {args.gate_episodes} episodes a gate")
+              f"{args.select_episodes} episodes x {len(ACTORS)} actors x {selection.offers} validations")
 
     with open(out / "curve.csv", "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=FIELDS)
         writer.writeheader()
         for point in points:
             writer.writerow({k: point[k] for k in FIELDS})
-    record = {"args": vars(args), "preset": dataclasses.asdict(preset), "machine": machine_facts(),
-              "baseline": baseline, "curve": points}
+    record = {"args": vars(args), "preset": dataclasses.asdict(preset), "training": training.to_dict(),
+              "env": config.to_dict(), "machine": machine_facts(), "baseline": baseline, "curve": points}
     for actor in extra_actors:
         record[f"{actor}_curve"] = extra_points[actor]
     if selection is not None:
         record["selected_curve"] = selected_points
         record["validation_env_steps"] = selection.validation_env_steps
-    if gate is not None:
-        record["gate"] = {"gates": gate.gates, "reverted": gate.reverted,
-                          "validation_env_steps": gate.validation_env_steps}
     (out / "curve.json").write_text(json.dumps(record, indent=2))
-    plot(points, baseline, out / "curve.png", f"{args.algo} {' '.join(args.preset)} {' '.join(args.env)}")
+    plot(points, baseline, out / "curve.png",
+         f"{args.algo} {' '.join(args.preset)} {' '.join(args.training)} {' '.join(args.env)}")
     print(f"wrote {out}/curve.csv, curve.json, curve.png")
     return 0
 

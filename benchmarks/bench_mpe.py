@@ -35,7 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from policies.presets import AlgoPreset, make_model  # noqa: E402
 from selfplay.league import LeagueConfig, LeagueError, run_league  # noqa: E402
-from selfplay.league.cli import parse_overrides as _parse_overrides  # noqa: E402
+from selfplay.league.cli import parse_overrides  # noqa: E402
 from selfplay.league.metrics import t_interval  # noqa: E402
 from selfplay.teamview.opponents import FrozenPolicy, RandomTeam  # noqa: E402
 from selfplay.teamview.team_env import TeamEnv  # noqa: E402
@@ -178,7 +178,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.learning_starts < 0:
         parser.error(f"--learning-starts must be >= 0, got {args.learning_starts}")
     try:
-        overrides = {"learning_starts": args.learning_starts, **_parse_overrides(args.preset, "--preset")}
+        overrides = {"learning_starts": args.learning_starts, **parse_overrides(args.preset, "--preset")}
         preset = LeagueConfig(scenario=SCENARIO, preset_overrides=overrides).preset()  # validated before training
     except LeagueError as exc:
         parser.error(str(exc))

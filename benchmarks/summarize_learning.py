@@ -2,7 +2,7 @@
 
 Usage::
 
-    python benchmarks/summarize_learning.py RUN_DIR [RUN_DIR ...] [--label NAME] [--curve actor|target|average]
+    python benchmarks/summarize_learning.py RUN_DIR [RUN_DIR ...] [--label NAME] [--curve actor|target|selected]
 
 Reads each run's ``curve.json`` and prints, per evaluation step, every seed's win rate against idle and
 margin over idle, then their mean over the runs with a 95 % Student-t interval across seeds (each run is
@@ -10,9 +10,8 @@ one sample: its own 100-episode figures). Runs that stored each episode's kills 
 line per step with every seed's kills, its kills minus idle's paired by evaluation seed, their mean over the
 seeds with a 95 % t interval, and how many seeds are at least idle's and how many significantly below it (the
 seed's paired 95 % interval under zero). The runs must share their evaluation steps. ``--curve target``
-reads the target actor's points of runs made with ``bench_learning.py --also-target``, ``--curve average``
-the actor average's (stored by runs of earlier versions), ``--curve selected`` the kept actor's of checkpoint selection
-(``--select-episodes``). Nothing is asserted.
+reads the target actor's points of runs made with ``bench_learning.py --also-target``, ``--curve selected`` the kept
+actor's of checkpoint selection (``--select-episodes``). Nothing is asserted.
 """
 
 from __future__ import annotations
@@ -26,8 +25,8 @@ from selfplay.analysis.evaluation import mean_interval, paired_interval
 
 
 def load_curves(runs: list[str], curve: str = "actor") -> list[dict]:
-    """The runs' records, with ``curve`` (the target actor's points for ``"target"``, the actor average's for
-    ``"average"``) as their ``"curve"``."""
+    """The runs' records, with ``curve`` (``"actor"``; the target actor's points for ``"target"``, the kept actor's
+    of checkpoint selection for ``"selected"``) as their ``"curve"``."""
     key = "curve" if curve == "actor" else f"{curve}_curve"
     curves = []
     for run in runs:
@@ -66,9 +65,9 @@ def main(argv: list[str] | None = None) -> int:
                                      description=__doc__.split("\n")[0])
     parser.add_argument("runs", nargs="+", help="bench_learning output folders (one per seed)")
     parser.add_argument("--label", default="", help="name of the configuration in the printout")
-    parser.add_argument("--curve", choices=("actor", "target", "average", "selected"), default="actor",
-                        help="the actor's points, the target actor's (runs made with --also-target), the actor "
-                             "average's (runs of earlier versions) or the selected actor's (--select-episodes)")
+    parser.add_argument("--curve", choices=("actor", "target", "selected"), default="actor",
+                        help="the actor's points, the target actor's (runs made with --also-target) or the selected "
+                             "actor's (--select-episodes)")
     args = parser.parse_args(argv)
     try:
         curves = load_curves(args.runs, args.curve)

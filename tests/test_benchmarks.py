@@ -42,10 +42,11 @@ def _load_learning():
     return load_script("bench_learning")
 
 
+@pytest.mark.slow
 def test_bench_learning_writes_the_curve(tmp_path, capsys):
     argv = ["--steps", "120", "--eval-every", "60", "--eval-episodes", "2", "--env", "max_steps=30",
             "--preset", "learning_starts=20", "--preset", "actor_hidden=[8]", "--preset", "critic_hidden=[8]",
-            "--preset", "buffer_size=500", "--out", str(tmp_path), "--also-target"]
+            "--preset", "buffer_size=500", "--also-target", "--out", str(tmp_path)]
     assert _load_learning().main(argv) == 0
     out = capsys.readouterr().out
     assert out.count("margin") == 6  # idle, then steps 0, 60 and 120, and the target actor at 60 and 120
@@ -53,8 +54,21 @@ def test_bench_learning_writes_the_curve(tmp_path, capsys):
     rows = (tmp_path / "curve.csv").read_text().splitlines()
     assert rows[0].startswith("steps,") and [r.split(",")[0] for r in rows[1:]] == ["0", "60", "120"]
     assert (tmp_path / "curve.png").stat().st_size > 0
+    record = json.loads((tmp_path / "curve.json").read_text())
+    assert record["training"] == {"action_prior": "intercept", "action_prior_scale": 0.25, "zero_sum": True,
+                                  "potential_shaping": True}  # the drones' training defaults, as the league's
+    assert record["preset"]["actor_hidden"] == [8] and record["env"]["max_steps"] == 30
+    # one seed gives one run: the same points again (but the seconds)
+    assert _load_learning().main([*argv[:-2], "--out", str(tmp_path / "again")]) == 0
+    again = json.loads((tmp_path / "again" / "curve.json").read_text())
+
+    def untimed(points):
+        return [{k: v for k, v in p.items() if k != "seconds"} for p in points]
+    assert untimed(again["curve"]) == untimed(record["curve"]) and untimed(again["target_curve"]) == untimed(
+        record["target_curve"])
 
 
+@pytest.mark.slow
 def test_bench_learning_selects_checkpoints_on_validation_seeds(tmp_path, capsys):
     import json
 
@@ -92,92 +106,77 @@ def test_bench_learning_selects_checkpoints_on_validation_seeds(tmp_path, capsys
     assert {p["kept_step"] for p in record["selected_curve"]} <= {30, 60, 90, 120}
 
 
-def test_bench_learning_gate_reverts_a_worse_actor_in_place(tmp_path, capsys):
-    import json
+TINY = ["--preset", "learning_starts=20", "--preset", "actor_hidden=[8]", "--preset", "critic_hidden=[8]",
+        "--preset", "buffer_size=500"]
 
+
+@pytest.mark.parametrize("algo", ["maddpg", "matd3"])
+def test_bench_learning_trains_the_leagues_learner(algo):
+    """The training env and model are the league's (make_team_env, make_team_model) under the run's LeagueConfig,
+    seeded as train_team seeds them: evaluations between the chunks of training leave its streams as they were
+    (matd3's target smoothing draws from torch's, which freezing an actor draws from), so the trained weights are
+    train_team's with the same arguments."""
     import torch as th
 
-    from selfplay.league.controller import GatePlay
-    from envs.config import UAVConfig
-    from policies import make_model
-    from selfplay.teamview.team_env import TeamEnv
+    from selfplay.league import make_team_env, make_team_model, train_team
+    from selfplay.teamview.opponents import NoisyTeam
 
     module = _load_learning()
-    argv = ["--steps", "120", "--eval-every", "60", "--eval-episodes", "2", "--env", "max_steps=30",
-            "--preset", "learning_starts=20", "--preset", "actor_hidden=[8]", "--preset", "critic_hidden=[8]",
-            "--preset", "buffer_size=500", "--out", str(tmp_path), "--gate-episodes", "2", "--gate-every", "30"]
-    assert module.main(argv) == 0
-    out = capsys.readouterr().out
-    record = json.loads((tmp_path / "curve.json").read_text())
-    assert record["gate"]["gates"] == 4 and 0 <= record["gate"]["reverted"] <= 4
-    assert record["gate"]["validation_env_steps"] == 4 * 2 * 2 * 30  # 4 gates x 2 actors x 2 episodes of 30 steps
-    assert f"{record['gate']['reverted']} of 4 gates reverted" in out
-    # a worse actor goes back to the kept weights, in the same tensors; a better one is kept
-    model = make_model("maddpg", TeamEnv("red", "idle", max_steps=30), overrides={"buffer_size": 100})
-    gate = module.ActorGate(UAVConfig(max_steps=30), 2, 0.1, "red", model)
-    params = list(model.policy.actor.parameters())
-    kept = [p.detach().clone() for p in params]
-    with th.no_grad():
-        for p in params:
-            p.add_(1.0)
-    # (margin, wins) of (trained, kept) per gate: a lower margin with more wins, then a higher one with fewer
-    plays = iter([GatePlay(-1.0, 2, ()), GatePlay(0.0, 1, ()), GatePlay(1.0, 0, ()), GatePlay(0.0, 1, ())])
-    seeds = []
-    gate._play = lambda player, seed_base: (seeds.append(seed_base), next(plays))[1]
-    assert gate.check(model) is False and gate.reverted == 1  # the margin gate (the default) judges margins
-    assert all(a is b for a, b in zip(params, model.policy.actor.parameters()))
-    assert all(th.equal(p, k) for p, k in zip(params, kept))
-    assert gate.check(model) is True and gate.reverted == 1
-    assert seeds == [20_000, 20_000, 20_002, 20_002]  # both actors on the same seeds, fresh ones at each gate
-    wins_gate = module.ActorGate(UAVConfig(max_steps=30), 2, 0.1, "red", model, criterion="wins")
-    plays = iter([GatePlay(*play, ()) for play in [(-1.0, 2), (0.0, 1), (1.0, 0), (0.0, 1), (-0.5, 1), (0.0, 1)]])
-    wins_gate._play = lambda player, seed_base: next(plays)
-    assert wins_gate.check(model) is True  # more wins, whatever the margin
-    assert wins_gate.check(model) is False  # fewer wins, whatever the margin
-    assert wins_gate.check(model) is False and wins_gate.reverted == 2  # as many wins: the margin decides
-    # a real gate counts the validation episodes won
-    real = module.ActorGate(UAVConfig(max_steps=30), 3, 0.1, "red", model, criterion="wins")
-    margin, wins, margins, kills = real._play(module.FrozenPolicy.from_model(model), 20_000)
-    point = module.evaluate(module.FrozenPolicy.from_model(model), UAVConfig(max_steps=30), 3, 0.1, 0, 0.0,
-                            seed_base=20_000)
-    assert (margin, wins) == (point["margin"], round(3 * point["win_rate"])) and isinstance(wins, int)
-    assert kills == point["kills"]  # the fights gate sees the team's kills per episode
-    assert len(margins) == 3 and sum(margins) / 3 == pytest.approx(margin)
-    confident = module.ActorGate(UAVConfig(max_steps=30), 3, 0.1, "red", model, criterion="confident")
-    plays = iter([GatePlay(1.0, 1, (-2.0, 0.0, 5.0)), GatePlay(0.0, 1, (-2.0, 0.0, 2.0)),
-                  GatePlay(1.0, 1, (-1.0, 1.0, 3.0)), GatePlay(0.0, 1, (-2.0, 0.0, 2.0))])
-    confident._play = lambda player, seed_base: next(plays)
-    assert confident.check(model) is False and confident.check(model) is True  # a lucky gain, then a steady one
-    fights = module.ActorGate(UAVConfig(max_steps=30), 3, 0.1, "red", model, criterion="fights")
-    # per gate: the flow field (idle in the trained seat), the trained actor, the kept one
-    plays = iter([GatePlay(-1.0, 1, (), 0.5), GatePlay(1.0, 2, (), 0.5), GatePlay(0.0, 1, (), 1.0),
-                  GatePlay(-1.0, 1, (), 1.5), GatePlay(1.0, 2, (), 1.0), GatePlay(0.0, 1, (), 1.0),
-                  GatePlay(-1.0, 1, (), 0.5), GatePlay(1.0, 2, (), 1.0), GatePlay(0.0, 1, (), 1.0)])
-    players = []
-    fights._play = lambda player, seed_base: (players.append(type(player).__name__), next(plays))[1]
-    assert fights.check(model) is False  # more wins with fewer kills than the kept actor
-    assert fights.check(model) is False  # as many as the kept actor, fewer than the flow field
-    assert fights.check(model) is True and fights.reverted == 2
-    assert players[:3] == ["IdleTeam", "FrozenPolicy", "FrozenPolicy"]
-    confident_fights = module.ActorGate(UAVConfig(max_steps=30), 3, 0.1, "red", model, criterion="confident_fights")
-    # per gate: the trained actor, the kept one (no flow-field episodes)
-    plays = iter([GatePlay(1.0, 1, (-1.0, 1.0, 3.0), 0.5), GatePlay(0.0, 1, (-2.0, 0.0, 2.0), 1.0),
-                  GatePlay(1.0, 1, (-1.0, 1.0, 3.0), 1.0), GatePlay(0.0, 1, (-2.0, 0.0, 2.0), 1.0)])
-    players.clear()
-    confident_fights._play = lambda player, seed_base: (players.append(type(player).__name__), next(plays))[1]
-    assert confident_fights.check(model) is False  # a steady margin gain bought with kills
-    assert confident_fights.check(model) is True and confident_fights.reverted == 1
-    assert players == ["FrozenPolicy"] * 4
-    assert module.main([*argv, "--gate-criterion", "wins"]) == 0
-    assert json.loads((tmp_path / "curve.json").read_text())["args"]["gate_criterion"] == "wins"
-    assert module.main([*argv[:-4], "--gate-criterion", "wins"]) == 2  # a criterion needs a gate
-    assert "--gate-criterion wins needs a gate" in capsys.readouterr().err
-    assert module.main([*argv[:-4], "--gate-every", "30", "--gate-episodes", "1", "--gate-criterion", "confident"]) == 2
-    assert "confident needs --gate-episodes >= 2" in capsys.readouterr().err
-    assert module.main([*argv, "--select-episodes", "2"]) == 2  # one protocol at a time
-    assert module.main([*argv[:-2], "--gate-every", "40"]) == 2  # must divide --eval-every
-    assert module.main(argv[:-2]) == 2  # --gate-episodes without --gate-every
-    assert "--gate-every" in capsys.readouterr().err
+    config = module.league_config(algo, 3, TINY[1::2], [], ["max_steps=30", "obstacle_max_speed=0.1"])
+    assert config.obstacle_speed == 0.1 and config.env_config().max_steps == 30
+    league_env = make_team_env(config, "red")
+    league_model = make_team_model(config, "red", league_env)
+    env, model = module.build(config, "red")  # after the other model: building one reseeds the global streams
+    assert type(env) is type(league_env) and model.policy.action_prior == "intercept"  # the training defaults
+    first = {k: v.clone() for k, v in model.policy.state_dict().items()}
+    assert all(th.equal(v, league_model.policy.state_dict()[k]) for k, v in first.items())
+    model.learn(50, reset_num_timesteps=False, progress_bar=False)
+    with module.training_streams_kept():
+        for actor in ("online", "target"):
+            module.evaluate(module.frozen_actor(model, actor), config.env_config(), 1, 0.1, 0, 0.0)
+    model.learn(70, reset_num_timesteps=False, progress_bar=False)
+    tiny = {"learning_starts": 20, "actor_hidden": [8], "critic_hidden": [8], "buffer_size": 500}
+    reference = train_team("red", "idle", 120, 3, algo=algo, preset=tiny, env={"max_steps": 30}, obstacle_speed=0.1)
+    trained = model.policy.state_dict()
+    assert all(th.equal(v, reference.policy.state_dict()[k]) for k, v in trained.items())
+    assert not all(th.equal(v, first[k]) for k, v in trained.items())  # it did train
+    # the target actor is the Polyak average, not the online actor
+    target = module.frozen_actor(model, "target").state_dict()
+    assert all(th.equal(v, model.policy.actor_target.state_dict()[k]) for k, v in target.items())
+    assert not all(th.equal(v, model.policy.actor.state_dict()[k]) for k, v in target.items())
+    with pytest.raises(ValueError, match="actor"):
+        module.frozen_actor(model, "average")
+    # the bare actor flies no prior; a noisy idle draws from a stream of the run seed
+    bare = module.league_config("maddpg", 3, TINY[1::2], ["action_prior=null", "zero_sum=false"], ["max_steps=30"])
+    env, model = module.build(bare, "blue", opponent_noise=0.2)
+    assert model.policy.action_prior is None and env.unwrapped is env and env.team == "blue"
+    noisy = env.opponent
+    assert isinstance(noisy, NoisyTeam) and noisy.sigma == 0.2
+    again = module.build(bare, "blue", opponent_noise=0.2)[0].opponent
+    assert noisy.rng.normal() == again.rng.normal()
+
+
+@pytest.mark.slow
+def test_bench_learning_trains_the_same_whatever_it_evaluates(tmp_path):
+    """One seed, one training: the target actor's points and checkpoint selection's validations change no training
+    (matd3: its target smoothing draws from the stream freezing an actor draws from)."""
+    argv = ["--algo", "matd3", "--steps", "120", "--eval-every", "60", "--eval-episodes", "2", "--env",
+            "max_steps=30", *TINY]
+    script = _load_learning()
+    assert script.main([*argv, "--out", str(tmp_path / "plain")]) == 0
+    assert script.main([*argv, "--also-target", "--select-episodes", "2", "--select-every", "30",
+                        "--out", str(tmp_path / "busy")]) == 0
+    plain, busy = (json.loads((tmp_path / name / "curve.json").read_text())["curve"] for name in ("plain", "busy"))
+    assert [{k: v for k, v in p.items() if k != "seconds"} for p in plain] == [
+        {k: v for k, v in p.items() if k != "seconds"} for p in busy]
+
+
+@pytest.mark.parametrize("flag", ["--gate-every", "--gate-episodes", "--gate-criterion", "--action-prior",
+                                  "--snapshot-actor"])
+def test_bench_learning_has_no_removed_option(tmp_path, flag):
+    with pytest.raises(SystemExit) as exit_info:
+        _load_learning().main([flag, "1", "--out", str(tmp_path)])
+    assert exit_info.value.code == 2
 
 
 def test_bench_learning_trains_the_blue_team_from_its_side(tmp_path, capsys):
@@ -207,7 +206,10 @@ def test_bench_learning_trains_the_blue_team_from_its_side(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("argv, message", [(["--steps", "0"], "--steps"), (["--preset", "depth=3"], "depth"),
-                                           (["--algo", "ppo"], "ppo"), (["--team", "green"], "--team")])
+                                           (["--algo", "ppo"], "ppo"), (["--team", "green"], "--team"),
+                                           (["--training", "depth=3"], "depth"),
+                                           (["--training", "zero_sum=maybe"], "zero_sum"),
+                                           (["--env", "obstacle_max_speed=-1"], "obstacle_max_speed")])
 def test_bench_learning_rejects_bad_arguments(tmp_path, capsys, argv, message):
     assert _load_learning().main([*argv, "--out", str(tmp_path)]) == 2
     assert message in capsys.readouterr().err
@@ -236,18 +238,28 @@ def test_bench_throughput_rejects_bad_arguments(argv, capsys):
     assert exc.value.code == 2
 
 
-def test_bench_league_measures_the_code_paths_in_turn_and_checks_they_play_the_same_rounds(capsys):
+@pytest.mark.slow
+def test_bench_league_measures_the_code_paths_in_turn_and_checks_they_play_the_same_rounds(capsys, monkeypatch):
     bench = load_script("bench_league")
-    from selfplay.league import controller
+    from selfplay.league import training
+    from policies import presets
 
-    make_model = controller.make_model
+    paths = []
+    use_path = bench.use_path
+
+    def spy(league, path):
+        paths.append((path, [model.fast_update for model in use_path(league, path).models.values()]))
+        return league
+    monkeypatch.setattr(bench, "use_path", spy)
     bench.main(["--rounds", "1", "--modes", "semi-static", "--paths", "fast", "sb3"])
     out = capsys.readouterr().out
     for label in ("path fast, repeat 1", "path sb3, repeat 1", "semi-static   train"):
         assert label in out, label
-    assert controller.make_model is make_model  # the league's model factory is restored
+    assert paths == [("fast", [True, True]), ("sb3", [False, False])]
+    assert training.make_model is presets.make_model  # the league's model factory is the library's, unpatched
 
 
+@pytest.mark.slow
 def test_bench_league_measures_each_learner(capsys, monkeypatch):
     bench = load_script("bench_league")
     seen = []
@@ -257,9 +269,19 @@ def test_bench_league_measures_each_learner(capsys, monkeypatch):
         seen.append(learner)
         return measure(mode, rounds, seed, speed, path, learner)
     monkeypatch.setattr(bench, "measure", spy)
+    priors = []
+    league = bench.League
+
+    def built(config, out):  # the league each learner runs: its training settings and its models' prior
+        made = league(config, out)
+        priors.append((config.training().action_prior, config.training().zero_sum,
+                       {model.policy.action_prior for model in made.models.values()}))
+        return made
+    monkeypatch.setattr(bench, "League", built)
     bench.main(["--rounds", "1", "--modes", "semi-static", "--learners", "default", "bare"])
     out = capsys.readouterr().out
     assert seen == ["default", "bare"]
+    assert priors == [("intercept", True, {"intercept"}), (None, False, {None})]
     assert "learner default, path fast, repeat 1" in out and "learner bare, path fast, repeat 1" in out
     assert bench.LEARNERS["bare"] == {"action_prior": None, "zero_sum": False}
 
@@ -304,9 +326,8 @@ def test_bench_league_builds_each_paths_models(tmp_path):
     from selfplay.league import League, LeagueConfig
 
     for path, fast in {"fast": True, "sb3": False}.items():
-        with bench.code_path(path):
-            league = League(LeagueConfig(rounds=1, quiet=True, preset_overrides=dict(
-                actor_hidden=(8,), critic_hidden=(8,), buffer_size=100)), tmp_path)
+        league = bench.use_path(League(LeagueConfig(rounds=1, quiet=True, preset_overrides=dict(
+            actor_hidden=(8,), critic_hidden=(8,), buffer_size=100)), tmp_path), path)
         for model in league.models.values():
             assert model.fast_update is fast and model.fast_update_applies() is fast, path
 
@@ -408,20 +429,25 @@ def test_bench_league_strength_pairs_snapshots_seat_by_seat(tiny_league, tmp_pat
 
 
 def test_bench_league_strength_summaries_need_no_run_folder(tiny_league, tmp_path, capsys):
-    """A result stores its run's mode, speed, seed and snapshot actor, so ``--from-json`` summarizes it where the
-    run folder is gone; an older result without them, whose run is gone, is refused by name."""
+    """A result stores its run's mode, speed and seed, so ``--from-json`` summarizes it where the run folder is
+    gone; an older result without them, whose run is gone, is refused by name."""
     import json
 
     target = tmp_path / "strength.json"
     assert _load_strength().main([str(tiny_league), "--episodes", "2", "--out", str(target)]) == 0
     (result,) = json.loads(target.read_text())
-    assert result["config"] == {"mode": "semi-static", "obstacle_speed": 0.05, "seed": 3,
-                                "snapshot_actor": "online"}
+    assert result["config"] == {"mode": "semi-static", "obstacle_speed": 0.05, "seed": 3}
     moved = tmp_path / "moved.json"
     moved.write_text(json.dumps([dict(result, run=str(tmp_path / "gone"))]))
     capsys.readouterr()
     assert _load_strength().main(["--from-json", str(moved)]) == 0
-    assert "semi-static v_max 0.05 round 2: 2 snapshots" in capsys.readouterr().out
+    summary = capsys.readouterr().out
+    assert "semi-static v_max 0.05 round 2: 2 snapshots" in summary
+    # a result stored while the league had --snapshot-actor (always "online" in results/) reads the same
+    moved.write_text(json.dumps([dict(result, run=str(tmp_path / "gone"),
+                                      config=dict(result["config"], snapshot_actor="online"))]))
+    assert _load_strength().main(["--from-json", str(moved)]) == 0
+    assert capsys.readouterr().out == summary
     moved.write_text(json.dumps([{k: v for k, v in result.items() if k != "config"} | {"run": str(tmp_path / "gone")}]))
     assert _load_strength().main(["--from-json", str(moved)]) == 2
     err = capsys.readouterr().err
@@ -547,23 +573,35 @@ def test_bench_learning_trains_a_residual_over_the_intercept_prior(tmp_path, cap
     import json
 
     script = _load_learning()
-    argv = ["--steps", "60", "--eval-every", "60", "--eval-episodes", "2", "--env", "max_steps=40",
-            "--preset", "learning_starts=20", "--preset", "actor_hidden=[8]", "--preset", "critic_hidden=[8]",
-            "--preset", "buffer_size=500", "--out", str(tmp_path), "--action-prior", "intercept",
-            "--gate-every", "30", "--gate-episodes", "2"]
+    argv = ["--steps", "60", "--eval-every", "60", "--eval-episodes", "2", "--env", "max_steps=40", *TINY,
+            "--out", str(tmp_path), "--training", "action_prior=intercept", "--training", "action_prior_scale=0.5"]
     assert script.main(argv) == 0
     record = json.loads((tmp_path / "curve.json").read_text())
-    assert record["args"]["action_prior"] == "intercept" and record["gate"]["gates"] == 2
-    assert record["preset"]["action_prior"] == "intercept"
+    assert record["args"]["training"] == ["action_prior=intercept", "action_prior_scale=0.5"]
+    assert record["training"]["action_prior"] == "intercept" and record["training"]["action_prior_scale"] == 0.5
     # the untrained actor (action 0) over the prior flies the intercept team: the same episodes
     from selfplay.teamview.opponents import PriorTeam, make_prior
 
     config = script.UAVConfig(max_steps=40)
     alone = script.evaluate(PriorTeam(script.IdleTeam(12), make_prior("intercept", config)), config, 2, 0.1, 0, 0.0)
     assert record["curve"][0]["margin"] == alone["margin"] and record["curve"][0]["kills"] == alone["kills"]
-    with pytest.raises(SystemExit) as exit_info:
-        script.main(["--action-prior", "chase", "--out", str(tmp_path)])
-    assert exit_info.value.code == 2
+    assert script.main(["--training", "action_prior=chase", "--out", str(tmp_path)]) == 2
+    assert "action_prior" in capsys.readouterr().err
+
+
+def test_bench_learning_trains_the_bare_actor_from_the_flow_field(tmp_path):
+    import json
+
+    script = _load_learning()
+    argv = ["--steps", "30", "--eval-every", "30", "--eval-episodes", "2", "--env", "max_steps=40", *TINY,
+            "--out", str(tmp_path), "--training", "action_prior=null", "--training", "zero_sum=false"]
+    assert script.main(argv) == 0
+    record = json.loads((tmp_path / "curve.json").read_text())
+    assert record["training"] == {"action_prior": None, "action_prior_scale": 1.0, "zero_sum": False,
+                                  "potential_shaping": True}
+    # no prior: the untrained actor (action 0) is the flow field, idle itself, episode by episode
+    start, baseline = record["curve"][0], record["baseline"]
+    assert start["margin"] == baseline["margin"] and start["episode_kills"] == baseline["episode_kills"]
 
 
 def _curve_file(folder, seed, wins, target=None):
@@ -590,6 +628,9 @@ def test_summarize_learning_averages_the_seeds(tmp_path, capsys):
     assert "win %  60  80  mean  70.0" in capsys.readouterr().out
     assert module.main([_curve_file(tmp_path / "c", 2, 0.5), "--curve", "target"]) == 2
     assert "no target curve" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_info:  # the actor average is a removed option (docs/experiments.md)
+        module.main([*runs, "--curve", "average"])
+    assert exit_info.value.code == 2
 
 
 def test_summarize_learning_pairs_the_kills_with_idles_seed_by_seed(tmp_path, capsys):
@@ -636,31 +677,6 @@ def test_same_rounds_compares_grids_without_their_timings(tmp_path, capsys):
     assert module.main([str(tmp_path / "a" / "runs"), str(tmp_path / "b")]) == 1  # compare's own layout
     assert module.main([str(tmp_path / "a"), str(tmp_path / "empty")]) == 2
     assert "holds no rounds.csv" in capsys.readouterr().err
-
-
-def test_gate_counts_reads_the_gate_columns_of_a_run(tmp_path, capsys):
-    module = load_script("gate_counts")
-    header = ("round,red_reward,blue_reward,winner,trained,train_seconds,eval_seconds,env_steps,gradient_steps,"
-              "red_gate,red_gate_gain,blue_gate,blue_gate_gain\n")
-    rows = ["1,-3,-4,red,red+blue,2.0,0.1,600,100,kept,0.5,reverted,-1.0\n",
-            "2,-3,-4,red,blue,4.0,0.1,300,60,,,reverted,-2.0\n",
-            "3,-3,-4,blue,red,3.0,0.1,310,62,reverted,-0.1,,\n",
-            "4,-3,-4,blue,red,3.0,0.1,310,0,kept,0.0,,\n"]  # a warm-up round: kept, no gradient step
-    (tmp_path / "gated").mkdir()
-    (tmp_path / "gated" / "rounds.csv").write_text(header + "".join(rows))
-    figures = module.gate_counts(tmp_path / "gated")
-    assert figures["gates"] == {"red": {"reverted": 1, "judged": 3, "kept_updated": 1},
-                                "blue": {"reverted": 2, "judged": 2, "kept_updated": 0}}
-    assert (figures["rounds"], figures["env_steps"], figures["gradient_steps"]) == (4, 1520, 222)
-    assert figures["train_seconds_per_round"] == 3.0
-    (tmp_path / "plain").mkdir()
-    (tmp_path / "plain" / "rounds.csv").write_text("round,train_seconds,env_steps,gradient_steps\n1,1.5,300,0\n")
-    assert module.main([str(tmp_path / "gated"), str(tmp_path / "plain")]) == 0
-    out = capsys.readouterr().out
-    assert ("red reverted 1 of 3 (kept 1 that made gradient steps); blue reverted 2 of 2 (kept 0 that made gradient "
-            "steps); 1,520 training env steps") in out and "ungated" in out
-    assert module.main([str(tmp_path / "missing")]) == 2
-    assert "no rounds.csv" in capsys.readouterr().err
 
 
 def test_grid_schedule_reads_the_overhead_off_compare_json(tmp_path, capsys):
