@@ -97,22 +97,27 @@ def test_preactivation_penalty_pulls_the_pre_tanh_outputs_toward_zero():
     assert after_on < 0.9 * before_on
 
 
+@pytest.mark.slow
 def test_training_against_idle_beats_the_flow_field_on_the_real_scenario():
-    """The default 4v4 scenario and the default ``maddpg`` preset, nothing cut: after 40,000 env steps
-    against ``idle`` (about 130 episodes, a little more than a 100-round paper league gives a team), the
-    trained red team's margin over idle beats idle's own margin on the same 30 evaluation seeds. The old
+    """The default 4v4 scenario, the default ``maddpg`` preset and the bare actor's training env (the drones'
+    training settings without the prior and the zero-sum reward: potential shaping at the preset's γ), nothing cut:
+    after 40,000 env steps against ``idle`` (about 130 episodes, a little more than a 100-round paper league gives a
+    team), the trained red team's margin over idle beats idle's own margin on the same 30 evaluation seeds. The old
     learner (PyTorch init, no penalty) fell about 140 below idle within 20,000 steps (docs/experiments.md)."""
     from selfplay.analysis.evaluation import evaluate_matchup, summarize_matches
+    from selfplay.scenarios.uav import UAV_BARE_LEARNER
     from selfplay.teamview.opponents import FrozenPolicy, IdleTeam
+    from selfplay.teamview.training import make_training_env, training_config
 
     threads = th.get_num_threads()
     th.set_num_threads(1)  # one thread: the same arithmetic on every machine of this kind
     try:
         preset = PRESETS["maddpg"]
-        env = TeamEnv("red", "idle", shaping_gamma=preset.gamma if preset.potential_shaping else None,
-                      zero_sum=preset.zero_sum)
+        training = training_config(overrides=UAV_BARE_LEARNER)
+        assert training.potential_shaping and not training.zero_sum and training.action_prior is None
+        env = make_training_env("red", training, gamma=preset.gamma)
         n, local, _ = team_layout(env.config)
-        model = make_model(preset, env, n_agents=n, local_obs_dim=local, seed=1,
+        model = make_model(preset, env, n_agents=n, local_obs_dim=local, seed=1, training=training,
                            overrides={"replay_buffer_kwargs": {"handle_timeout_termination": True}})
         model.learn(40_000)
         seeds = [10_000 + k for k in range(30)]
