@@ -328,7 +328,7 @@ def test_a_run_of_the_bare_actor_resumes_only_with_its_flags(tmp_path, capsys):
     from selfplay.league import main
 
     tiny = ["--preset", "actor_hidden=[8]", "--preset", "critic_hidden=[8]", "--preset", "learning_starts=20",
-            "--env", "max_steps=30", "--quiet", "--seed", "2"]
+            "--env", "max_steps=30", "--seed", "2"]
     bare = ["--training", "action_prior=null", "--training", "zero_sum=false"]
     out = tmp_path / "run"
     assert main(tiny + bare + ["--rounds", "1", "--out", str(out)]) == 0

@@ -29,7 +29,7 @@ REPO = Path(__file__).resolve().parents[1]
 TINY_ENV = {"max_steps": 40}
 TINY_PRESET = {"actor_hidden": [16], "critic_hidden": [32], "learning_starts": 10, "buffer_size": 5000}
 CLI_TINY = ["--env", "max_steps=40", "--preset", "actor_hidden=[16]", "--preset", "critic_hidden=[32]",
-            "--preset", "learning_starts=10", "--preset", "buffer_size=5000", "--quiet"]
+            "--preset", "learning_starts=10", "--preset", "buffer_size=5000"]
 
 
 def tiny(mode="semi-static", rounds=4, **kw):
@@ -229,7 +229,7 @@ def test_divergence_stops_with_a_clear_message_and_keeps_the_last_round(tmp_path
 ])
 def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, capsys, args, message):
     out = tmp_path / "run"
-    assert main(["--out", str(out), "--quiet", *args]) == 2
+    assert main(["--out", str(out), *args]) == 2
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1
     assert not out.exists()
@@ -256,7 +256,7 @@ def test_help_documents_every_flag(capsys):
         main(["--help"])
     text = capsys.readouterr().out
     for flag in ("--mode", "--algo", "--seed", "--obstacle-speed", "--episodes-per-round", "--eval-episodes",
-                 "--eval-noise", "--out", "--resume", "--env", "--device", "--quiet", "--rounds", "--preset", "--training"):
+                 "--eval-noise", "--out", "--resume", "--env", "--device", "--rate-every", "--rounds", "--preset", "--training"):
         assert flag in text
 
 

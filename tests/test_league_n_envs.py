@@ -19,7 +19,7 @@ TIMING = ("train_seconds", "eval_seconds")
 TINY = ["--preset", "actor_hidden=[16]", "--preset", "critic_hidden=[32]", "--preset", "learning_starts=100",
         "--preset", "batch_size=8", "--preset", "preactivation_penalty=1.0", "--training", "potential_shaping=false",
         "--training", "action_prior=null", "--training", "zero_sum=false",
-        "--quiet"]  # the learner's values of commit e5a9eb1, pinned against later changes of the defaults
+        "--rate-every", "0"]  # the learner's values of commit e5a9eb1, pinned against later changes of the defaults
 BEFORE = {
     "semi_maddpg": ["--mode", "semi-static", "--algo", "maddpg", "--seed", "3", "--rounds", "6"],
     "simul_matd3": ["--mode", "simultaneous", "--algo", "matd3", "--seed", "2", "--rounds", "3",

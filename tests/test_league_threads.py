@@ -16,7 +16,7 @@ from selfplay.league import main
 TIMING = ("train_seconds", "eval_seconds")
 TINY = ["--env", "max_steps=40", "--preset", "actor_hidden=[16]", "--preset", "critic_hidden=[64]",
         "--preset", "learning_starts=10", "--preset", "buffer_size=5000", "--preset", "batch_size=64",
-        "--seed", "6", "--quiet"]
+        "--seed", "6"]
 
 
 def _rows(path: Path) -> list[dict[str, str]]:

@@ -19,7 +19,7 @@ from selfplay.league.controller import draw_opponent_rounds
 DATA = Path(__file__).parent / "data" / "rounds_one_arena"
 TIMING = ("train_seconds", "eval_seconds")
 TINY = ["--env", "max_steps=40", "--preset", "actor_hidden=[16]", "--preset", "critic_hidden=[32]",
-        "--preset", "learning_starts=10", "--preset", "buffer_size=5000", "--quiet"]
+        "--preset", "learning_starts=10", "--preset", "buffer_size=5000", "--rate-every", "0"]
 
 
 def _rows(path: Path) -> list[dict[str, str]]:
@@ -100,7 +100,7 @@ def test_latest_is_the_default_and_leaves_rounds_csv_unchanged(tmp_path, matches
                      "--preset", "batch_size=8", "--preset", "preactivation_penalty=1.0", "--training",
                      "potential_shaping=false", "--training", "action_prior=null", "--training", "zero_sum=false",
                      # the fixture's learner values (commit e5a9eb1)
-                     "--quiet", "--opponents", "latest", "--out", str(out)]) == 0
+                     "--rate-every", "0", "--opponents", "latest", "--out", str(out)]) == 0
     finally:
         th.set_num_threads(threads)
     assert (out / "rounds.csv").read_text().splitlines()[0] == (DATA / "semi_maddpg.csv").read_text().splitlines()[0]

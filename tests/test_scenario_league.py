@@ -78,7 +78,7 @@ def test_league_refuses_bad_scenario_input(tmp_path):
         LeagueConfig(scenario="mpe2_simple_tag", env={"no_such_keyword": 1})
     with pytest.raises(LeagueError, match="potential_shaping"):
         LeagueConfig(scenario="mpe2_simple_tag", training_overrides={"potential_shaping": True})
-    assert main(["--scenario", "nope", "--out", str(tmp_path / "x"), "--quiet"]) == 2
+    assert main(["--scenario", "nope", "--out", str(tmp_path / "x")]) == 2
     assert not (tmp_path / "x").exists()
 
 

@@ -55,7 +55,7 @@ def league_config(case: str):
     preset = kwargs.pop("preset_overrides", dict(PRESET))
     training = kwargs.pop("training_overrides", dict(TRAINING))
     return LeagueConfig(seed=3, env={"max_steps": 300}, preset_overrides=preset, training_overrides=training,
-                        quiet=True, **kwargs)
+                        rate_every=0, quiet=True, **kwargs)
 
 
 def rows_without_timing(path: Path) -> tuple[list[str], list[dict[str, str]]]:

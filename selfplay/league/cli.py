@@ -78,11 +78,13 @@ def build_parser(prog: str = "python -m selfplay.league") -> argparse.ArgumentPa
     parser.add_argument("--window", type=int, default=10, help="pool: how many of the last snapshots may be met")
     parser.add_argument("--latest-ratio", type=float, default=0.5,
                         help="pool: probability that a training episode meets the latest opponent")
+    parser.add_argument("--rate-every", type=int, default=25,
+                        help="rate both teams against the fixed panel of scripted anchors in round 1 and every this "
+                             "many rounds (0: never); rounds.csv gains <team>_rating and <team>_rating_sigma")
     parser.add_argument("--device", default="cpu", help="torch device (cpu, cuda)")
     parser.add_argument("--threads", type=int, default=1,
                         help="torch CPU threads of this process (recorded in config.json; not part of the run "
                              "identity): the presets' small networks run fastest on one")
-    parser.add_argument("--quiet", action="store_true", help="no progress bar")
     return parser
 
 
@@ -101,12 +103,12 @@ def config_from_args(args: argparse.Namespace) -> LeagueConfig:
                         eval_episodes=args.eval_episodes, eval_noise=args.eval_noise, env=env,
                         preset_overrides=parse_overrides(args.preset, "--preset"),
                         training_overrides=parse_overrides(args.training, "--training"), opponents=args.opponents,
-                        window=args.window, latest_ratio=args.latest_ratio, device=args.device, quiet=args.quiet,
-                        scenario=args.scenario)
+                        window=args.window, latest_ratio=args.latest_ratio, rate_every=args.rate_every,
+                        device=args.device, quiet=True, scenario=args.scenario)
 
 
 class _Progress:
-    """tqdm bar with round, winner, rewards and ETA; silent when not a terminal or with --quiet."""
+    """tqdm bar with round, winner, rewards, the latest ratings and ETA; silent when not a terminal."""
 
     def __init__(self, total: int, initial: int, enabled: bool):
         self.bar = None
@@ -114,12 +116,16 @@ class _Progress:
             from tqdm import tqdm
 
             self.bar = tqdm(total=total, initial=initial, unit="round", dynamic_ncols=True)
+        self.ratings = ""
 
     def __call__(self, row: dict) -> None:
         if self.bar is not None:
             first, second = (k for k in row if k.endswith("_reward"))
+            rated = [k for k in row if k.endswith("_rating") and row[k] != ""]
+            if rated:
+                self.ratings = " rating " + " ".join(f"{k[:-7]} {row[k]:.1f}" for k in rated)
             self.bar.set_postfix_str(f"round {row['round']} winner {row['winner']} "
-                                     f"{first[:-7]} {row[first]:.1f} {second[:-7]} {row[second]:.1f}")
+                                     f"{first[:-7]} {row[first]:.1f} {second[:-7]} {row[second]:.1f}{self.ratings}")
             self.bar.update(1)
 
     def close(self) -> None:
@@ -150,7 +156,7 @@ def _run(args: argparse.Namespace) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     initial = read_progress(out) if args.resume else 0
-    progress = _Progress(config.rounds, initial, enabled=not config.quiet and sys.stderr.isatty())
+    progress = _Progress(config.rounds, initial, enabled=sys.stderr.isatty())
     try:
         rows = run_league(config, out, resume=args.resume, progress=progress)
     except LeagueError as exc:
@@ -161,7 +167,7 @@ def _run(args: argparse.Namespace) -> int:
         return 1
     finally:
         progress.close()
-    if not config.quiet and rows:
+    if rows:
         print(f"{config.run_name}: {len(rows)} rounds in {out}; last winner {rows[-1]['winner']}")
     return 0
 

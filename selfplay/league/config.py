@@ -81,6 +81,9 @@ class LeagueConfig:
     """``pool``: how many of the other team's last saved snapshots a training episode may meet."""
     latest_ratio: float = 0.5
     """``pool``: probability that a training episode meets the latest opponent."""
+    rate_every: int = 25
+    """Rate both teams against the fixed anchor panel in round 1 and every this many rounds (0: never;
+    :mod:`selfplay.league.rating`); rounds.csv gains ``<team>_rating`` and ``<team>_rating_sigma``."""
     device: str = "cpu"
     """Torch device for both teams' models."""
     quiet: bool = False
@@ -99,6 +102,8 @@ class LeagueConfig:
             raise LeagueError(f"unknown algo {self.algo!r}: use one of {', '.join(PRESETS)}")
         for name in ("rounds", "episodes_per_round", "eval_episodes", "n_envs", "window"):
             _positive_int(name, getattr(self, name))
+        if not isinstance(self.rate_every, int) or isinstance(self.rate_every, bool) or self.rate_every < 0:
+            raise LeagueError(f"rate-every must be an integer >= 0, got {self.rate_every!r}")
         if self.opponents not in OPPONENT_MODES:
             raise LeagueError(f"unknown opponents {self.opponents!r}: use one of {', '.join(OPPONENT_MODES)}")
         if not (isinstance(self.latest_ratio, (int, float)) and not isinstance(self.latest_ratio, bool)
@@ -157,10 +162,13 @@ class LeagueConfig:
     @property
     def round_fields(self) -> tuple[str, ...]:
         """The columns of this run's rounds.csv: the scenario's, then (``pool`` runs) ``<team>_opponents``, the
-        snapshot round each training episode of each team met."""
+        snapshot round each training episode of each team met, then (rated runs) ``<team>_rating`` and
+        ``<team>_rating_sigma``."""
         scenario = scenarios.get(self.scenario)
         pool = tuple(f"{team}_opponents" for team in scenario.teams) if self.opponents == "pool" else ()
-        return round_fields(scenario) + pool
+        rating = tuple(f"{team}_{column}" for team in scenario.teams for column in ("rating", "rating_sigma")
+                       ) if self.rate_every else ()
+        return round_fields(scenario) + pool + rating
 
     def env_config(self) -> UAVConfig | dict[str, Any]:
         """The validated UAV scenario config; for another scenario its env config as given."""

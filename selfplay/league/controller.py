@@ -12,6 +12,10 @@ A round:
    (:func:`selfplay.teamview.match.play_episode`) with Gaussian action noise ``eval_noise`` (default: the training
    noise; 0 = deterministic). The team with the higher cumulative team reward wins; equal rewards are a tie.
 
+3. *Rating* (``rate_every`` > 0, default every 25 rounds and round 1): both teams play a fixed panel of scripted
+   anchors on fixed seeds and get an OpenSkill rating on one scale across rounds and runs
+   (:mod:`selfplay.league.rating`).
+
 Opponent sampling (``opponents``): ``latest`` (the default) trains against the other team as it stood at the
 round's start. ``pool`` is Unity ML-Agents' ghost-trainer sampling: each training episode meets that latest
 opponent with probability ``latest_ratio``, otherwise one of the other team's last ``window`` saved snapshots
@@ -46,6 +50,7 @@ from selfplay.league.checkpoint import (Checkpoint, code_version, machine_facts,
                                         write_rounds_csv)
 from selfplay.league.config import PURPOSE, LeagueConfig, LeagueError
 from selfplay.league.metrics import summarize
+from selfplay.league.rating import make_panel, rate, rated_round
 from selfplay.league.training import (StopAfterEpisodes, make_team_env, make_team_model, policy_is_finite,
                                       seed_training)
 from selfplay.teamview.match import play_episode, team_env
@@ -97,6 +102,7 @@ class League:
         self.checkpoint = Checkpoint(self.out, self.teams)
         self._league_writer = None  # TensorBoard writer of the league scalars, opened at the first round
         self._snapshot_cache: dict[tuple[str, int], FrozenPolicy] = {}
+        self._panel = None  # the rating panel, rated at the first rated round
 
     # ------------------------------------------------------------------ one round
     def trainers(self, round_index: int) -> tuple[str, ...]:
@@ -203,8 +209,23 @@ class League:
                **{k: result[k] for k in self.scenario.fact_columns}}
         if self.config.opponents == "pool":
             row.update({f"{team}_opponents": met[team] for team in self.teams})
+        if self.config.rate_every:
+            row.update(self.ratings(round_index))
         self.last_winner = result["winner"]
         return row
+
+    def ratings(self, round_index: int) -> dict[str, Any]:
+        """Both teams' ratings against the anchor panel in a rated round (:mod:`selfplay.league.rating`);
+        empty cells in another."""
+        if not rated_round(round_index, self.config.rate_every):
+            return {f"{team}_{column}": "" for team in self.teams for column in ("rating", "rating_sigma")}
+        if self._panel is None:
+            self._panel = make_panel(self.scenario, self.env_config, self.config.resolved_eval_noise)
+        out = {}
+        for team in self.teams:
+            mu, sigma = rate(FrozenPolicy.from_model(self.models[team]), team, self._panel)
+            out.update({f"{team}_rating": mu, f"{team}_rating_sigma": sigma})
+        return out
 
     # ------------------------------------------------------------------ files
     def write_round_files(self, row: dict[str, Any]) -> None:
@@ -246,6 +267,9 @@ class League:
         logger.add_scalar("league/reward_difference", abs(row[f"{first}_reward"] - row[f"{second}_reward"]), r)
         logger.add_scalar(f"league/{first}_won", float(row["winner"] == first), r)
         logger.add_scalar("league/train_seconds", row["train_seconds"], r)
+        for team in self.teams:
+            if row.get(f"{team}_rating", "") != "":
+                logger.add_scalar(f"league/{team}_rating", row[f"{team}_rating"], r)
         logger.flush()
 
     def close(self) -> None:

@@ -1,0 +1,109 @@
+"""Live strength: each team's rating against a fixed panel of scripted anchors, while the league trains.
+
+Every ``rate_every`` rounds (and in round 1) both teams' current policies play the anchor panel: each team from its
+own seat against every anchor (:data:`UAV_ANCHORS` for the drones, :data:`GENERIC_ANCHORS` elsewhere),
+:data:`RATING_EPISODES` episodes each, with the league's evaluation noise, on seeds that no run's training or
+evaluation draws and that are the same in every run (``derive_seed(0, RATING_PURPOSE, k)``: common random
+numbers). The team's OpenSkill Plackett–Luce rating starts at the model's prior (μ = 25, σ = 25/3) and is updated
+after each episode in a fixed order, while the anchors' ratings stay fixed: so a rating means the same in every
+round and every run of one scenario and env config. The anchors' own ratings come from a round robin among them
+on the same seeds (:func:`anchor_ratings`), computed once per league; it depends on the env config and the noise
+alone.
+
+``rounds.csv`` gains ``<team>_rating`` (μ) and ``<team>_rating_sigma`` (σ), empty in rounds that are not rated.
+The ratings read the policies and play their own seeded episodes: they draw from no stream training uses, so a run
+trains the same with or without them, and a resumed run rates as a straight one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from selfplay import scenarios
+from selfplay.teamview.match import MatchResult, play_match
+from selfplay.teamview.seeding import derive_seed
+
+__all__ = ["GENERIC_ANCHORS", "RATING_EPISODES", "RATING_PURPOSE", "UAV_ANCHORS", "Panel", "anchor_ratings",
+           "make_panel", "rate", "rated_round"]
+
+UAV_ANCHORS = ("idle", "intercept", "pursuit")
+"""The drones' anchors: the flow field, the scripted interceptor (the default learner's start) and a chaser."""
+GENERIC_ANCHORS = ("idle", "random")
+"""The anchors of any other scenario."""
+RATING_EPISODES = 1
+"""Episodes per anchor and rating (both the round robin's pairs and each team's games)."""
+RATING_PURPOSE = 300
+"""The seed purpose of the rating episodes (the league's own purposes are below 10, the tools' 100 and 200)."""
+
+
+def rated_round(round_index: int, rate_every: int) -> bool:
+    """Whether a round is rated: round 1 and every ``rate_every``-th round (never with ``rate_every`` 0)."""
+    return rate_every > 0 and (round_index == 1 or round_index % rate_every == 0)
+
+
+def _seeds(episodes: int) -> list[int]:
+    return [derive_seed(0, RATING_PURPOSE, k) for k in range(episodes)]
+
+
+def _ranks(result: MatchResult, side: int) -> list[int]:
+    """OpenSkill ranks of (the side's player, its opponent) in one episode: 0 wins, equal ranks tie."""
+    if result.winner == "tie":
+        return [0, 0]
+    return [0, 1] if result.winner == result.teams[side] else [1, 0]
+
+
+@dataclass(frozen=True)
+class Panel:
+    """The anchor panel of one scenario and env config: its anchors and their fixed ratings."""
+
+    scenario: scenarios.Scenario
+    env_config: Any
+    noise: float
+    anchors: tuple[str, ...]
+    ratings: dict[str, tuple[float, float]]
+    """Each anchor's (μ, σ)."""
+
+
+def anchor_ratings(scenario: scenarios.Scenario, env_config: Any, anchors: tuple[str, ...],
+                   noise: float) -> dict[str, tuple[float, float]]:
+    """The anchors' (μ, σ) from a round robin among them: every ordered pair (both seats),
+    :data:`RATING_EPISODES` episodes each, in a fixed order, on the rating seeds."""
+    from openskill.models import PlackettLuce
+
+    model = PlackettLuce()
+    ratings = {name: model.rating(name=name) for name in anchors}
+    for first in anchors:
+        for second in anchors:
+            if first == second:
+                continue
+            for seed in _seeds(RATING_EPISODES):
+                result = play_match(first, second, env_config, seed=seed, noise=noise, scenario=scenario)
+                (a,), (b,) = model.rate([[ratings[first]], [ratings[second]]], ranks=_ranks(result, 0))
+                ratings[first], ratings[second] = a, b
+    return {name: (float(r.mu), float(r.sigma)) for name, r in ratings.items()}
+
+
+def make_panel(scenario: str | scenarios.Scenario, env_config: Any, noise: float) -> Panel:
+    """The scenario's anchor panel with its anchors rated (:func:`anchor_ratings`)."""
+    scenario = scenarios.get(scenario)
+    anchors = UAV_ANCHORS if scenario.name == scenarios.DEFAULT_SCENARIO else GENERIC_ANCHORS
+    return Panel(scenario, env_config, float(noise), anchors, anchor_ratings(scenario, env_config, anchors, noise))
+
+
+def rate(player: Any, team: str, panel: Panel) -> tuple[float, float]:
+    """(μ, σ) of ``player`` flying ``team`` against every anchor of ``panel`` (the anchors' ratings fixed)."""
+    from openskill.models import PlackettLuce
+
+    model = PlackettLuce()
+    rating = model.rating()
+    side = panel.scenario.teams.index(team)
+    for anchor in panel.anchors:
+        mu, sigma = panel.ratings[anchor]
+        for seed in _seeds(RATING_EPISODES):
+            first, second = (player, anchor) if side == 0 else (anchor, player)
+            result = play_match(first, second, panel.env_config, seed=seed, noise=panel.noise,
+                                scenario=panel.scenario)
+            ranks = _ranks(result, side)
+            (rating,), _ = model.rate([[rating], [model.rating(mu=mu, sigma=sigma)]], ranks=ranks)
+    return float(rating.mu), float(rating.sigma)
