@@ -328,3 +328,38 @@ def test_the_local_backend_starts_the_longest_runs_first(tmp_path):
     assert seen == ["simultaneous_maddpg_v0.05_seed2", "semi-static_maddpg_v0.05_seed2"]  # one worker: in turn
     assert [r["run_name"] for r in records] == ["semi-static_maddpg_v0.05_seed2", "simultaneous_maddpg_v0.05_seed2"]
     assert all(r["status"] == "done" for r in records)
+
+
+@pytest.mark.slow
+def test_the_grid_plays_the_modes_head_to_head_and_reports_it(local_grid):
+    from selfplay.analysis.head_to_head import read_head_to_head, summarize
+
+    out = local_grid[0]
+    rows = read_head_to_head(out / "head_to_head.csv")
+    # 2 semi-static runs x 2 simultaneous runs x 2 seats x 2 episodes, at the last round both have
+    assert len(rows) == 16 and {r["round"] for r in rows} == {3}
+    assert {r["semi_static_seat"] for r in rows} == {"red", "blue"}
+    assert len({r["seed"] for r in rows}) == 2  # the same seeds for every pairing
+    (cell,) = summarize(rows)
+    assert cell.win_share[1] <= cell.win_share[0] <= cell.win_share[2]
+    assert cell.margin[1] <= cell.margin[0] <= cell.margin[2]
+    assert cell.pair_shares.shape == (2, 2)
+    text = (out / "report.md").read_text()
+    assert "## Head to head" in text and (out / "head_to_head_speed0.05.png").is_file()
+
+
+def test_the_head_to_head_interval_resamples_runs_not_episodes():
+    from selfplay.analysis.head_to_head import summarize
+
+    def rows(outcomes):  # outcomes[semi][simul]: every episode of that run pair
+        return [{"obstacle_speed": 0.05, "algorithm": "maddpg", "round": 9, "semi_static_run": f"s{i}",
+                 "simultaneous_run": f"m{j}", "semi_static_seat": seat, "episode": k, "seed": k,
+                 "semi_static_reward": outcome, "simultaneous_reward": 0.0, "outcome": outcome}
+                for i, row in enumerate(outcomes) for j, outcome in enumerate(row) for seat in ("red", "blue")
+                for k in range(3)]
+
+    (all_won,) = summarize(rows([[1.0, 1.0], [1.0, 1.0]]))
+    assert all_won.win_share == (1.0, 1.0, 1.0)
+    # one semi-static run always wins, the other always loses: many episodes, but only two runs' worth of evidence
+    (split,) = summarize(rows([[1.0, 1.0, 1.0], [0.0, 0.0, 0.0]]))
+    assert split.win_share[0] == 0.5 and split.win_share[1] == 0.0 and split.win_share[2] == 1.0

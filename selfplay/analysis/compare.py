@@ -33,7 +33,9 @@ checkpoint (``run_league(..., resume=True)``), so raising ``--rounds`` extends e
 (any exception, :class:`~selfplay.league.DivergenceError` included) is reported on the console, in
 ``OUT/failures.json`` and at the end of ``OUT/report.md``; the other runs go on and the exit status is 1.
 
-When the runs are done, :func:`selfplay.analysis.report.write_report` writes the report into ``OUT`` (``report.md``,
+When the runs are done, the head to head (``--h2h-episodes``, :mod:`selfplay.analysis.head_to_head`) plays every
+semi-static snapshot against every simultaneous one of its cell, and :func:`selfplay.analysis.report.write_report`
+writes the report into ``OUT`` (``report.md``,
 ``report_tables.csv``, ``claims.csv``, Figure 2 ``fig_reward_difference_speed{v}.png``) with
 :func:`selfplay.analysis.figures.figure3_callback` for Figure 3 (``fig3_trajectories_speed{v}_{mode}.png`` and
 ``figure3.json``). The report covers every run directory under ``OUT``. ``OUT/compare.json`` records the
@@ -374,6 +376,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--equal-compute", action="store_true",
                         help="semi-static runs train 2 x --episodes-per-round episodes a round: as many gradient "
                              "steps as simultaneous play spends on its two teams (use its own --out)")
+    parser.add_argument("--rate-every", type=int, default=25,
+                        help="the league's --rate-every for every run (live ratings against the anchor panel; 0: none)")
+    parser.add_argument("--h2h-episodes", type=int, default=2,
+                        help="head to head: episodes of every semi-static snapshot against every simultaneous one "
+                             "of its cell, per pairing and seat, at the last round (0: none); head_to_head.csv and "
+                             "the report's 'Head to head'")
     parser.add_argument("--device", default="cpu", help="torch device of every run")
     parser.add_argument("--quiet", action="store_true", help="print only the final summary")
     return parser
@@ -420,7 +428,8 @@ def configs_from_args(args: argparse.Namespace) -> list[LeagueConfig]:
     common = dict(algo=args.algo, rounds=args.rounds, episodes_per_round=args.episodes_per_round, n_envs=args.n_envs,
                   eval_episodes=args.eval_episodes, eval_noise=args.eval_noise, env=env,
                   preset_overrides=_parse_overrides(args.preset, "--preset"),
-                  training_overrides=_parse_overrides(args.training, "--training"), device=args.device, quiet=True,
+                  training_overrides=_parse_overrides(args.training, "--training"), rate_every=args.rate_every,
+                  device=args.device, quiet=True,
                   scenario=args.scenario)
     return grid_configs(_ints(args.seeds, "--seeds"), speeds, _split(args.modes), equal_compute=args.equal_compute,
                         **common)
@@ -481,6 +490,9 @@ def main(argv: list[str] | None = None) -> int:
     except LeagueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    if args.h2h_episodes < 0:
+        print(f"error: --h2h-episodes must be >= 0, got {args.h2h_episodes}", file=sys.stderr)
+        return 2
     say = (lambda *_, **__: None) if args.quiet else print
     todo = sum(item.state != "finished" for item in plan)
     where = args.address or ("a local Ray instance" if args.backend == "ray" else "local processes")
@@ -504,7 +516,12 @@ def main(argv: list[str] | None = None) -> int:
                                        "rounds": args.rounds, "seconds": seconds, "runs": results})
 
     from selfplay.analysis.figures import figure3_callback
-    from selfplay.analysis.report import write_report
+    from selfplay.analysis.head_to_head import play_head_to_head
+    from selfplay.analysis.report import find_runs, write_report
+
+    if args.h2h_episodes and not failures:
+        rows = play_head_to_head(find_runs(out)[0], out, episodes=args.h2h_episodes)
+        say(f"head to head: {len(rows)} episodes into {out / 'head_to_head.csv'}", flush=True)
 
     report_md = None
     try:

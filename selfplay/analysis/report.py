@@ -77,6 +77,9 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from selfplay.analysis.head_to_head import read_head_to_head
+from selfplay.analysis.head_to_head import render as render_head_to_head
+from selfplay.analysis.head_to_head import summarize as summarize_head_to_head
 from selfplay.analysis.strength import STRENGTH_COLUMNS, render_strength, strength_results
 from selfplay.league.metrics import (
     bootstrap_interval,
@@ -552,6 +555,8 @@ class ReportData:
     scenario_sections: list[ScenarioSection]
     figure3_runs: dict[tuple[float, str], list[Path]]
     strength: tuple[list[Path], list[dict[str, Any]]] | None
+    head_to_head: list[Any] = field(default_factory=list)
+    """The cells of ``head_to_head.csv`` (:func:`selfplay.analysis.head_to_head.summarize`), if the grid has one."""
 
     @property
     def has_uav_runs(self) -> bool:
@@ -729,7 +734,8 @@ def compute_report(runs_dir: str | os.PathLike[str]) -> ReportData:
                         for speed in sorted(grid) for algo in sorted(grid[speed])],
         scenario_sections=[_scenario_section(name, algo, others[name][algo])
                            for name in sorted(others) for algo in sorted(others[name])],
-        figure3_runs=figure3_runs, strength=strength_results(uav_runs, runs_dir) if uav_runs else None)
+        figure3_runs=figure3_runs, strength=strength_results(uav_runs, runs_dir) if uav_runs else None,
+        head_to_head=summarize_head_to_head(read_head_to_head(Path(runs_dir) / "head_to_head.csv")))
 
 
 # --------------------------------------------------------------------------------------------- figures
@@ -1035,6 +1041,9 @@ def render_report(data: ReportData, out_dir: str | os.PathLike[str] | None = Non
     if data.strength is not None:  # the Strength section reads red/blue tournament ratings
         strength_md, strength_rows = render_strength(*data.strength, data.runs_dir)
         md += strength_md
+    head_md, head_figures = render_head_to_head(data.head_to_head, out)
+    md += head_md
+    figures += head_figures
     md += _notes_md(data)
     md.append("")
 

@@ -1,0 +1,204 @@
+"""Head to head between the modes: every semi-static snapshot against every simultaneous one of the same cell.
+
+For each obstacle speed and algorithm of a grid, every semi-static run's round-R snapshots meet every simultaneous
+run's round-R snapshots (R: the last round both have), in both seats: the semi-static red team against the
+simultaneous blue team, and the simultaneous red team against the semi-static blue team, each snapshot flying the
+team it was trained as. Each pairing plays ``episodes`` episodes with the league's evaluation noise on seeds that
+no training or evaluation draws (``derive_seed(0, H2H_PURPOSE, k)``, the same for every pairing).
+
+The semi-static side's **win share** (a win 1, a tie ½, a loss 0) and **mean margin** (its team reward minus the
+other's) are averaged over every episode; their 95 % intervals come from a two-way cluster bootstrap that
+resamples the semi-static runs and the simultaneous runs (each with replacement, independently), so the pairing of
+the episodes inside a run pair is respected and the interval says how much the verdict depends on the seeds
+drawn. Written to ``head_to_head.csv`` (one row an episode) and drawn as ``head_to_head_speed{v}.png`` (the win
+share of each run pair).
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+from collections import defaultdict
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["H2H_COLUMNS", "H2H_PURPOSE", "HeadToHead", "play_head_to_head", "read_head_to_head", "summarize"]
+
+H2H_PURPOSE = 400
+"""The seed purpose of the head-to-head episodes."""
+H2H_COLUMNS = ("obstacle_speed", "algorithm", "round", "semi_static_run", "simultaneous_run", "semi_static_seat",
+               "episode", "seed", "semi_static_reward", "simultaneous_reward", "outcome")
+BOOTSTRAP_DRAWS = 2000
+BOOTSTRAP_SEED = 0
+
+
+def _episode_seeds(episodes: int) -> list[int]:
+    from selfplay.teamview.seeding import derive_seed
+
+    return [derive_seed(0, H2H_PURPOSE, k) for k in range(episodes)]
+
+
+def _cells(runs: Sequence[Any]) -> dict[tuple[float, str], dict[str, list[Any]]]:
+    """The UAV runs of a grid by (speed, algorithm) and mode."""
+    cells: dict[tuple[float, str], dict[str, list[Any]]] = defaultdict(lambda: {"semi-static": [], "simultaneous": []})
+    for run in runs:
+        if run.is_uav and run.mode in ("semi-static", "simultaneous"):
+            cells[(run.obstacle_speed, run.algo)][run.mode].append(run)
+    return {key: value for key, value in cells.items() if value["semi-static"] and value["simultaneous"]}
+
+
+def play_head_to_head(runs: Sequence[Any], out_dir: str | os.PathLike[str], episodes: int = 2,
+                      round_index: int | None = None) -> list[dict[str, Any]]:
+    """Play the head-to-head episodes of a grid's runs and write ``head_to_head.csv`` into ``out_dir``.
+
+    :param runs: the grid's runs (:func:`selfplay.analysis.report.find_runs`).
+    :param episodes: episodes per pairing and seat.
+    :param round_index: the round whose snapshots meet; ``None``: the last round every run of a cell has.
+    :returns: the rows written.
+    :raises ValueError: for ``episodes`` < 1 or a round some run has no snapshot of.
+    """
+    from selfplay.teamview.match import play_match
+    from selfplay.teamview.opponents import load_snapshot
+
+    if not isinstance(episodes, int) or isinstance(episodes, bool) or episodes < 1:
+        raise ValueError(f"head-to-head episodes must be an integer >= 1, got {episodes!r}")
+    rows: list[dict[str, Any]] = []
+    seeds = _episode_seeds(episodes)
+    for (speed, algo), by_mode in sorted(_cells(runs).items()):
+        cell_runs = by_mode["semi-static"] + by_mode["simultaneous"]
+        last = min(len(run.rows) for run in cell_runs) if round_index is None else round_index
+        noise = float(cell_runs[0].config.get("eval_noise_used", 0.1))
+        for semi in by_mode["semi-static"]:
+            for simul in by_mode["simultaneous"]:
+                for seat in ("red", "blue"):
+                    other = "blue" if seat == "red" else "red"
+                    mine = load_snapshot(semi.path, seat, round=last)
+                    theirs = load_snapshot(simul.path, other, round=last)
+                    first, second = (mine, theirs) if seat == "red" else (theirs, mine)
+                    for k, seed in enumerate(seeds):
+                        result = play_match(first, second, seed=seed, noise=noise)
+                        own, enemy = result.rewards[seat], result.rewards[other]
+                        outcome = 1.0 if result.winner == seat else 0.5 if result.winner == "tie" else 0.0
+                        rows.append({"obstacle_speed": speed, "algorithm": algo, "round": last,
+                                     "semi_static_run": semi.path.name, "simultaneous_run": simul.path.name,
+                                     "semi_static_seat": seat, "episode": k, "seed": seed,
+                                     "semi_static_reward": own, "simultaneous_reward": enemy, "outcome": outcome})
+    path = Path(out_dir) / "head_to_head.csv"
+    with open(path, "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(H2H_COLUMNS))
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({k: repr(v) if isinstance(v, float) else v for k, v in row.items()})
+    return rows
+
+
+def read_head_to_head(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
+    """The rows of a ``head_to_head.csv`` (empty if there is none)."""
+    path = Path(path)
+    if not path.is_file():
+        return []
+    rows = []
+    with open(path, newline="") as handle:
+        for row in csv.DictReader(handle):
+            rows.append({**row, "obstacle_speed": float(row["obstacle_speed"]), "round": int(row["round"]),
+                         "episode": int(row["episode"]), "seed": int(row["seed"]),
+                         "semi_static_reward": float(row["semi_static_reward"]),
+                         "simultaneous_reward": float(row["simultaneous_reward"]), "outcome": float(row["outcome"])})
+    return rows
+
+
+@dataclass(frozen=True)
+class HeadToHead:
+    """The head to head of one cell (obstacle speed, algorithm)."""
+
+    obstacle_speed: float
+    algorithm: str
+    round: int
+    episodes: int
+    semi_static_runs: tuple[str, ...]
+    simultaneous_runs: tuple[str, ...]
+    win_share: tuple[float, float, float]
+    """The semi-static side's win share (ties half) and its 95 % cluster-bootstrap interval."""
+    margin: tuple[float, float, float]
+    """The semi-static side's mean margin and its 95 % cluster-bootstrap interval."""
+    pair_shares: np.ndarray
+    """Win share of each (semi-static run, simultaneous run) pair, rows in ``semi_static_runs`` order."""
+
+
+def _cluster_bootstrap(pair_values: np.ndarray, rng: np.random.Generator) -> tuple[float, float]:
+    """95 % percentile interval of the mean of a (S, M) matrix of run-pair means, resampling rows and columns."""
+    s, m = pair_values.shape
+    means = np.empty(BOOTSTRAP_DRAWS)
+    for b in range(BOOTSTRAP_DRAWS):
+        rows = rng.integers(0, s, s)
+        cols = rng.integers(0, m, m)
+        means[b] = pair_values[np.ix_(rows, cols)].mean()
+    low, high = np.percentile(means, [2.5, 97.5])
+    return float(low), float(high)
+
+
+def summarize(rows: Sequence[Mapping[str, Any]]) -> list[HeadToHead]:
+    """One :class:`HeadToHead` per cell of ``rows`` (:func:`read_head_to_head`)."""
+    cells: dict[tuple[float, str], list[Mapping[str, Any]]] = defaultdict(list)
+    for row in rows:
+        cells[(row["obstacle_speed"], row["algorithm"])].append(row)
+    out = []
+    for (speed, algo), cell in sorted(cells.items()):
+        semis = tuple(sorted({r["semi_static_run"] for r in cell}))
+        simuls = tuple(sorted({r["simultaneous_run"] for r in cell}))
+        shares = np.zeros((len(semis), len(simuls)))
+        margins = np.zeros_like(shares)
+        for i, semi in enumerate(semis):
+            for j, simul in enumerate(simuls):
+                pair = [r for r in cell if r["semi_static_run"] == semi and r["simultaneous_run"] == simul]
+                shares[i, j] = np.mean([r["outcome"] for r in pair])
+                margins[i, j] = np.mean([r["semi_static_reward"] - r["simultaneous_reward"] for r in pair])
+        rng = np.random.default_rng(BOOTSTRAP_SEED)
+        share = (float(shares.mean()), *_cluster_bootstrap(shares, rng))
+        margin = (float(margins.mean()), *_cluster_bootstrap(margins, rng))
+        episodes = len({(r["semi_static_seat"], r["episode"]) for r in cell}) // 2
+        out.append(HeadToHead(speed, algo, int(cell[0]["round"]), episodes, semis, simuls, share, margin, shares))
+    return out
+
+
+def render(results: Sequence[HeadToHead], out: Path) -> tuple[list[str], list[str]]:
+    """(the report's "Head to head" Markdown lines, the PNG files drawn into ``out``)."""
+    if not results:
+        return [], []
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    md = ["## Head to head", "",
+          "Every semi-static snapshot against every simultaneous snapshot of the same cell, the same round, both "
+          "seats (`head_to_head.csv`; `selfplay.analysis.head_to_head`). The semi-static side's win share (ties "
+          "count half) and mean margin, with 95 % intervals from a bootstrap over both modes' runs.", "",
+          "| obstacle speed | algorithm | round | runs (semi-static × simultaneous) | episodes a pairing and seat | "
+          "semi-static win share | semi-static margin |",
+          "|---|---|---|---|---|---|---|"]
+    pictures = []
+    for h in results:
+        md.append(f"| {h.obstacle_speed:g} | {h.algorithm} | {h.round} | {len(h.semi_static_runs)} × "
+                  f"{len(h.simultaneous_runs)} | {h.episodes} | {100 * h.win_share[0]:.1f} % "
+                  f"[{100 * h.win_share[1]:.1f}, {100 * h.win_share[2]:.1f}] | {h.margin[0]:+.1f} "
+                  f"[{h.margin[1]:+.1f}, {h.margin[2]:+.1f}] |")
+        figure, axes = plt.subplots(figsize=(1.2 + 0.9 * len(h.simultaneous_runs), 1.2 + 0.6 * len(h.semi_static_runs)))
+        image = axes.imshow(h.pair_shares, vmin=0.0, vmax=1.0, cmap="RdBu")
+        axes.set_xticks(range(len(h.simultaneous_runs)), [n.rsplit("_", 1)[-1] for n in h.simultaneous_runs])
+        axes.set_yticks(range(len(h.semi_static_runs)), [n.rsplit("_", 1)[-1] for n in h.semi_static_runs])
+        axes.set_xlabel("simultaneous run")
+        axes.set_ylabel("semi-static run")
+        axes.set_title(f"semi-static win share, {h.obstacle_speed:g} m/s, round {h.round}", fontsize=9)
+        figure.colorbar(image, ax=axes)
+        suffix = "" if h.algorithm == "maddpg" else f"_{h.algorithm}"
+        path = out / f"head_to_head_speed{h.obstacle_speed:g}{suffix}.png"
+        figure.savefig(path, dpi=100, bbox_inches="tight")
+        plt.close(figure)
+        pictures.append(str(path))
+        md += ["", f"![Head to head, {h.obstacle_speed:g} m/s]({path.name})"]
+    return md + [""], pictures
