@@ -43,6 +43,8 @@ COMMANDS: dict[str, Command] = {
                       "the report of league runs beside the paper's tables, claims and figures"),
     "ratings": Command("selfplay.analysis.ratings",
                        "a cross-play tournament of league snapshots and scripted teams, rated with OpenSkill"),
+    "exploit": Command("selfplay.analysis.exploit",
+                       "approximate exploitability: a fresh best response trained against each run's snapshots"),
     "replay": Command("selfplay.analysis.replay",
                       "one match between two snapshots (or scripted teams) as a GIF or MP4"),
     "snapshots": Command("selfplay.teamview.snapshots",
