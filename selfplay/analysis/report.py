@@ -77,6 +77,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from selfplay.analysis.exploit import read_exploitability
+from selfplay.analysis.exploit import render as render_exploitability
 from selfplay.analysis.head_to_head import read_head_to_head
 from selfplay.analysis.head_to_head import render as render_head_to_head
 from selfplay.analysis.head_to_head import summarize as summarize_head_to_head
@@ -557,6 +559,8 @@ class ReportData:
     strength: tuple[list[Path], list[dict[str, Any]]] | None
     head_to_head: list[Any] = field(default_factory=list)
     """The cells of ``head_to_head.csv`` (:func:`selfplay.analysis.head_to_head.summarize`), if the grid has one."""
+    exploitability: list[dict[str, Any]] = field(default_factory=list)
+    """The rows of ``exploit/exploitability.csv`` (:mod:`selfplay.analysis.exploit`), if the grid has one."""
 
     @property
     def has_uav_runs(self) -> bool:
@@ -735,7 +739,8 @@ def compute_report(runs_dir: str | os.PathLike[str]) -> ReportData:
         scenario_sections=[_scenario_section(name, algo, others[name][algo])
                            for name in sorted(others) for algo in sorted(others[name])],
         figure3_runs=figure3_runs, strength=strength_results(uav_runs, runs_dir) if uav_runs else None,
-        head_to_head=summarize_head_to_head(read_head_to_head(Path(runs_dir) / "head_to_head.csv")))
+        head_to_head=summarize_head_to_head(read_head_to_head(Path(runs_dir) / "head_to_head.csv")),
+        exploitability=read_exploitability(Path(runs_dir) / "exploit" / "exploitability.csv"))
 
 
 # --------------------------------------------------------------------------------------------- figures
@@ -1043,6 +1048,7 @@ def render_report(data: ReportData, out_dir: str | os.PathLike[str] | None = Non
         md += strength_md
     head_md, head_figures = render_head_to_head(data.head_to_head, out)
     md += head_md
+    md += render_exploitability(data.exploitability)
     figures += head_figures
     md += _notes_md(data)
     md.append("")
