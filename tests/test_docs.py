@@ -26,20 +26,15 @@ from urllib.parse import unquote
 
 import pytest
 
+from selfplay.cli import COMMANDS
+
 ROOT = Path(__file__).resolve().parents[1]
 
 DOC_FILES = ("README.md", *sorted(str(p.relative_to(ROOT)) for p in (ROOT / "docs").glob("*.md")),
              "BENCHMARKS.md", "results/README.md")
 """The Markdown files whose links are checked."""
 
-SUBCOMMAND_MODULES = {
-    "league": "selfplay.league",
-    "compare": "selfplay.analysis.compare",
-    "report": "selfplay.analysis.report",
-    "ratings": "selfplay.analysis.ratings",
-    "replay": "selfplay.analysis.replay",
-    "snapshots": "selfplay.teamview.snapshots",
-}
+SUBCOMMAND_MODULES = {name: command.module for name, command in COMMANDS.items()}
 """``selfplay SUB`` -> the module that takes the same flags (``python -m MODULE``)."""
 
 HELP_TIMEOUT_S = 180
