@@ -298,7 +298,8 @@ class FrozenPolicy:
     def __init__(self, policy: th.nn.Module, snapshot: Any = None, prior_config: UAVConfig | None = None):
         self.snapshot = snapshot
         """The :class:`~selfplay.teamview.snapshots.SnapshotInfo` it was loaded from, or None."""
-        frozen = policy.make_actor(None)  # a fresh actor: no optimizer state rides along in the copy
+        with th.random.fork_rng(devices=[]):  # building the copy's layers draws init weights: leave torch's stream
+            frozen = policy.make_actor(None)  # a fresh actor: no optimizer state rides along in the copy
         frozen.load_state_dict(policy.actor.state_dict())
         frozen.set_training_mode(False)
         for parameter in frozen.parameters():
