@@ -41,7 +41,9 @@ def test_a_short_simple_tag_league_runs_resumes_and_reports(tmp_path):
     run_league(config(2), tmp_path / "run")
     first = rows_of(tmp_path / "run")
     assert list(first[0]) == ["round", "adversary_reward", "good_reward", "winner", "trained", "train_seconds",
-                              "eval_seconds", "env_steps", "gradient_steps", "touches"]
+                              "eval_seconds", "env_steps", "gradient_steps", "touches", "adversary_rating",
+                              "adversary_rating_sigma", "good_rating", "good_rating_sigma"]
+    assert first[0]["good_rating"] != "" and first[1]["good_rating"] == ""  # round 1 is rated, round 2 is not
     assert [r["trained"] for r in first] == ["adversary+good"] * 2
     assert all(int(r["env_steps"]) == 50 for r in first)  # one 25-step episode per team
     # teams of different sizes get models of different sizes

@@ -96,6 +96,10 @@ def wins_key(team: str) -> str:
     return {"red": "r_wins", "blue": "b_wins"}.get(team, f"{team}_wins")
 
 
+LEAGUE_TEAM_COLUMNS = ("reward", "opponents", "rating", "rating_sigma")
+"""The league's own per-team columns of rounds.csv (``<team>_<column>``): never scenario facts."""
+
+
 def fact_columns(columns: Iterable[str]) -> tuple[str, ...]:
     """The scenario fact columns of a header or row: for the UAVs their kills and arrivals (rows without them
     count 0; other extra columns stay text), for other teams every column that is not a base or reward column."""
@@ -103,7 +107,7 @@ def fact_columns(columns: Iterable[str]) -> tuple[str, ...]:
     teams = teams_of(columns)
     if teams == UAV_TEAMS:
         return UAV_FACTS
-    own = {*BASE_COLUMNS, *(f"{t}_reward" for t in teams)}
+    own = {*BASE_COLUMNS, *(f"{t}_{column}" for t in teams for column in LEAGUE_TEAM_COLUMNS)}
     return tuple(c for c in columns if c not in own)
 
 _INT_COLUMNS = ("round", "env_steps", "gradient_steps", "red_kills", "blue_kills", "red_arrivals",
