@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 import numbers
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from typing import Any
 
 import numpy as np
@@ -51,6 +51,7 @@ __all__ = [
     "CentralCriticTD3Policy",
     "CentralizedCritic",
     "DecentralizedActor",
+    "run_layers",
     "REMOVED_POLICY_KWARGS",
     "drop_removed_options",
     "TeamLayout",
@@ -267,6 +268,15 @@ class BatchedLinear(nn.Module):
         return f"n_groups={self.n_groups}, in_features={self.in_features}, out_features={self.out_features}"
 
 
+def run_layers(layers: Iterable[nn.Module], x: th.Tensor) -> th.Tensor:
+    """``nn.Sequential(*layers)(x)`` through each layer's own ``forward``: the same operations on the same
+    operands, without the module-call machinery (a measurable share of a small network's call at one row or
+    at batch 32), so hooks registered on these layers do not run."""
+    for layer in layers:
+        x = layer.forward(x)
+    return x
+
+
 def _make_per_drone_mlp(
     n_groups: int, input_dim: int, output_dim: int, net_arch: list[int], activation_fn: type[nn.Module]
 ) -> nn.Sequential:
@@ -304,7 +314,8 @@ def _init_output_layer(layer: nn.Module, scale: float) -> None:
 class DecentralizedActor(BasePolicy):
     """Decentralized deterministic actor: drone ``i``'s action depends only on its own local slice.
 
-    Drop-in replacement for :class:`stable_baselines3.td3.policies.Actor`.
+    Drop-in replacement for :class:`stable_baselines3.td3.policies.Actor`. Its MLP ``mu`` runs through
+    :func:`run_layers` (each layer's ``forward``): hooks registered on the layers inside ``mu`` do not run.
 
     :param observation_space: the flat team observation space.
     :param action_space: the flat team action space.
@@ -411,22 +422,20 @@ class DecentralizedActor(BasePolicy):
         local = self._local_slices(features)
         if self.preactivation_penalty > 0.0 and th.is_grad_enabled():
             *hidden, squash = self.mu
-            pre_tanh = local
-            for layer in hidden:
-                pre_tanh = layer(pre_tanh)
+            pre_tanh = run_layers(hidden, local)
             if pre_tanh.requires_grad:
                 # The original MADDPG code's actor regulariser, c * mean(pre_tanh^2), added as its gradient
                 # 2c * pre_tanh / numel at the pre-tanh output: only a backward pass through the actor (the
                 # actor loss) meets it, and the loss value SB3 logs stays the critic's -Q.
                 scale = 2.0 * self.preactivation_penalty / pre_tanh.numel()
                 pre_tanh.register_hook(lambda grad, pre=pre_tanh.detach(): grad + scale * pre)
-            per_drone = squash(pre_tanh)
+            per_drone = squash.forward(pre_tanh)
         else:
             if not th.is_grad_enabled():
                 # inference: a contiguous copy of the drones' slices makes the first layer one plain matrix
                 # product (about twice as fast for many rows; the same values here, tests/test_policies.py)
                 local = local.contiguous()
-            per_drone = self.mu(local)  # (batch, n, A)
+            per_drone = run_layers(self.mu, local)  # (batch, n, A)
         return per_drone.reshape(per_drone.shape[0], self.layout.action_dim)
 
     def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
@@ -440,7 +449,8 @@ class CentralizedCritic(ContinuousCritic):
     Same interface as :class:`~stable_baselines3.common.policies.ContinuousCritic` (``forward``
     returns a tuple of ``n_critics`` tensors, ``q1_forward`` the first one), but the Q-network input
     is built from the team observation layout: ``[global_state, local_obs(0..n-1)]`` when
-    ``critic_uses_local_obs`` else ``[global_state]``, followed by the joint action.
+    ``critic_uses_local_obs`` else ``[global_state]``, followed by the joint action. The Q-networks run
+    through :func:`run_layers` (each layer's ``forward``): hooks registered on their layers do not run.
 
     :param observation_space: the flat team observation space.
     :param action_space: the flat team action space.
@@ -527,7 +537,7 @@ class CentralizedCritic(ContinuousCritic):
     def q_values_from_features(self, features: th.Tensor, actions: th.Tensor) -> tuple[th.Tensor, ...]:
         """:meth:`forward` after the features extractor (``features``: the flat float32 observation)."""
         qvalue_input = self.q_input(features, actions)
-        return tuple(q_net(qvalue_input) for q_net in self.q_networks)
+        return tuple(run_layers(q_net, qvalue_input) for q_net in self.q_networks)
 
     def q1_forward(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
         """Q-value of the first Q-network only (used for the actor loss)."""
@@ -537,7 +547,7 @@ class CentralizedCritic(ContinuousCritic):
 
     def q1_from_features(self, features: th.Tensor, actions: th.Tensor) -> th.Tensor:
         """:meth:`q1_forward` after the features extractor."""
-        return self.q_networks[0](self.q_input(features, actions))
+        return run_layers(self.q_networks[0], self.q_input(features, actions))
 
 
 class CentralCriticTD3Policy(TD3Policy):

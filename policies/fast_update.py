@@ -14,8 +14,8 @@ SB3's bit for bit (``tests/test_fast_update.py``). It leaves out work whose resu
 * **Forward passes** skip the features extractor (the identity on the flat float32 observation the policy
   requires); the losses are read back once per ``train`` call instead of once per gradient step.
 
-The optimizer steps (``optimizer.step()``), the Polyak update (SB3's ``polyak_update``) and the collection are
-SB3's own. ``train`` is SB3's where this one does not fit: ``fast_update=False``, a buffer other than a plain
+The optimizer steps (``optimizer.step()``) and the collection are SB3's own, the Polyak update makes
+``polyak_update``'s two in-place operations per tensor. ``train`` is SB3's where this one does not fit: ``fast_update=False``, a buffer other than a plain
 :class:`~stable_baselines3.common.buffers.ReplayBuffer` of contiguous float32 arrays (n-step, dict), a
 ``VecNormalize``, a policy other than :class:`~policies.central_critic.CentralCriticTD3Policy`, or batch-norm
 statistics. ``isinstance(model, DDPG)`` / ``TD3`` holds, and a model saved by either class loads with either.
@@ -29,7 +29,6 @@ import numpy as np
 import torch as th
 from stable_baselines3 import DDPG, TD3
 from stable_baselines3.common.buffers import ReplayBuffer
-from stable_baselines3.common.utils import polyak_update
 from torch.nn import functional as F
 
 from policies.central_critic import CentralCriticTD3Policy
@@ -96,6 +95,14 @@ class _ReplayTensors:
         return tuple(tensor.to(self.device) for tensor in batch)
 
 
+def _polyak(params: list[th.Tensor], target_params: list[th.Tensor], tau: float) -> None:
+    """SB3's ``polyak_update``: per tensor ``target * (1 - tau)``, then ``+ tau * param``, in place."""
+    with th.no_grad():
+        for param, target in zip(params, target_params):
+            target.mul_(1 - tau)
+            target.add_(param, alpha=tau)
+
+
 class FastUpdateMixin:
     """``train`` of SB3's TD3 / DDPG with the same arithmetic and less work (see the module docstring).
 
@@ -139,8 +146,9 @@ class FastUpdateMixin:
                 noise = actions.clone().normal_(0, self.target_policy_noise)
                 noise = noise.clamp(-self.target_noise_clip, self.target_noise_clip)
                 next_actions = (actor_target.actions_from_features(next_observations) + noise).clamp(-1, 1)
-                next_q_values = th.cat(critic_target.q_values_from_features(next_observations, next_actions), dim=1)
-                next_q_values, _ = th.min(next_q_values, dim=1, keepdim=True)
+                next_q = critic_target.q_values_from_features(next_observations, next_actions)
+                # the minimum over one critic is that critic's value, bit for bit
+                next_q_values = next_q[0] if len(next_q) == 1 else th.min(th.cat(next_q, dim=1), dim=1, keepdim=True)[0]
                 target_q_values = rewards + (1 - dones) * self.gamma * next_q_values
 
             current_q_values = critic.q_values_from_features(observations, actions)
@@ -156,8 +164,7 @@ class FastUpdateMixin:
                 actor.optimizer.zero_grad()
                 actor_loss.backward(inputs=actor_params)
                 actor.optimizer.step()
-                polyak_update(critic_params, critic_target_params, self.tau)
-                polyak_update(actor_params, actor_target_params, self.tau)
+                _polyak(critic_params + actor_params, critic_target_params + actor_target_params, self.tau)
 
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         if actor_losses:
