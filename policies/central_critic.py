@@ -724,6 +724,33 @@ class CentralCriticTD3Policy(TD3Policy):
             **critic_kwargs,
         ).to(self.device)
 
+    @property
+    def device(self) -> th.device:
+        """SB3's (the device of the first parameter), read from the actor's first layer once it is built (SB3's
+        walks the sub-modules, once per ``predict``)."""
+        actor = getattr(self, "actor", None)
+        if isinstance(actor, DecentralizedActor):
+            return actor.mu[0].weight.device
+        return super().device
+
+    def predict(self, observation: np.ndarray | dict[str, np.ndarray], state: tuple[np.ndarray, ...] | None = None,
+                episode_start: np.ndarray | None = None,
+                deterministic: bool = False) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """SB3's ``predict``. A float32 array of one observation or a batch of them takes a shorter path to the same
+        actions: SB3's copy of the array, the actor, SB3's reshape and ``unscale_action``, without SB3's checks of
+        other input kinds; anything else is SB3's own path."""
+        shape = self.observation_space.shape
+        if not (type(observation) is np.ndarray and observation.dtype == np.float32
+                and observation.shape[-len(shape):] == shape and observation.ndim in (len(shape), len(shape) + 1)):
+            return super().predict(observation, state, episode_start, deterministic)
+        self.set_training_mode(False)
+        observation = np.array(observation)  # BasePolicy.obs_to_tensor's copy: fresh memory, the same bits
+        vectorized = observation.ndim > len(shape)
+        with th.no_grad():
+            actions = self._predict(th.as_tensor(observation.reshape((-1, *shape)), device=self.device), deterministic)
+        actions = self.unscale_action(actions.cpu().numpy().reshape((-1, *self.action_space.shape)))
+        return (actions if vectorized else actions.squeeze(axis=0)), state
+
     def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
         # TD3Policy's (the actor; deterministic either way): a flat float32 batch skips the features extractor,
         # the identity on it, so the actions are the same numbers

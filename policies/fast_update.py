@@ -152,7 +152,10 @@ class FastUpdateMixin:
                 target_q_values = rewards + (1 - dones) * self.gamma * next_q_values
 
             current_q_values = critic.q_values_from_features(observations, actions)
-            critic_loss = sum(F.mse_loss(current_q, target_q_values) for current_q in current_q_values)
+            # SB3's sum() of the losses, less its leading 0 + (exact: the first loss is >= 0)
+            critic_loss = F.mse_loss(current_q_values[0], target_q_values)
+            for current_q in current_q_values[1:]:
+                critic_loss = critic_loss + F.mse_loss(current_q, target_q_values)
             critic_losses.append(critic_loss.detach())
             critic.optimizer.zero_grad()
             critic_loss.backward()

@@ -116,6 +116,15 @@ def test_the_policys_rescaling_and_predict_are_sb3s_on_either_box(unit):
     ours, _ = policy.predict(observations, deterministic=True)
     np.testing.assert_array_equal(ours.view(np.uint8), expected.view(np.uint8))
     assert np.any(np.abs(raw) == 1.0) and np.any(np.abs(raw) < 1.0)  # saturated and unsaturated entries
+    # predict's shorter path (a float32 array: one row, a batch, a view off the usual alignment) is SB3's
+    for obs in (observations[0], observations[1], observations[:5], observations[1:6]):
+        np.testing.assert_array_equal(policy.predict(obs)[0].view(np.uint8),
+                                      BasePolicy.predict(policy, obs)[0].view(np.uint8))
+    as_float64, _ = policy.predict(observations.astype(np.float64))  # another dtype: SB3's own path
+    np.testing.assert_array_equal(as_float64, expected)
+    assert policy.device == next(policy.parameters()).device
+    with pytest.raises(ValueError):  # SB3's check of the shape stays
+        policy.predict(observations[:, :-1])
 
 
 @pytest.mark.parametrize("unit", [True, False])

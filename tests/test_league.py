@@ -282,6 +282,23 @@ def test_out_with_another_experiment_or_a_changed_resume_is_refused(tmp_path, ca
     assert len(rows_of(out)) == 2
 
 
+def test_a_run_recorded_with_removed_preset_fields_resumes_at_their_default_and_is_refused_when_on(tmp_path,
+                                                                                                      capsys):
+    from policies.presets import REMOVED_FIELDS
+
+    out = tmp_path / "run"
+    assert main(["--rounds", "1", "--out", str(out), *CLI_TINY]) == 0
+    config = json.loads((out / "config.json").read_text())
+    config["preset_resolved"].update(REMOVED_FIELDS)  # what a run written before their removal recorded
+    (out / "config.json").write_text(json.dumps(config))
+    assert main(["--rounds", "2", "--out", str(out), "--resume", *CLI_TINY]) == 0
+    assert len(rows_of(out)) == 2
+    config["preset_resolved"]["adam_fused"] = True
+    (out / "config.json").write_text(json.dumps(config))
+    assert main(["--rounds", "3", "--out", str(out), "--resume", *CLI_TINY]) == 2
+    assert "adam_fused=True was removed" in capsys.readouterr().err
+
+
 def test_help_documents_every_flag(capsys):
     with pytest.raises(SystemExit):
         main(["--help"])

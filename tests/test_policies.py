@@ -490,6 +490,28 @@ def test_inference_forward_equals_the_training_forward_bit_for_bit(share_actor_w
         assert th.equal(fast.view(th.int32), trained.view(th.int32)), batch
 
 
+@pytest.mark.parametrize("share_actor_weights", [True, False])
+def test_the_networks_layer_by_layer_forward_is_the_module_call_bit_for_bit(share_actor_weights: bool) -> None:
+    """Actor and critic run their layers' ``forward`` (``run_layers``): the numbers of calling the modules, with
+    autograd on (the training forward, the pre-tanh penalty's path) and off."""
+    from selfplay.teamview.team_env import TeamEnv, team_layout
+
+    env = TeamEnv("red", "idle")
+    n, local, _ = team_layout(env.config)
+    model = make_model("matd3", env, n_agents=n, local_obs_dim=local, seed=0, overrides={"output_init_scale": None},
+                       share_actor_weights=share_actor_weights, actor_hidden=(32, 16))
+    actor, critic = model.policy.actor, model.policy.critic
+    obs = th.as_tensor(np.random.default_rng(0).normal(size=(9, env.observation_space.shape[0])).astype(np.float32))
+    local_obs = actor.local_observations(obs)
+    for grad in (True, False):
+        with th.set_grad_enabled(grad):
+            modules = actor.mu(local_obs.contiguous() if not grad else local_obs).reshape(9, -1)
+            assert th.equal(actor(obs).view(th.int32), modules.view(th.int32)), grad
+            q_in = critic.q_input(obs, modules)
+            for ours, theirs in zip(critic(obs, modules), (q(q_in) for q in critic.q_networks)):
+                assert th.equal(ours.view(th.int32), theirs.view(th.int32)), grad
+
+
 def test_removed_preset_fields_read_as_absent_at_their_default_and_are_refused_when_on() -> None:
     from policies.presets import REMOVED_FIELDS, without_removed_fields
 

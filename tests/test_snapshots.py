@@ -281,6 +281,27 @@ def test_descriptions_that_do_not_fit_their_tensors_are_refused(tmp_path, traine
         FrozenPolicy.load(path)
 
 
+def test_a_preset_recorded_with_removed_fields_loads_at_their_default_and_is_refused_when_on(tmp_path, trained):
+    """Snapshots written before fields left AlgoPreset hold them in their description: at the default they
+    read as absent; an option that was switched on is refused by name."""
+    import dataclasses
+
+    from policies.presets import PRESETS, REMOVED_FIELDS
+
+    model, obs = trained
+    recorded = {**dataclasses.asdict(PRESETS["matd3"]), **REMOVED_FIELDS}
+    old = write(tmp_path, model, "old.safetensors", preset={"name": "matd3", "values": recorded})
+    assert read_info(old).preset["values"]["grad_clip_norm"] is None
+    for player in (load_policy(old), load_model(old), FrozenPolicy.load(old)):
+        assert np.array_equal(actions(player, obs), actions(model, obs))
+    switched_on = write(tmp_path, model, "on.safetensors",
+                        preset={"name": "matd3", "values": {**recorded, "critic_layer_norm": True}})
+    for loader in (load_policy, load_model, FrozenPolicy.load):
+        with pytest.raises(ValueError, match="critic_layer_norm=True was removed"):
+            loader(switched_on)
+    read_info(switched_on)  # its description can still be read
+
+
 def test_snapshot_info_is_read_only(tmp_path, trained):
     info = read_info(write(tmp_path, trained[0]))
     assert isinstance(info, SnapshotInfo)
