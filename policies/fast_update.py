@@ -12,13 +12,15 @@ SB3's bit for bit (``tests/test_fast_update.py``). It leaves out work whose resu
 * **The actor loss's backward pass** goes to the actor's parameters only (``backward(inputs=...)``); SB3's
   also computes every critic weight's gradient, which the critic's next ``zero_grad`` discards.
 * **Forward passes** skip the features extractor (the identity on the flat float32 observation the policy
-  requires); the losses are read back once per ``train`` call instead of once per gradient step.
+  requires); with one critic the target skips the copy and the minimum over one column, and the critic loss
+  ``sum()``'s leading ``0 +``; the losses are read back once per ``train`` call instead of once per step.
 
-The optimizer steps (``optimizer.step()``) and the collection are SB3's own, the Polyak update makes
-``polyak_update``'s two in-place operations per tensor. ``train`` is SB3's where this one does not fit: ``fast_update=False``, a buffer other than a plain
-:class:`~stable_baselines3.common.buffers.ReplayBuffer` of contiguous float32 arrays (n-step, dict), a
-``VecNormalize``, a policy other than :class:`~policies.central_critic.CentralCriticTD3Policy`, or batch-norm
-statistics. ``isinstance(model, DDPG)`` / ``TD3`` holds, and a model saved by either class loads with either.
+The optimizer steps (``optimizer.step()``) and the collection are SB3's own; the Polyak update makes
+``polyak_update``'s two in-place operations per tensor. ``train`` is SB3's where this one does not fit:
+``fast_update=False``, a buffer other than a plain :class:`~stable_baselines3.common.buffers.ReplayBuffer` of
+contiguous float32 arrays (n-step, dict), a ``VecNormalize``, a policy other than
+:class:`~policies.central_critic.CentralCriticTD3Policy`, or batch-norm statistics. ``isinstance(model, DDPG)`` /
+``TD3`` holds, and a model saved by either class loads with either.
 """
 
 from __future__ import annotations
