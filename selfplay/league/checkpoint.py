@@ -25,6 +25,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import torch as th
 
+from policies.presets import without_removed_fields
 from selfplay.league.config import ROUND_FIELDS, LeagueConfig, LeagueError
 from selfplay.teamview.snapshots import atomic_write
 
@@ -242,6 +243,11 @@ def prepare_run_dir(config: LeagueConfig, out: Path, resume: bool) -> None:
         if not resume:
             raise LeagueError(f"--out {str(out)!r} already holds a run ({stored.get('run_name', '?')}); "
                               "pass --resume to continue it or choose another --out")
+        if isinstance(stored.get("preset_resolved"), dict):  # fields removed since: at their default, or refused
+            try:
+                stored["preset_resolved"] = without_removed_fields(stored["preset_resolved"], "the run's preset")
+            except ValueError as exc:
+                raise LeagueError(f"--resume: {exc}") from exc
         identity = config.identity()
         mismatched = sorted(k for k, v in identity.items() if stored.get(k) != v)
         if mismatched:
