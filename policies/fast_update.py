@@ -6,11 +6,12 @@ SB3's ``TD3.train`` on the same numbers in the same order, so parameters, optimi
 the random streams (numpy's global generator for the minibatch indices, torch's for the target-policy noise) are
 SB3's bit for bit (``tests/test_fast_update.py``). It leaves out work whose result SB3 throws away:
 
-* **Replay sampling**: the buffer's arrays are viewed as tensors (``torch.from_numpy``, no copy) and each
-  minibatch is gathered with ``index_select`` at the rows ``ReplayBuffer.sample`` picks, drawn by the same
-  ``np.random.randint`` calls, instead of five fancy-indexed numpy copies wrapped in tensors.
-* **The actor loss's backward pass** goes to the actor's parameters only (``backward(inputs=...)``); SB3's
-  also computes every critic weight's gradient, which the critic's next ``zero_grad`` discards.
+* **Replay sampling**: the buffer's arrays are viewed as 2-D arrays (no copy) and each minibatch is gathered
+  with one ``take`` per array at the rows ``ReplayBuffer.sample`` picks, drawn by the same ``np.random.randint``
+  calls, instead of five fancy-indexed copies and five tensor copies.
+* **Gradients** come from ``torch.autograd.grad`` and are set as the parameters' ``.grad`` (what ``zero_grad``
+  and ``backward`` leave there); the actor loss's go to the actor's parameters only, where SB3's backward also
+  computes every critic weight's gradient, which the critic's next ``zero_grad`` discards.
 * **Forward passes** skip the features extractor (the identity on the flat float32 observation the policy
   requires); with one critic the target skips the copy and the minimum over one column, and the critic loss
   ``sum()``'s leading ``0 +``; the losses are read back once per ``train`` call instead of once per step.
@@ -39,22 +40,19 @@ __all__ = ["CentralCriticDDPG", "CentralCriticTD3", "FastUpdateMixin"]
 
 
 class _ReplayTensors:
-    """``ReplayBuffer.sample`` on tensor views of the buffer's arrays: the same draws, rows and values."""
+    """``ReplayBuffer.sample`` on 2-D views of the buffer's arrays: the same draws, rows and values, in fewer calls."""
 
     def __init__(self, buffer: ReplayBuffer, device: th.device) -> None:
         self.buffer = buffer
         self.device = device
         rows = buffer.buffer_size * buffer.n_envs
-
-        def view(array: np.ndarray, *shape: int) -> th.Tensor:
-            return th.from_numpy(array.reshape(rows, *shape))  # a view: applies() asks for contiguous arrays
-
-        self.observations = view(buffer.observations, -1)
-        self.next_observations = None if buffer.optimize_memory_usage else view(buffer.next_observations, -1)
-        self.actions = view(buffer.actions, -1)
-        self.rewards = view(buffer.rewards, 1)
-        self.dones = view(buffer.dones, 1)
-        self.timeouts = view(buffer.timeouts, 1)
+        # views (reshape of a C-contiguous array, which applies() asks for): (buffer_size * n_envs, ...)
+        self.observations = buffer.observations.reshape(rows, -1)
+        self.next_observations = None if buffer.optimize_memory_usage else buffer.next_observations.reshape(rows, -1)
+        self.actions = buffer.actions.reshape(rows, -1)
+        self.rewards = buffer.rewards.reshape(rows)
+        self.dones = buffer.dones.reshape(rows)
+        self.timeouts = buffer.timeouts.reshape(rows)
 
     @staticmethod
     def applies(buffer: Any) -> bool:
@@ -68,7 +66,8 @@ class _ReplayTensors:
                 and all(a.flags.c_contiguous for a in arrays))
 
     def sample(self, batch_size: int) -> tuple[th.Tensor, ...]:
-        """(observations, actions, next observations, dones without timeouts, rewards), as SB3 samples them."""
+        """(observations, actions, next observations, dones without timeouts, rewards), as SB3 samples them: one
+        ``take`` per array at row ``batch_ind * n_envs + env_index``, each wrapped as ``torch.as_tensor`` does."""
         buffer = self.buffer
         # ReplayBuffer.sample, then _get_samples: the same draws in the same order
         if buffer.optimize_memory_usage:
@@ -81,20 +80,33 @@ class _ReplayTensors:
             batch_inds = np.random.randint(0, upper_bound, size=batch_size)
         env_indices = np.random.randint(0, high=buffer.n_envs, size=(len(batch_inds),))
         n_envs = buffer.n_envs
-        rows = th.from_numpy(batch_inds * n_envs + env_indices)
+        rows = batch_inds * n_envs + env_indices if n_envs > 1 else batch_inds
         if buffer.optimize_memory_usage:
-            next_rows = th.from_numpy((batch_inds + 1) % buffer.buffer_size * n_envs + env_indices)
-            next_observations = self.observations.index_select(0, next_rows)
+            next_rows = (batch_inds + 1) % buffer.buffer_size * n_envs + env_indices
+            next_observations = self.observations.take(next_rows, axis=0)
         else:
-            next_observations = self.next_observations.index_select(0, rows)
+            next_observations = self.next_observations.take(rows, axis=0)
         batch = (
-            self.observations.index_select(0, rows),
-            self.actions.index_select(0, rows),
+            self.observations.take(rows, axis=0),
+            self.actions.take(rows, axis=0),
             next_observations,
-            self.dones.index_select(0, rows) * (1 - self.timeouts.index_select(0, rows)),
-            self.rewards.index_select(0, rows),
+            (self.dones.take(rows) * (1 - self.timeouts.take(rows))).reshape(-1, 1),
+            self.rewards.take(rows).reshape(-1, 1),
         )
-        return tuple(tensor.to(self.device) for tensor in batch)
+        return tuple(th.as_tensor(array, device=self.device) for array in batch)
+
+
+def _mean(losses: list[th.Tensor]) -> np.float64:
+    """``np.mean`` of the losses' values, as SB3 logs it (one loss: its value as float64, the same number)."""
+    if len(losses) == 1:
+        return np.float64(losses[0].item())
+    return np.mean(th.stack(losses).tolist())
+
+
+def _set_grads(params: list[th.Tensor], grads: tuple[th.Tensor | None, ...]) -> None:
+    """What ``optimizer.zero_grad()`` (to None) and then ``loss.backward()`` leave in ``params``' ``.grad``."""
+    for param, grad in zip(params, grads):
+        param.grad = grad
 
 
 def _polyak(params: list[th.Tensor], target_params: list[th.Tensor], tau: float) -> None:
@@ -159,22 +171,20 @@ class FastUpdateMixin:
             for current_q in current_q_values[1:]:
                 critic_loss = critic_loss + F.mse_loss(current_q, target_q_values)
             critic_losses.append(critic_loss.detach())
-            critic.optimizer.zero_grad()
-            critic_loss.backward()
+            _set_grads(critic_params, th.autograd.grad(critic_loss, critic_params, allow_unused=True))
             critic.optimizer.step()
 
             if self._n_updates % self.policy_delay == 0:
                 actor_loss = -critic.q1_from_features(observations, actor.actions_from_features(observations)).mean()
                 actor_losses.append(actor_loss.detach())
-                actor.optimizer.zero_grad()
-                actor_loss.backward(inputs=actor_params)
+                _set_grads(actor_params, th.autograd.grad(actor_loss, actor_params, allow_unused=True))
                 actor.optimizer.step()
                 _polyak(critic_params + actor_params, critic_target_params + actor_target_params, self.tau)
 
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         if actor_losses:
-            self.logger.record("train/actor_loss", np.mean(th.stack(actor_losses).tolist()))
-        self.logger.record("train/critic_loss", np.mean(th.stack(critic_losses).tolist()))
+            self.logger.record("train/actor_loss", _mean(actor_losses))
+        self.logger.record("train/critic_loss", _mean(critic_losses))
 
 
 class CentralCriticDDPG(FastUpdateMixin, DDPG):
