@@ -1,0 +1,256 @@
+"""Strength over rounds: every run's snapshots of several rounds against the scripted anchor panel, with intervals.
+
+Usage::
+
+    python benchmarks/bench_strength_curve.py RUN [RUN ...] --out DIR [--rounds 1 10 25 50 75 100]
+        [--against idle intercept pursuit] [--episodes 10] [--noise 0.1] [--workers 2]
+    python benchmarks/bench_strength_curve.py --from-csv DIR/episodes.csv     # reprint the summary
+
+For every run directory, team and round, the team's snapshot of that round flies its own team (a red snapshot red,
+a blue one blue) against every ``--against`` scripted team for ``--episodes`` episodes, both teams with evaluation
+noise ``--noise`` (default: the run's own evaluation noise), on seeds that no training, evaluation, rating or head
+to head draws and that are the same for every snapshot (``derive_seed(0, 600, k)``: common random numbers). Every
+episode is appended to ``DIR/episodes.csv`` as its snapshot finishes, so a rerun resumes.
+
+Printed per (obstacle speed, mode, round), over all snapshots of the runs of that cell (runs are the clusters):
+
+- the **win share** against each anchor and against the whole panel (a win 1, a tie ½, a loss 0), each a mean
+  over snapshots with a 95 % bootstrap interval that resamples runs;
+- the **panel rating**: each snapshot's OpenSkill μ rated against the anchors, whose ratings are held at the live
+  panel's (:func:`selfplay.league.rating.make_panel`), so it is on the scale of rounds.csv's ``<team>_rating``;
+  mean and the same run bootstrap;
+- the mean cumulative gradient steps both teams spent up to that round (``rounds.csv``), for strength per gradient
+  step;
+- the **rise** between consecutive listed rounds: the panel win share and rating of round b minus round a, paired
+  by snapshot, with the run bootstrap: a rise is established where the interval is above zero.
+
+Nothing is asserted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+from collections import defaultdict
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+COLUMNS = ("run", "mode", "obstacle_speed", "seed", "team", "round", "gradient_steps", "anchor", "episode",
+           "episode_seed", "noise", "own_reward", "anchor_reward", "outcome")
+CURVE_PURPOSE = 600
+"""The seed purpose of these episodes (the league's are below 10, the tools' 100-500)."""
+BOOTSTRAP_DRAWS = 2000
+
+
+def episode_seeds(episodes: int) -> list[int]:
+    from selfplay.teamview.seeding import derive_seed
+
+    return [derive_seed(0, CURVE_PURPOSE, k) for k in range(episodes)]
+
+
+def run_facts(run: Path) -> dict[str, Any]:
+    config = json.loads((run / "config.json").read_text())
+    with open(run / "rounds.csv", newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    cumulative, total = {}, 0
+    for row in rows:
+        total += int(row["gradient_steps"])
+        cumulative[int(row["round"])] = total
+    return {"mode": config["mode"], "obstacle_speed": config["obstacle_speed"], "seed": config["seed"],
+            "noise": config["eval_noise_used"], "gradient_steps": cumulative}
+
+
+def play_snapshot(job: tuple[str, str, int, tuple[str, ...], int, float | None]) -> list[dict[str, Any]]:
+    """Every episode of one snapshot against every anchor."""
+    import torch
+
+    from selfplay.teamview.match import play_match
+    from selfplay.teamview.opponents import load_snapshot
+
+    torch.set_num_threads(1)
+    run_dir, team, round_index, anchors, episodes, noise = job
+    run = Path(run_dir)
+    facts = run_facts(run)
+    noise = facts["noise"] if noise is None else noise
+    player = load_snapshot(run, team, round_index)
+    rows = []
+    for anchor in anchors:
+        for k, seed in enumerate(episode_seeds(episodes)):
+            first, second = (player, anchor) if team == "red" else (anchor, player)
+            result = play_match(first, second, seed=seed, noise=noise)
+            own, other = result.rewards[team], result.rewards[result.teams[1 - result.teams.index(team)]]
+            outcome = 0.5 if result.winner == "tie" else float(result.winner == team)
+            rows.append({"run": run.name, "mode": facts["mode"], "obstacle_speed": facts["obstacle_speed"],
+                         "seed": facts["seed"], "team": team, "round": round_index,
+                         "gradient_steps": facts["gradient_steps"].get(round_index, ""), "anchor": anchor,
+                         "episode": k, "episode_seed": seed, "noise": noise, "own_reward": own, "anchor_reward": other,
+                         "outcome": outcome})
+    return rows
+
+
+def read_episodes(path: Path) -> list[dict[str, Any]]:
+    with open(path, newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    for row in rows:
+        row["obstacle_speed"] = float(row["obstacle_speed"])
+        row["round"] = int(row["round"])
+        row["episode"] = int(row["episode"])
+        row["outcome"] = float(row["outcome"])
+        row["noise"] = float(row["noise"])
+        row["own_reward"] = float(row["own_reward"])
+        row["anchor_reward"] = float(row["anchor_reward"])
+        row["gradient_steps"] = int(row["gradient_steps"]) if row["gradient_steps"] != "" else 0
+    return rows
+
+
+def run_bootstrap(per_run: dict[str, list[float]], rng: np.random.Generator) -> tuple[float, float, float]:
+    """Mean over all values, and the 95 % percentile interval of the mean when runs are resampled."""
+    runs = sorted(per_run)
+    values = [np.asarray(per_run[r], dtype=float) for r in runs]
+    mean = float(np.concatenate(values).mean())
+    means = np.empty(BOOTSTRAP_DRAWS)
+    for b in range(BOOTSTRAP_DRAWS):
+        pick = rng.integers(0, len(runs), len(runs))
+        means[b] = np.concatenate([values[i] for i in pick]).mean()
+    low, high = np.percentile(means, [2.5, 97.5])
+    return mean, float(low), float(high)
+
+
+def snapshot_ratings(rows: Sequence[dict[str, Any]], anchor_ratings: dict[str, tuple[float, float]]
+                     ) -> dict[tuple[str, str, int], float]:
+    """Each snapshot's OpenSkill μ against anchors held at ``anchor_ratings``, episodes in a fixed order."""
+    from openskill.models import PlackettLuce
+
+    model = PlackettLuce()
+    games: dict[tuple[str, str, int], list[dict[str, Any]]] = defaultdict(list)
+    for row in rows:
+        games[(row["run"], row["team"], row["round"])].append(row)
+    out = {}
+    for key, episodes in games.items():
+        rating = model.rating()
+        for row in sorted(episodes, key=lambda r: (r["anchor"], r["episode"])):
+            mu, sigma = anchor_ratings[row["anchor"]]
+            ranks = [0, 0] if row["outcome"] == 0.5 else ([0, 1] if row["outcome"] == 1.0 else [1, 0])
+            (rating,), _ = model.rate([[rating], [model.rating(mu=mu, sigma=sigma)]], ranks=ranks)
+        out[key] = float(rating.mu)
+    return out
+
+
+def summarize(rows: Sequence[dict[str, Any]]) -> list[str]:
+    from envs.config import UAVConfig
+    from selfplay.league.rating import make_panel
+
+    lines = []
+    rng = np.random.default_rng(0)
+    anchors = sorted({r["anchor"] for r in rows})
+    cells: dict[tuple[float, str], list[dict[str, Any]]] = defaultdict(list)
+    for row in rows:
+        cells[(row["obstacle_speed"], row["mode"])].append(row)
+    panels: dict[tuple[float, float], dict[str, tuple[float, float]]] = {}
+    for (speed, mode), cell in sorted(cells.items()):
+        noise = cell[0]["noise"]
+        if (speed, noise) not in panels:  # the live ratings' panel of this speed and noise
+            panel = make_panel("uav_confrontation_v0", UAVConfig(obstacle_max_speed=speed), noise)
+            panels[(speed, noise)] = panel.ratings
+        ratings = snapshot_ratings(cell, panels[(speed, noise)])
+        lines.append(f"v_max {speed:g} m/s, {mode}: {len({r['run'] for r in cell})} runs, "
+                     f"{len({r['episode'] for r in cell})} episodes per snapshot and anchor")
+        header = "  round  grad steps  " + "  ".join(f"{'vs ' + a:>22}" for a in anchors) + \
+            f"  {'vs panel':>22}  {'panel rating':>22}"
+        lines.append(header)
+        rounds = sorted({r["round"] for r in cell})
+        panel_share: dict[int, dict[tuple[str, str], float]] = {}
+        for round_index in rounds:
+            at = [r for r in cell if r["round"] == round_index]
+            parts = []
+            for anchor in anchors:
+                per_run: dict[str, list[float]] = defaultdict(list)
+                for r in at:
+                    if r["anchor"] == anchor:
+                        per_run[r["run"]].append(r["outcome"])
+                m, lo, hi = run_bootstrap(per_run, rng)
+                parts.append(f"{100 * m:5.1f} % [{100 * lo:5.1f}, {100 * hi:5.1f}]")
+            by_snapshot: dict[tuple[str, str], list[float]] = defaultdict(list)
+            for r in at:
+                by_snapshot[(r["run"], r["team"])].append(r["outcome"])
+            panel_share[round_index] = {k: float(np.mean(v)) for k, v in by_snapshot.items()}
+            per_run = defaultdict(list)
+            for (run, _team), share in panel_share[round_index].items():
+                per_run[run].append(share)
+            m, lo, hi = run_bootstrap(per_run, rng)
+            parts.append(f"{100 * m:5.1f} % [{100 * lo:5.1f}, {100 * hi:5.1f}]")
+            per_run = defaultdict(list)
+            for (run, team, rnd), mu in ratings.items():
+                if rnd == round_index:
+                    per_run[run].append(mu)
+            m, lo, hi = run_bootstrap(per_run, rng)
+            parts.append(f"{m:6.2f} [{lo:6.2f}, {hi:6.2f}]")
+            steps = np.mean([r["gradient_steps"] for r in at])
+            lines.append(f"  {round_index:5d}  {steps:10.0f}  " + "  ".join(parts))
+        for a, b in zip(rounds, rounds[1:]):
+            share_rise: dict[str, list[float]] = defaultdict(list)
+            rating_rise: dict[str, list[float]] = defaultdict(list)
+            for (run, team), share in panel_share[b].items():
+                if (run, team) in panel_share[a]:
+                    share_rise[run].append(share - panel_share[a][(run, team)])
+                    rating_rise[run].append(ratings[(run, team, b)] - ratings[(run, team, a)])
+            sm, slo, shi = run_bootstrap(share_rise, rng)
+            rm, rlo, rhi = run_bootstrap(rating_rise, rng)
+            verdict = "rises" if rlo > 0 else ("falls" if rhi < 0 else "open")
+            lines.append(f"  rise {a:3d} -> {b:3d}: panel share {100 * sm:+5.1f} points [{100 * slo:+5.1f}, "
+                         f"{100 * shi:+5.1f}], rating {rm:+5.2f} [{rlo:+5.2f}, {rhi:+5.2f}]: {verdict}")
+        lines.append("")
+    return lines
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("runs", nargs="*", help="league run directories")
+    parser.add_argument("--out", help="folder of episodes.csv and summary.txt")
+    parser.add_argument("--rounds", type=int, nargs="+", default=[1, 10, 25, 50, 75, 100])
+    parser.add_argument("--against", nargs="+", default=["idle", "intercept", "pursuit"])
+    parser.add_argument("--episodes", type=int, default=10)
+    parser.add_argument("--noise", type=float, default=None, help="evaluation noise (default: each run's)")
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--from-csv", help="reprint the summary of an episodes.csv")
+    args = parser.parse_args(argv)
+    if args.from_csv:
+        print("\n".join(summarize(read_episodes(Path(args.from_csv)))))
+        return 0
+    if not args.runs or not args.out:
+        parser.error("give RUN directories and --out (or --from-csv)")
+    if args.episodes < 1:
+        parser.error(f"--episodes must be >= 1, got {args.episodes}")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "episodes.csv"
+    done = set()
+    if path.exists():
+        done = {(r["run"], r["team"], r["round"]) for r in read_episodes(path)}
+    jobs = []
+    for run in args.runs:
+        for round_index in args.rounds:
+            for team in ("red", "blue"):
+                if (Path(run).name, team, round_index) not in done:
+                    jobs.append((str(run), team, round_index, tuple(args.against), args.episodes, args.noise))
+    new_file = not path.exists()
+    with open(path, "a", newline="") as handle, ProcessPoolExecutor(args.workers) as pool:
+        writer = csv.DictWriter(handle, fieldnames=COLUMNS)
+        if new_file:
+            writer.writeheader()
+        for rows in pool.map(play_snapshot, jobs):
+            writer.writerows(rows)
+            handle.flush()
+    lines = summarize(read_episodes(path))
+    (out / "summary.txt").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
