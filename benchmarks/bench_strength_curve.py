@@ -8,7 +8,7 @@ Usage::
 
 For every run directory, team and round, the team's snapshot of that round flies its own team (a red snapshot red,
 a blue one blue) against every ``--against`` scripted team for ``--episodes`` episodes, both teams with evaluation
-noise ``--noise`` (default: the run's own evaluation noise), on seeds that no training, evaluation, rating or head
+noise ``--noise`` (default: the run's own evaluation noise), in the run's env config (kept in ``DIR/runs.json``), on seeds that no training, evaluation, rating or head
 to head draws and that are the same for every snapshot (``derive_seed(0, 600, k)``: common random numbers). Every
 episode is appended to ``DIR/episodes.csv`` as its snapshot finishes, so a rerun resumes.
 
@@ -18,6 +18,9 @@ Printed per (obstacle speed, mode, round), over all snapshots of the runs of tha
   over snapshots with a 95 % bootstrap interval that resamples runs;
 - the **panel rating**: each snapshot's OpenSkill μ rated against the anchors, whose ratings are held at the live
   panel's (:func:`selfplay.league.rating.make_panel`), so it is on the scale of rounds.csv's ``<team>_rating``;
+  mean and the same run bootstrap;
+- the **scripted exploiter's share**: against each snapshot, the best anchor's win share over it (the anchor that
+  does best against that snapshot), a lower bound on its exploitability by the panel (lower: harder to exploit);
   mean and the same run bootstrap;
 - the mean cumulative gradient steps both teams spent up to that round (``rounds.csv``), for strength per gradient
   step;
@@ -62,17 +65,14 @@ def run_facts(run: Path) -> dict[str, Any]:
         total += int(row["gradient_steps"])
         cumulative[int(row["round"])] = total
     return {"mode": config["mode"], "obstacle_speed": config["obstacle_speed"], "seed": config["seed"],
-            "noise": config["eval_noise_used"], "gradient_steps": cumulative}
+            "noise": config["eval_noise_used"], "gradient_steps": cumulative, "env": config["env_resolved"]}
 
 
 def play_snapshot(job: tuple[str, str, int, tuple[str, ...], int, float | None]) -> list[dict[str, Any]]:
     """Every episode of one snapshot against every anchor."""
-    import torch
-
     from selfplay.teamview.match import play_match
     from selfplay.teamview.opponents import load_snapshot
 
-    torch.set_num_threads(1)
     run_dir, team, round_index, anchors, episodes, noise = job
     run = Path(run_dir)
     facts = run_facts(run)
@@ -91,6 +91,12 @@ def play_snapshot(job: tuple[str, str, int, tuple[str, ...], int, float | None])
                          "episode": k, "episode_seed": seed, "noise": noise, "own_reward": own, "anchor_reward": other,
                          "outcome": outcome})
     return rows
+
+
+def _one_thread() -> None:
+    import torch
+
+    torch.set_num_threads(1)  # the presets' small networks step fastest on one
 
 
 def read_episodes(path: Path) -> list[dict[str, Any]]:
@@ -141,7 +147,8 @@ def snapshot_ratings(rows: Sequence[dict[str, Any]], anchor_ratings: dict[str, t
     return out
 
 
-def summarize(rows: Sequence[dict[str, Any]]) -> list[str]:
+def summarize(rows: Sequence[dict[str, Any]], envs: dict[str, dict[str, Any]]) -> list[str]:
+    """The printed summary (module docstring); ``envs`` maps each run's name to its env config (``runs.json``)."""
     from envs.config import UAVConfig
     from selfplay.league.rating import make_panel
 
@@ -154,14 +161,15 @@ def summarize(rows: Sequence[dict[str, Any]]) -> list[str]:
     panels: dict[tuple[float, float], dict[str, tuple[float, float]]] = {}
     for (speed, mode), cell in sorted(cells.items()):
         noise = cell[0]["noise"]
-        if (speed, noise) not in panels:  # the live ratings' panel of this speed and noise
-            panel = make_panel("uav_confrontation_v0", UAVConfig(obstacle_max_speed=speed), noise)
-            panels[(speed, noise)] = panel.ratings
-        ratings = snapshot_ratings(cell, panels[(speed, noise)])
+        env = json.dumps(envs[cell[0]["run"]], sort_keys=True)
+        if (env, noise) not in panels:  # the live ratings' panel of this env config and noise
+            panel = make_panel("uav_confrontation_v0", UAVConfig.from_dict(json.loads(env)), noise)
+            panels[(env, noise)] = panel.ratings
+        ratings = snapshot_ratings(cell, panels[(env, noise)])
         lines.append(f"v_max {speed:g} m/s, {mode}: {len({r['run'] for r in cell})} runs, "
                      f"{len({r['episode'] for r in cell})} episodes per snapshot and anchor")
         header = "  round  grad steps  " + "  ".join(f"{'vs ' + a:>22}" for a in anchors) + \
-            f"  {'vs panel':>22}  {'panel rating':>22}"
+            f"  {'vs panel':>22}  {'panel rating':>22}  {'scripted exploiter':>22}"
         lines.append(header)
         rounds = sorted({r["round"] for r in cell})
         panel_share: dict[int, dict[tuple[str, str], float]] = {}
@@ -190,6 +198,17 @@ def summarize(rows: Sequence[dict[str, Any]]) -> list[str]:
                     per_run[run].append(mu)
             m, lo, hi = run_bootstrap(per_run, rng)
             parts.append(f"{m:6.2f} [{lo:6.2f}, {hi:6.2f}]")
+            by_anchor: dict[tuple[str, str, str], list[float]] = defaultdict(list)
+            for r in at:
+                by_anchor[(r["run"], r["team"], r["anchor"])].append(1.0 - r["outcome"])
+            best: dict[tuple[str, str], float] = {}
+            for (run, team, _anchor), shares in by_anchor.items():
+                best[(run, team)] = max(best.get((run, team), 0.0), float(np.mean(shares)))
+            per_run = defaultdict(list)
+            for (run, _team), share in best.items():
+                per_run[run].append(share)
+            m, lo, hi = run_bootstrap(per_run, rng)
+            parts.append(f"{100 * m:5.1f} % [{100 * lo:5.1f}, {100 * hi:5.1f}]")
             steps = np.mean([r["gradient_steps"] for r in at])
             lines.append(f"  {round_index:5d}  {steps:10.0f}  " + "  ".join(parts))
         for a, b in zip(rounds, rounds[1:]):
@@ -220,7 +239,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--from-csv", help="reprint the summary of an episodes.csv")
     args = parser.parse_args(argv)
     if args.from_csv:
-        print("\n".join(summarize(read_episodes(Path(args.from_csv)))))
+        path = Path(args.from_csv)
+        envs = json.loads((path.parent / "runs.json").read_text())
+        print("\n".join(summarize(read_episodes(path), envs)))
         return 0
     if not args.runs or not args.out:
         parser.error("give RUN directories and --out (or --from-csv)")
@@ -229,6 +250,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / "episodes.csv"
+    envs_path = out / "runs.json"
+    envs = json.loads(envs_path.read_text()) if envs_path.exists() else {}
+    for run in args.runs:
+        envs[Path(run).name] = run_facts(Path(run))["env"]
+    envs_path.write_text(json.dumps(envs, indent=1, sort_keys=True))
     done = set()
     if path.exists():
         done = {(r["run"], r["team"], r["round"]) for r in read_episodes(path)}
@@ -239,14 +265,19 @@ def main(argv: Sequence[str] | None = None) -> int:
                 if (Path(run).name, team, round_index) not in done:
                     jobs.append((str(run), team, round_index, tuple(args.against), args.episodes, args.noise))
     new_file = not path.exists()
-    with open(path, "a", newline="") as handle, ProcessPoolExecutor(args.workers) as pool:
-        writer = csv.DictWriter(handle, fieldnames=COLUMNS)
-        if new_file:
-            writer.writeheader()
-        for rows in pool.map(play_snapshot, jobs):
-            writer.writerows(rows)
-            handle.flush()
-    lines = summarize(read_episodes(path))
+    pool = ProcessPoolExecutor(args.workers, initializer=_one_thread) if args.workers > 1 else None
+    try:
+        with open(path, "a", newline="") as handle:
+            writer = csv.DictWriter(handle, fieldnames=COLUMNS)
+            if new_file:
+                writer.writeheader()
+            for rows in (pool.map(play_snapshot, jobs) if pool else map(play_snapshot, jobs)):
+                writer.writerows(rows)
+                handle.flush()
+    finally:
+        if pool is not None:
+            pool.shutdown()
+    lines = summarize(read_episodes(path), envs)
     (out / "summary.txt").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     return 0

@@ -698,3 +698,28 @@ def test_mkl_alignment_compares_each_offset_with_the_aligned_product():
     worst = bench.ulp_differences(rows=4, inputs=31, outputs=8, trials=2)
     assert sorted(worst) == list(range(0, 64, 4)) and worst[0] == 0
     assert all(isinstance(v, int) and v >= 0 for v in worst.values())
+
+
+def test_bench_strength_curve_plays_every_snapshot_and_resumes(tmp_path, capsys):
+    from selfplay.league import LeagueConfig, run_league
+
+    bench = load_script("bench_strength_curve")
+    run = tmp_path / "semi"
+    run_league(LeagueConfig(rounds=2, seed=3, env={"max_steps": 20}, rate_every=0, quiet=True,
+                            preset_overrides={"actor_hidden": [8], "critic_hidden": [16], "learning_starts": 10}), run)
+    out = tmp_path / "curve"
+    argv = [str(run), "--out", str(out), "--rounds", "1", "2", "--against", "idle", "intercept", "--episodes", "2",
+            "--workers", "1"]
+    assert bench.main(argv) == 0
+    rows = bench.read_episodes(out / "episodes.csv")
+    assert len(rows) == 2 * 2 * 2 * 2  # rounds x teams x anchors x episodes
+    assert {(r["team"], r["round"], r["anchor"]) for r in rows} == {
+        (t, n, a) for t in ("red", "blue") for n in (1, 2) for a in ("idle", "intercept")}
+    assert all(r["outcome"] in (0.0, 0.5, 1.0) for r in rows)
+    printed = capsys.readouterr().out
+    assert "semi-static" in printed and "rise   1 ->   2" in printed and "scripted exploiter" in printed
+    assert bench.main(argv) == 0  # a rerun plays nothing again
+    assert len(bench.read_episodes(out / "episodes.csv")) == len(rows)
+    assert bench.main(["--from-csv", str(out / "episodes.csv")]) == 0
+    with pytest.raises(SystemExit):
+        bench.main([str(run), "--out", str(out), "--episodes", "0"])
