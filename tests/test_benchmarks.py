@@ -723,3 +723,17 @@ def test_bench_strength_curve_plays_every_snapshot_and_resumes(tmp_path, capsys)
     assert bench.main(["--from-csv", str(out / "episodes.csv")]) == 0
     with pytest.raises(SystemExit):
         bench.main([str(run), "--out", str(out), "--episodes", "0"])
+
+
+def test_bench_rating_cost_sets_the_ratings_against_the_run(tmp_path, capsys):
+    from selfplay.league import LeagueConfig, run_league
+
+    bench = load_script("bench_rating_cost")
+    run = tmp_path / "run"
+    run_league(LeagueConfig(rounds=2, seed=3, env={"max_steps": 20}, rate_every=0, quiet=True,
+                            preset_overrides={"actor_hidden": [8], "critic_hidden": [16], "learning_starts": 10}), run)
+    assert bench.main([str(run), "--repeats", "1", "--rate-every", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "2 rated rounds" in out and "ratings' share of a run" in out
+    with pytest.raises(SystemExit):
+        bench.main([str(run), "--repeats", "0"])
