@@ -83,3 +83,34 @@ def test_bad_rate_every_is_refused(tmp_path, capsys):
     assert main(["--rate-every", "-2", "--out", str(tmp_path / "x")]) == 2
     assert "rate-every must be an integer >= 0" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+
+
+def _fake_run(mode, seed, ratings, episodes=1, steps=100):
+    from types import SimpleNamespace
+
+    rows = []
+    for r in range(1, 5):
+        value = ratings.get(r, "")
+        rows.append({"round": r, "gradient_steps": steps, "red_rating": value,
+                     "blue_rating": value if value == "" else value + 2.0})
+    return SimpleNamespace(rows=rows, config={"episodes_per_round": episodes}, obstacle_speed=0.05, algo="maddpg",
+                           mode=mode, seed=seed)
+
+
+def test_the_report_section_sets_the_modes_side_by_side_per_round_and_gradient_step():
+    from selfplay.analysis.live_ratings import live_rating_results, render
+
+    runs = [_fake_run("semi-static", 1, {1: 20.0, 4: 26.0}), _fake_run("semi-static", 2, {1: 20.0, 4: 24.0}),
+            _fake_run("simultaneous", 1, {1: 20.0, 4: 21.0}, steps=200),
+            _fake_run("simultaneous", 2, {1: 20.0, 4: 23.0}, steps=200)]
+    results = live_rating_results(runs)
+    semi, simul = results
+    assert (semi["mode"], simul["mode"]) == ("semi-static", "simultaneous")
+    assert [row["round"] for row in semi["rounds"]] == [1, 4]
+    assert semi["rounds"][1]["rating"][0] == pytest.approx(26.0)  # mean of (27, 25): the teams' mean, then runs
+    assert semi["gain"][0] == pytest.approx(5.0) and semi["per_round"][0] == pytest.approx(5.0 / 3)
+    assert semi["per_gradient_steps"][0] == pytest.approx(5.0 / (300 / 10_000))
+    assert simul["per_gradient_steps"][0] == pytest.approx(2.0 / (600 / 10_000))
+    text = "\n".join(render(results))
+    assert "## Live ratings" in text and "| 0.05 | maddpg | 1 episode a round | 1 episode a round | 4 | 2 | +3.00" in text
+    assert live_rating_results([_fake_run("semi-static", 1, {})]) == [] and render([]) == []

@@ -22,6 +22,8 @@ mode; ``simultaneous`` is labelled MADDPG and ``semi-static`` S-MADDPG (MATD3 / 
   per gradient step, and which mode made the stronger team; ``strength.csv`` (one row per run). It reads
   the ``ratings.csv`` of :mod:`selfplay.analysis.ratings` tournaments under ``RUNS_DIR`` and says how to make
   them when there are none.
+* a section "Live ratings" (:mod:`selfplay.analysis.live_ratings`): the anchor-panel ratings the league wrote
+  while it trained, per rated round, per round and per gradient step, the modes side by side.
 * ``fig_reward_difference_speed{v}.png`` (Figure 2): per seed, ``|R_red − R_blue|`` per round, MADDPG and
   S-MADDPG in two panels side by side (suffix ``_matd3`` for MATD3 runs).
 
@@ -82,6 +84,8 @@ from selfplay.analysis.exploit import render as render_exploitability
 from selfplay.analysis.head_to_head import read_head_to_head
 from selfplay.analysis.head_to_head import render as render_head_to_head
 from selfplay.analysis.head_to_head import summarize as summarize_head_to_head
+from selfplay.analysis.live_ratings import live_rating_results
+from selfplay.analysis.live_ratings import render as render_live_ratings
 from selfplay.analysis.strength import STRENGTH_COLUMNS, render_strength, strength_results
 from selfplay.league.metrics import (
     bootstrap_interval,
@@ -561,6 +565,8 @@ class ReportData:
     """The cells of ``head_to_head.csv`` (:func:`selfplay.analysis.head_to_head.summarize`), if the grid has one."""
     exploitability: list[dict[str, Any]] = field(default_factory=list)
     """The rows of ``exploit/exploitability.csv`` (:mod:`selfplay.analysis.exploit`), if the grid has one."""
+    live_ratings: list[dict[str, Any]] = field(default_factory=list)
+    """The rated UAV cells (:func:`selfplay.analysis.live_ratings.live_rating_results`)."""
 
     @property
     def has_uav_runs(self) -> bool:
@@ -740,7 +746,8 @@ def compute_report(runs_dir: str | os.PathLike[str]) -> ReportData:
                            for name in sorted(others) for algo in sorted(others[name])],
         figure3_runs=figure3_runs, strength=strength_results(uav_runs, runs_dir) if uav_runs else None,
         head_to_head=summarize_head_to_head(read_head_to_head(Path(runs_dir) / "head_to_head.csv")),
-        exploitability=read_exploitability(Path(runs_dir) / "exploit" / "exploitability.csv"))
+        exploitability=read_exploitability(Path(runs_dir) / "exploit" / "exploitability.csv"),
+        live_ratings=live_rating_results(uav_runs))
 
 
 # --------------------------------------------------------------------------------------------- figures
@@ -1046,6 +1053,7 @@ def render_report(data: ReportData, out_dir: str | os.PathLike[str] | None = Non
     if data.strength is not None:  # the Strength section reads red/blue tournament ratings
         strength_md, strength_rows = render_strength(*data.strength, data.runs_dir)
         md += strength_md
+    md += render_live_ratings(data.live_ratings)
     head_md, head_figures = render_head_to_head(data.head_to_head, out)
     md += head_md
     md += render_exploitability(data.exploitability)
