@@ -363,3 +363,16 @@ def test_the_head_to_head_interval_resamples_runs_not_episodes():
     # one semi-static run always wins, the other always loses: many episodes, but only two runs' worth of evidence
     (split,) = summarize(rows([[1.0, 1.0, 1.0], [0.0, 0.0, 0.0]]))
     assert split.win_share[0] == 0.5 and split.win_share[1] == 0.0 and split.win_share[2] == 1.0
+
+
+def test_the_head_to_head_table_keeps_every_cell_before_its_pictures(tmp_path):
+    from selfplay.analysis.head_to_head import render, summarize
+
+    rows = [{"obstacle_speed": speed, "algorithm": "maddpg", "round": 9, "semi_static_run": f"s{i}",
+             "simultaneous_run": f"m{j}", "semi_static_seat": seat, "episode": 0, "seed": 0,
+             "semi_static_reward": float(i), "simultaneous_reward": float(j), "outcome": 0.5}
+            for speed in (0.05, 0.1) for i in range(2) for j in range(2) for seat in ("red", "blue")]
+    md, pictures = render(summarize(rows), tmp_path)
+    table = [i for i, line in enumerate(md) if line.startswith("|")]
+    assert len(table) == 4 and table == list(range(table[0], table[0] + 4))  # header, rule, two cells: one table
+    assert len(pictures) == 2 and all(line.startswith("![") for line in md[table[-1] + 1:] if line)

@@ -181,7 +181,8 @@ def render(results: Sequence[HeadToHead], out: Path) -> tuple[list[str], list[st
           "| obstacle speed | algorithm | round | runs (semi-static × simultaneous) | episodes a pairing and seat | "
           "semi-static win share | semi-static margin |",
           "|---|---|---|---|---|---|---|"]
-    pictures = []
+    pictures: list[str] = []
+    images: list[str] = []
     for h in results:
         md.append(f"| {h.obstacle_speed:g} | {h.algorithm} | {h.round} | {len(h.semi_static_runs)} × "
                   f"{len(h.simultaneous_runs)} | {h.episodes} | {100 * h.win_share[0]:.1f} % "
@@ -200,5 +201,7 @@ def render(results: Sequence[HeadToHead], out: Path) -> tuple[list[str], list[st
         figure.savefig(path, dpi=100, bbox_inches="tight")
         plt.close(figure)
         pictures.append(str(path))
-        md += ["", f"![Head to head, {h.obstacle_speed:g} m/s]({path.name})"]
+        images.append(f"![Head to head, {h.obstacle_speed:g} m/s]({path.name})")
+    for image_line in images:  # after the table, which a line between its rows would end
+        md += ["", image_line]
     return md + [""], pictures
