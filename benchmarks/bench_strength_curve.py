@@ -27,6 +27,12 @@ Printed per (obstacle speed, mode, round), over all snapshots of the runs of tha
 - the **rise** between consecutive listed rounds: the panel win share and rating of round b minus round a, paired
   by snapshot, with the run bootstrap: a rise is established where the interval is above zero.
 
+Then per obstacle speed and anchor, over every snapshot after round 1: the share of the outcomes' variance that
+the seat and the episode seed explain (the variance of the per-(seat, seed) mean outcomes over the variance of the
+outcomes), and how many (seat, seed) pairs nearly every snapshot wins or loses (a mean outcome above 0.9 or below
+0.1): where the seed decides most episodes whatever the snapshot, no snapshot's share can move far from the
+others'.
+
 Nothing is asserted.
 """
 
@@ -224,7 +230,30 @@ def summarize(rows: Sequence[dict[str, Any]], envs: dict[str, dict[str, Any]]) -
             lines.append(f"  rise {a:3d} -> {b:3d}: panel share {100 * sm:+5.1f} points [{100 * slo:+5.1f}, "
                          f"{100 * shi:+5.1f}], rating {rm:+5.2f} [{rlo:+5.2f}, {rhi:+5.2f}]: {verdict}")
         lines.append("")
+    lines += seed_dominance(rows)
     return lines
+
+
+def seed_dominance(rows: Sequence[dict[str, Any]]) -> list[str]:
+    """How much of each anchor's outcomes the seat and the episode seed decide (module docstring)."""
+    lines = ["How much the seat and the episode seed decide (every snapshot after round 1):"]
+    groups: dict[tuple[float, str], list[dict[str, Any]]] = defaultdict(list)
+    for row in rows:
+        if row["round"] != 1:
+            groups[(row["obstacle_speed"], row["anchor"])].append(row)
+    for (speed, anchor), group in sorted(groups.items()):
+        outcomes = np.array([r["outcome"] for r in group])
+        by_seed: dict[tuple[str, int], list[float]] = defaultdict(list)
+        for r in group:
+            by_seed[(r["team"], r["episode"])].append(r["outcome"])
+        means = {k: float(np.mean(v)) for k, v in by_seed.items()}
+        fitted = np.array([means[(r["team"], r["episode"])] for r in group])
+        explained = float(fitted.var() / outcomes.var()) if outcomes.var() > 0 else 1.0
+        decided = sum(m > 0.9 or m < 0.1 for m in means.values())
+        lines.append(f"  v_max {speed:g}, vs {anchor}: win share {100 * outcomes.mean():.1f} %, {100 * explained:.0f} % "
+                     f"of the variance explained by (seat, seed); {decided} of {len(means)} (seat, seed) pairs "
+                     f"decided alike for nearly every snapshot")
+    return lines + [""]
 
 
 def main(argv: Sequence[str] | None = None) -> int:

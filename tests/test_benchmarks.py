@@ -717,7 +717,7 @@ def test_bench_strength_curve_plays_every_snapshot_and_resumes(tmp_path, capsys)
         (t, n, a) for t in ("red", "blue") for n in (1, 2) for a in ("idle", "intercept")}
     assert all(r["outcome"] in (0.0, 0.5, 1.0) for r in rows)
     printed = capsys.readouterr().out
-    assert "semi-static" in printed and "rise   1 ->   2" in printed and "scripted exploiter" in printed
+    assert "semi-static" in printed and "rise   1 ->   2" in printed and "scripted exploiter" in printed and "decided alike" in printed
     assert bench.main(argv) == 0  # a rerun plays nothing again
     assert len(bench.read_episodes(out / "episodes.csv")) == len(rows)
     assert bench.main(["--from-csv", str(out / "episodes.csv")]) == 0
