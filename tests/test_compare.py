@@ -376,3 +376,26 @@ def test_the_head_to_head_table_keeps_every_cell_before_its_pictures(tmp_path):
     table = [i for i, line in enumerate(md) if line.startswith("|")]
     assert len(table) == 4 and table == list(range(table[0], table[0] + 4))  # header, rule, two cells: one table
     assert len(pictures) == 2 and all(line.startswith("![") for line in md[table[-1] + 1:] if line)
+
+
+@pytest.mark.slow
+def test_a_mode_flying_a_stronger_team_wins_the_head_to_head(tmp_path, monkeypatch):
+    from types import SimpleNamespace
+
+    import selfplay.teamview.opponents as opponents
+    from selfplay.analysis.head_to_head import play_head_to_head, summarize
+
+    def run(mode, seed):
+        path = tmp_path / f"{mode}_seed{seed}"
+        return SimpleNamespace(path=path, mode=mode, seed=seed, obstacle_speed=0.05, algo="maddpg", is_uav=True,
+                               rows=[{}] * 3, config={"eval_noise_used": 0.1})
+
+    runs = [run("semi-static", 1), run("semi-static", 2), run("simultaneous", 1), run("simultaneous", 2)]
+    # every semi-static snapshot replaced by the scripted interceptor, every simultaneous one by random actions
+    monkeypatch.setattr(opponents, "load_snapshot",
+                        lambda path, team, round: "intercept" if "semi-static" in str(path) else "random")
+    rows = play_head_to_head(runs, tmp_path, episodes=3)
+    assert len(rows) == 2 * 2 * 2 * 3
+    assert sum(r["semi_static_seat"] == "red" for r in rows) == sum(r["semi_static_seat"] == "blue" for r in rows)
+    (cell,) = summarize(rows)
+    assert cell.win_share[0] > 0.6 and cell.margin[0] > 0

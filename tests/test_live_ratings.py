@@ -65,9 +65,11 @@ def test_a_stronger_player_rates_higher_against_the_same_anchors():
     assert panel.anchors == UAV_ANCHORS and set(panel.ratings) == set(UAV_ANCHORS)
     # the panel depends on the env config and the noise alone: the same scale in every run
     assert make_panel("uav_confrontation_v0", config, noise=0.1).ratings == panel.ratings
+    anchors_before = dict(panel.ratings)
     strong, _ = rate("intercept", "red", panel)
     weak, _ = rate("random", "red", panel)
     assert strong > weak
+    assert panel.ratings == anchors_before  # rating a player never moves the anchors
 
 
 def test_other_scenarios_rate_against_generic_anchors():
