@@ -5,6 +5,7 @@ Usage::
     python benchmarks/bench_strength_curve.py RUN [RUN ...] --out DIR [--rounds 1 10 25 50 75 100]
         [--against idle intercept pursuit] [--episodes 10] [--noise 0.1] [--workers 2]
     python benchmarks/bench_strength_curve.py --from-csv DIR/episodes.csv     # reprint the summary
+    python benchmarks/bench_strength_curve.py --from-csv A/episodes.csv --versus B/episodes.csv   # A against B
 
 For every run directory, team and round, the team's snapshot of that round flies its own team (a red snapshot red,
 a blue one blue) against every ``--against`` scripted team for ``--episodes`` episodes, both teams with evaluation
@@ -32,6 +33,11 @@ the seat and the episode seed explain (the variance of the per-(seat, seed) mean
 outcomes), and how many (seat, seed) pairs nearly every snapshot wins or loses (a mean outcome above 0.9 or below
 0.1): where the seed decides most episodes whatever the snapshot, no snapshot's share can move far from the
 others'.
+
+``--versus B/episodes.csv`` (with ``--from-csv A/episodes.csv``) sets two measurements of the same seeds side by
+side: per (obstacle speed, round, anchor), A's win share minus B's, paired by mode, run seed, team and episode seed
+(runs of the same mode and league seed are matched, whatever their other flags), with the run bootstrap. It is how a learner
+lever is judged against the default on the same seeds.
 
 Nothing is asserted.
 """
@@ -111,6 +117,7 @@ def read_episodes(path: Path) -> list[dict[str, Any]]:
     for row in rows:
         row["obstacle_speed"] = float(row["obstacle_speed"])
         row["round"] = int(row["round"])
+        row["seed"] = int(row["seed"])
         row["episode"] = int(row["episode"])
         row["outcome"] = float(row["outcome"])
         row["noise"] = float(row["noise"])
@@ -256,6 +263,31 @@ def seed_dominance(rows: Sequence[dict[str, Any]]) -> list[str]:
     return lines + [""]
 
 
+def versus(rows_a: Sequence[dict[str, Any]], rows_b: Sequence[dict[str, Any]]) -> list[str]:
+    """A's win share minus B's, paired by (mode, seed, team, episode) within each (speed, round, anchor)."""
+    rng = np.random.default_rng(0)
+    index = {(r["mode"], r["obstacle_speed"], r["round"], r["anchor"], r["seed"], r["team"], r["episode"]):
+             r["outcome"] for r in rows_b}
+    cells: dict[tuple[float, int, str], dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
+    for r in rows_a:
+        key = (r["mode"], r["obstacle_speed"], r["round"], r["anchor"], r["seed"], r["team"], r["episode"])
+        if key in index:
+            cells[(r["obstacle_speed"], r["round"], r["anchor"])][r["seed"]].append(r["outcome"] - index[key])
+    lines = ["A minus B, win share in points, paired by mode, seed, team and episode (95 % run bootstrap):"]
+    panel: dict[tuple[float, int], dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
+    for (speed, round_index, anchor), per_seed in sorted(cells.items()):
+        m, lo, hi = run_bootstrap(per_seed, rng)
+        lines.append(f"  v_max {speed:g}, round {round_index:3d}, vs {anchor:<9}: {100 * m:+5.1f} [{100 * lo:+5.1f}, "
+                     f"{100 * hi:+5.1f}] ({len(per_seed)} seeds)")
+        for seed, values in per_seed.items():
+            panel[(speed, round_index)][seed].extend(values)
+    for (speed, round_index), per_seed in sorted(panel.items()):
+        m, lo, hi = run_bootstrap(per_seed, rng)
+        lines.append(f"  v_max {speed:g}, round {round_index:3d}, vs the panel: {100 * m:+5.1f} [{100 * lo:+5.1f}, "
+                     f"{100 * hi:+5.1f}]")
+    return lines if len(lines) > 1 else ["no episodes in common"]
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("runs", nargs="*", help="league run directories")
@@ -266,7 +298,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--noise", type=float, default=None, help="evaluation noise (default: each run's)")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--from-csv", help="reprint the summary of an episodes.csv")
+    parser.add_argument("--versus", help="with --from-csv: another episodes.csv to set it against, paired")
     args = parser.parse_args(argv)
+    if args.versus and not args.from_csv:
+        parser.error("--versus needs --from-csv")
+    if args.from_csv and args.versus:
+        print("\n".join(versus(read_episodes(Path(args.from_csv)), read_episodes(Path(args.versus)))))
+        return 0
     if args.from_csv:
         path = Path(args.from_csv)
         envs = json.loads((path.parent / "runs.json").read_text())

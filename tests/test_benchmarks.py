@@ -721,6 +721,9 @@ def test_bench_strength_curve_plays_every_snapshot_and_resumes(tmp_path, capsys)
     assert bench.main(argv) == 0  # a rerun plays nothing again
     assert len(bench.read_episodes(out / "episodes.csv")) == len(rows)
     assert bench.main(["--from-csv", str(out / "episodes.csv")]) == 0
+    capsys.readouterr()
+    assert bench.main(["--from-csv", str(out / "episodes.csv"), "--versus", str(out / "episodes.csv")]) == 0
+    assert "round   2, vs the panel:  +0.0 [ +0.0,  +0.0]" in capsys.readouterr().out  # itself: no difference
     with pytest.raises(SystemExit):
         bench.main([str(run), "--out", str(out), "--episodes", "0"])
 
