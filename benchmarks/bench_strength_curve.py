@@ -4,7 +4,7 @@ Usage::
 
     python benchmarks/bench_strength_curve.py RUN [RUN ...] --out DIR [--rounds 1 10 25 50 75 100]
         [--against idle intercept pursuit] [--episodes 10] [--noise 0.1] [--workers 2]
-    python benchmarks/bench_strength_curve.py --from-csv DIR/episodes.csv     # reprint the summary
+    python benchmarks/bench_strength_curve.py --from-csv DIR/episodes.csv [--rounds 1 50 100]   # reprint the summary
     python benchmarks/bench_strength_curve.py --from-csv A/episodes.csv --versus B/episodes.csv   # A against B
 
 For every run directory, team and round, the team's snapshot of that round flies its own team (a red snapshot red,
@@ -292,7 +292,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("runs", nargs="*", help="league run directories")
     parser.add_argument("--out", help="folder of episodes.csv and summary.txt")
-    parser.add_argument("--rounds", type=int, nargs="+", default=[1, 10, 25, 50, 75, 100])
+    parser.add_argument("--rounds", type=int, nargs="+", default=None,
+                        help="rounds to play (default 1 10 25 50 75 100); with --from-csv, the rounds to summarize")
     parser.add_argument("--against", nargs="+", default=["idle", "intercept", "pursuit"])
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--noise", type=float, default=None, help="evaluation noise (default: each run's)")
@@ -308,8 +309,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.from_csv:
         path = Path(args.from_csv)
         envs = json.loads((path.parent / "runs.json").read_text())
-        print("\n".join(summarize(read_episodes(path), envs)))
+        rows = [r for r in read_episodes(path) if args.rounds is None or r["round"] in args.rounds]
+        print("\n".join(summarize(rows, envs)))
         return 0
+    if args.rounds is None:
+        args.rounds = [1, 10, 25, 50, 75, 100]
     if not args.runs or not args.out:
         parser.error("give RUN directories and --out (or --from-csv)")
     if args.episodes < 1:
