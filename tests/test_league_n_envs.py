@@ -77,11 +77,11 @@ def test_stop_counts_episodes_over_all_arenas(tmp_path):
                           preset_overrides={"actor_hidden": [8], "critic_hidden": [16], "learning_starts": 50})
     league = League(config, tmp_path)
     model = league.models["red"]
-    steps, updates, outcomes = league.train_team("red", 1, FrozenPolicy.from_model(league.models["blue"]))
+    steps, updates = league.train_team("red", 1, FrozenPolicy.from_model(league.models["blue"]))
     assert league.train_envs["red"].num_envs == 4 and model.replay_buffer.n_envs == 4
     assert steps == model.num_timesteps and steps % 4 == 0  # arena steps: 4 transitions a step
     assert model._episode_num >= 8  # 4 arenas x 2 episodes in all
-    assert updates > 0 and len(outcomes) >= 8  # every ended episode of every arena has an outcome
+    assert updates > 0
     league.close()
 
 

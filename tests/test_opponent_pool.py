@@ -14,19 +14,12 @@ import pytest
 import torch as th
 
 from selfplay.league import League, LeagueConfig, main
-from selfplay.league.config import PURPOSE
-from selfplay.league.pfsp import draw_opponents
+from selfplay.league.controller import draw_opponent_rounds
 
 DATA = Path(__file__).parent / "data" / "rounds_one_arena"
 TIMING = ("train_seconds", "eval_seconds")
 TINY = ["--env", "max_steps=40", "--preset", "actor_hidden=[16]", "--preset", "critic_hidden=[32]",
         "--preset", "learning_starts=10", "--preset", "buffer_size=5000", "--rate-every", "0"]
-
-
-def draw_opponent_rounds(seed, round_index, team_index, episodes, window, ratio):
-    """The pool's draws as snapshot rounds."""
-    return [int(key) for key in draw_opponents(seed, PURPOSE["opponents"], round_index, team_index, episodes, window,
-                                               ratio)]
 
 
 def _rows(path: Path) -> list[dict[str, str]]:
@@ -68,9 +61,8 @@ def test_each_training_episode_meets_its_own_opponent(tmp_path):
                           preset_overrides={"actor_hidden": [8], "critic_hidden": [16], "learning_starts": 10})
     league = League(config, tmp_path)
     teams = [CountingTeam() for _ in range(3)]
-    steps, _, outcomes = league.train_team("red", 1, teams)
+    steps, _ = league.train_team("red", 1, teams)
     assert steps == 120 and [t.calls for t in teams] == [40, 40, 40]  # three 40-step episodes, one each
-    assert len(outcomes) == 3 and set(outcomes) <= {0.0, 0.5, 1.0}
     league.close()
 
 

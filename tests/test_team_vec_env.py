@@ -14,8 +14,7 @@ from selfplay.teamview.team_vec_env import TeamVecEnv
 
 # short episodes in a short arena: terminations and truncations both occur within a few hundred steps
 SHORT = dict(arena_x=4.0, obstacle_x=(2.0, 1.5, 2.5), p_hit=0.9, max_steps=70)
-END_KEYS = ("kills", "losses", "arrivals", "enemy_arrivals", "episode_reward", "enemy_episode_reward",
-            "TimeLimit.truncated")
+END_KEYS = ("kills", "losses", "arrivals", "enemy_arrivals", "episode_reward", "TimeLimit.truncated")
 
 
 def _pair(team, opponent, n_envs, seed, drone_facts=False, **kwargs):

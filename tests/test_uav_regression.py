@@ -94,14 +94,10 @@ TEAM_ENV_CASES = {
 }
 
 
-INFO_KEYS_AFTER_THE_FIXTURE = ("enemy_episode_reward",)
-"""End-of-episode info keys added after the fixture was pinned (each tested on its own, e.g. in test_pfsp.py)."""
-
-
 def team_env_trace(case: str) -> dict:
     """One 120-step episode of the UAV team view under seeded random actions, step by step: the reward, the
-    observation's sum and sum of squares, the sum of every ``info`` value (every key but
-    :data:`INFO_KEYS_AFTER_THE_FIXTURE`, every step), and the episode's end facts."""
+    observation's sum and sum of squares, the sum of every ``info`` value (every key, every step), and the
+    episode's end facts."""
     import numpy as np
 
     from selfplay.teamview.team_env import TeamEnv
@@ -113,7 +109,6 @@ def team_env_trace(case: str) -> dict:
     trace: dict = {"obs": [], "reward": [], "info": [], "info_keys": sorted(info)}
 
     def record(obs: np.ndarray, info: dict) -> None:
-        info = {k: v for k, v in info.items() if k not in INFO_KEYS_AFTER_THE_FIXTURE}
         values = np.asarray(obs, dtype=np.float64)
         trace["obs"].append([float(values.sum()), float((values * values).sum())])
         trace["info"].append([float(np.sum(np.asarray(info[key], dtype=np.float64))) for key in sorted(info)])

@@ -72,14 +72,12 @@ def build_parser(prog: str = "python -m selfplay.league") -> argparse.ArgumentPa
                              "action_prior=intercept, action_prior_scale=0.25, zero_sum=true, potential_shaping=true); "
                              "action_prior=null zero_sum=false trains the paper's bare actor")
     parser.add_argument("--opponents", default="latest",
-                        help=f"{', '.join(OPPONENT_MODES)}: train against the other team as it stood at the "
-                             "round's start; or let each training episode meet it with probability --latest-ratio, "
-                             "else one of its last --window snapshots (pool: uniformly; pfsp: with the scripted "
-                             "teams as standing members, each drawn by how often it still wins)")
-    parser.add_argument("--window", type=int, default=10,
-                        help="pool, pfsp: how many of the last snapshots may be met")
+                        help=f"{' or '.join(OPPONENT_MODES)}: train against the other team as it stood at the "
+                             "round's start, or let each training episode meet it with probability --latest-ratio, "
+                             "else one of its last --window snapshots")
+    parser.add_argument("--window", type=int, default=10, help="pool: how many of the last snapshots may be met")
     parser.add_argument("--latest-ratio", type=float, default=0.5,
-                        help="pool, pfsp: probability that a training episode meets the latest opponent")
+                        help="pool: probability that a training episode meets the latest opponent")
     parser.add_argument("--rate-every", type=int, default=25,
                         help="rate both teams against the fixed panel of scripted anchors in round 1 and every this "
                              "many rounds (0: never); rounds.csv gains <team>_rating and <team>_rating_sigma")

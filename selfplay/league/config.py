@@ -15,7 +15,7 @@ from selfplay.teamview.training import TrainingConfig, training_config
 __all__ = ["MODES", "OPPONENT_MODES", "PURPOSE", "LeagueConfig", "LeagueError", "round_fields"]
 
 MODES = ("semi-static", "simultaneous")
-OPPONENT_MODES = ("latest", "pool", "pfsp")
+OPPONENT_MODES = ("latest", "pool")
 UAV_SCENARIO = scenarios.DEFAULT_SCENARIO
 RESUMABLE_CHANGES = ("rounds", "quiet", "device", "out")
 """Config keys that may change on ``--resume``: they do not change what the run computes."""
@@ -75,14 +75,12 @@ class LeagueConfig:
     """:class:`selfplay.teamview.training.TrainingConfig` overrides (``--training key=value``) over the
     scenario's training defaults, e.g. ``{"action_prior": None, "zero_sum": False}`` for the bare actor."""
     opponents: str = "latest"
-    """``latest`` (train against the other team as it stood at the round's start), ``pool`` (each training
-    episode meets it with probability ``latest_ratio``, else one of its last ``window`` snapshots) or ``pfsp``
-    (``pool`` with the scripted teams as standing members, drawn by how often they still win;
-    :mod:`selfplay.league.pfsp`)."""
+    """``latest`` (train against the other team as it stood at the round's start) or ``pool`` (each training
+    episode meets it with probability ``latest_ratio``, else one of its last ``window`` snapshots)."""
     window: int = 10
-    """``pool``, ``pfsp``: how many of the other team's last saved snapshots a training episode may meet."""
+    """``pool``: how many of the other team's last saved snapshots a training episode may meet."""
     latest_ratio: float = 0.5
-    """``pool``, ``pfsp``: probability that a training episode meets the latest opponent."""
+    """``pool``: probability that a training episode meets the latest opponent."""
     rate_every: int = 25
     """Rate both teams against the fixed anchor panel in round 1 and every this many rounds (0: never;
     :mod:`selfplay.league.rating`); rounds.csv gains ``<team>_rating`` and ``<team>_rating_sigma``."""
@@ -111,8 +109,8 @@ class LeagueConfig:
         if not (isinstance(self.latest_ratio, (int, float)) and not isinstance(self.latest_ratio, bool)
                 and 0.0 <= self.latest_ratio <= 1.0):
             raise LeagueError(f"latest-ratio must be a number in [0, 1], got {self.latest_ratio!r}")
-        if self.opponents != "latest" and self.n_envs != 1:
-            raise LeagueError(f"--opponents {self.opponents} needs --n-envs 1 (one opponent per training episode)")
+        if self.opponents == "pool" and self.n_envs != 1:
+            raise LeagueError("--opponents pool needs --n-envs 1 (one opponent per training episode)")
         if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
             raise LeagueError(f"seed must be a non-negative integer, got {self.seed!r}")
         if self.eval_noise is not None and not (isinstance(self.eval_noise, (int, float))
@@ -163,13 +161,11 @@ class LeagueConfig:
 
     @property
     def round_fields(self) -> tuple[str, ...]:
-        """The columns of this run's rounds.csv: the scenario's, then (``pool`` and ``pfsp`` runs)
-        ``<team>_opponents``, the opponent each training episode of each team met, and (``pfsp``)
-        ``<team>_outcomes``, each episode's outcome, then (rated runs) ``<team>_rating`` and ``<team>_rating_sigma``."""
+        """The columns of this run's rounds.csv: the scenario's, then (``pool`` runs) ``<team>_opponents``, the
+        snapshot round each training episode of each team met, then (rated runs) ``<team>_rating`` and
+        ``<team>_rating_sigma``."""
         scenario = scenarios.get(self.scenario)
-        pool = tuple(f"{team}_opponents" for team in scenario.teams) if self.opponents != "latest" else ()
-        if self.opponents == "pfsp":
-            pool += tuple(f"{team}_outcomes" for team in scenario.teams)
+        pool = tuple(f"{team}_opponents" for team in scenario.teams) if self.opponents == "pool" else ()
         rating = tuple(f"{team}_{column}" for team in scenario.teams for column in ("rating", "rating_sigma")
                        ) if self.rate_every else ()
         return round_fields(scenario) + pool + rating

@@ -16,13 +16,12 @@ A round:
    anchors on fixed seeds and get an OpenSkill rating on one scale across rounds and runs
    (:mod:`selfplay.league.rating`).
 
-Opponent sampling (``opponents``, :mod:`selfplay.league.pfsp`): ``latest`` (the default) trains against the other
-team as it stood at the round's start. ``pool`` (Unity ML-Agents' ghost trainer) lets each training episode meet that
-latest opponent with probability ``latest_ratio``, otherwise one of the other team's last ``window`` snapshots,
-uniformly; ``pfsp`` (AlphaStar's prioritized fictitious self-play) adds the scenario's scripted teams to that pool as
-standing members and draws each member by how often it still beats the team. rounds.csv then gains
-``<team>_opponents``, the opponent each training episode of that team met (a snapshot's round, 0 for the untrained
-policy of round 1, or a scripted team's name), and for ``pfsp`` ``<team>_outcomes``, each episode's result.
+Opponent sampling (``opponents``): ``latest`` (the default) trains against the other team as it stood at the
+round's start. ``pool`` is Unity ML-Agents' ghost-trainer sampling: each training episode meets that latest
+opponent with probability ``latest_ratio``, otherwise one of the other team's last ``window`` saved snapshots
+(rounds r − window .. r − 1 in round r, drawn uniformly; round r − 1's snapshot is the latest policy, so the
+window includes it). rounds.csv then gains ``<team>_opponents``, the round of the snapshot each training episode
+of that team met (0: the untrained initial policy of round 1).
 
 Reproducibility: one seed derives every stream (:func:`selfplay.teamview.seeding.derive_seed`, with the purpose,
 the round and the team in the key): model initialisation, each round's training streams, each evaluation episode's
@@ -51,8 +50,7 @@ from selfplay.league.checkpoint import (Checkpoint, code_version, machine_facts,
                                         write_rounds_csv)
 from selfplay.league.config import PURPOSE, LeagueConfig, LeagueError
 from selfplay.league.metrics import summarize
-from selfplay.league.pfsp import draw_opponents, outcome
-from selfplay.league.rating import make_panel, rate, rated_round, scripted_anchors
+from selfplay.league.rating import make_panel, rate, rated_round
 from selfplay.league.training import (StopAfterEpisodes, make_team_env, make_team_model, policy_is_finite,
                                       seed_training)
 from selfplay.teamview.match import play_episode, team_env
@@ -60,11 +58,28 @@ from selfplay.teamview.opponents import FrozenPolicy, NoisyTeam
 from selfplay.teamview.seeding import derive_seed
 from selfplay.teamview.snapshots import atomic_write, save_snapshot, snapshot_path
 
-__all__ = ["DivergenceError", "League", "run_league"]
+__all__ = ["DivergenceError", "League", "draw_opponent_rounds", "run_league"]
 
 
 class DivergenceError(RuntimeError):
     """Training produced NaN or inf; the last good round's files stay intact."""
+
+
+def draw_opponent_rounds(seed: int, round_index: int, team_index: int, episodes: int, window: int,
+                         latest_ratio: float) -> list[int]:
+    """The round of the other team's snapshot each of a team's ``episodes`` training episodes in round
+    ``round_index`` meets under ``pool`` sampling (module docstring): ``round_index - 1`` (the latest; 0 in
+    round 1) with probability ``latest_ratio``, else one of rounds ``max(1, round_index - window) ..
+    round_index - 1`` uniformly. ``team_index`` is the team's index in its scenario's teams."""
+    rng = np.random.default_rng(derive_seed(seed, PURPOSE["opponents"], round_index, int(team_index)))
+    latest = round_index - 1
+    pool = list(range(max(1, round_index - window), round_index))
+    draws = []
+    for _ in range(episodes):
+        use_latest = rng.random() < latest_ratio
+        pick = int(rng.integers(len(pool))) if pool else 0
+        draws.append(latest if use_latest or not pool else pool[pick])
+    return draws
 
 
 class League:
@@ -96,43 +111,29 @@ class League:
             return self.teams
         return (self.teams[1 - self.teams.index(self.last_winner)],)
 
-    def opponent_schedule(self, team: str, round_index: int, latest: FrozenPolicy) -> tuple[list[Any], list[str]]:
-        """(opponent of each training episode, its key) under ``pool`` or ``pfsp`` sampling."""
+    def opponent_schedule(self, team: str, round_index: int, latest: FrozenPolicy) -> tuple[list[Any], list[int]]:
+        """(opponent of each training episode, the snapshot round it is) under ``pool`` sampling."""
         cfg = self.config
         enemy = self.teams[1 - self.teams.index(team)]
-        pfsp = cfg.opponents == "pfsp"
-        standing = scripted_anchors(self.scenario) if pfsp else ()
-        history = self.outcome_history(team) if pfsp else None
-        keys = draw_opponents(cfg.seed, PURPOSE["opponents"], round_index, self.teams.index(team),
-                              cfg.episodes_per_round, cfg.window, cfg.latest_ratio, standing, history)
-        opponents: list[Any] = []
-        for key in keys:
-            if key == str(round_index - 1):
+        rounds = draw_opponent_rounds(cfg.seed, round_index, self.teams.index(team), cfg.episodes_per_round,
+                                      cfg.window, cfg.latest_ratio)
+        opponents = []
+        for r in rounds:
+            if r == round_index - 1:
                 opponents.append(latest)
-            elif key in standing:
-                opponents.append(key)
-            else:
-                cache_key = (enemy, int(key))
-                if cache_key not in self._snapshot_cache:
-                    self._snapshot_cache[cache_key] = FrozenPolicy.load(snapshot_path(self.out, enemy, int(key)))
-                opponents.append(self._snapshot_cache[cache_key])
-        return opponents, keys
+                continue
+            key = (enemy, r)
+            if key not in self._snapshot_cache:
+                self._snapshot_cache[key] = FrozenPolicy.load(snapshot_path(self.out, enemy, r))
+            opponents.append(self._snapshot_cache[key])
+        return opponents, rounds
 
-    def outcome_history(self, team: str) -> list[tuple[str, float]]:
-        """The team's (opponent key, outcome) of every training episode so far, oldest first, from rounds.csv's
-        rows (so a resumed run has the same history)."""
-        history = []
-        for row in self.rows:
-            keys, results = str(row.get(f"{team}_opponents", "")).split(), str(row.get(f"{team}_outcomes", "")).split()
-            history.extend(zip(keys, (float(r) for r in results)))
-        return history
-
-    def train_team(self, team: str, round_index: int, opponent: Any) -> tuple[int, int, list[float]]:
+    def train_team(self, team: str, round_index: int, opponent: Any) -> tuple[int, int]:
         """Train one team for ``episodes_per_round`` episodes against ``opponent``, the other team's policy
         frozen at the start of the round (so in a round where both train, the second trainer never meets
         the first one's freshly trained weights), or against a list of opponents, one per episode.
 
-        :returns: (arena steps, gradient steps, each training episode's outcome for the team).
+        :returns: (arena steps, gradient steps).
         """
         model = self.models[team]
         env = self.train_envs[team]
@@ -154,7 +155,7 @@ class League:
             raise DivergenceError(message) from exc
         if not policy_is_finite(model):
             raise DivergenceError(message)
-        return callback.steps * self.config.n_envs, model._n_updates - updates_before, callback.outcomes
+        return callback.steps * self.config.n_envs, model._n_updates - updates_before
 
     def evaluate(self, round_index: int) -> dict[str, Any]:
         """Both current policies play ``eval_episodes`` episodes with evaluation noise."""
@@ -188,14 +189,12 @@ class League:
                            for team in trainers}
         env_steps = gradient_steps = 0
         met = {team: "" for team in self.teams}
-        results = {team: "" for team in self.teams}
         for team in trainers:
             opponent: Any = frozen_at_start[team]
-            if self.config.opponents != "latest":
-                opponent, keys = self.opponent_schedule(team, round_index, frozen_at_start[team])
-                met[team] = " ".join(keys)
-            steps, updates, outcomes = self.train_team(team, round_index, opponent)
-            results[team] = " ".join(f"{o:g}" for o in outcomes)
+            if self.config.opponents == "pool":
+                opponent, rounds = self.opponent_schedule(team, round_index, frozen_at_start[team])
+                met[team] = " ".join(str(r) for r in rounds)
+            steps, updates = self.train_team(team, round_index, opponent)
             env_steps += steps
             gradient_steps += updates
         train_seconds = time.perf_counter() - start
@@ -208,10 +207,8 @@ class League:
                "trained": "+".join(trainers), "train_seconds": train_seconds, "eval_seconds": eval_seconds,
                "env_steps": env_steps, "gradient_steps": gradient_steps,
                **{k: result[k] for k in self.scenario.fact_columns}}
-        if self.config.opponents != "latest":
+        if self.config.opponents == "pool":
             row.update({f"{team}_opponents": met[team] for team in self.teams})
-        if self.config.opponents == "pfsp":
-            row.update({f"{team}_outcomes": results[team] for team in self.teams})
         if self.config.rate_every:
             row.update(self.ratings(round_index))
         self.last_winner = result["winner"]

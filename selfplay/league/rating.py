@@ -25,7 +25,7 @@ from selfplay.teamview.match import MatchResult, play_match
 from selfplay.teamview.seeding import derive_seed
 
 __all__ = ["GENERIC_ANCHORS", "RATING_EPISODES", "RATING_PURPOSE", "UAV_ANCHORS", "Panel", "anchor_ratings",
-           "make_panel", "rate", "rated_round", "scripted_anchors"]
+           "make_panel", "rate", "rated_round"]
 
 UAV_ANCHORS = ("idle", "intercept", "pursuit")
 """The drones' anchors: the flow field, the scripted interceptor (the default learner's start) and a chaser."""
@@ -35,11 +35,6 @@ RATING_EPISODES = 1
 """Episodes per anchor and rating (both the round robin's pairs and each team's games)."""
 RATING_PURPOSE = 300
 """The seed purpose of the rating episodes (the league's own purposes are below 10, the tools' 100 and 200)."""
-
-
-def scripted_anchors(scenario: str | scenarios.Scenario) -> tuple[str, ...]:
-    """A scenario's scripted anchors: :data:`UAV_ANCHORS` for the drones, :data:`GENERIC_ANCHORS` elsewhere."""
-    return UAV_ANCHORS if scenarios.get(scenario).name == scenarios.DEFAULT_SCENARIO else GENERIC_ANCHORS
 
 
 def rated_round(round_index: int, rate_every: int) -> bool:
@@ -92,7 +87,7 @@ def anchor_ratings(scenario: scenarios.Scenario, env_config: Any, anchors: tuple
 def make_panel(scenario: str | scenarios.Scenario, env_config: Any, noise: float) -> Panel:
     """The scenario's anchor panel with its anchors rated (:func:`anchor_ratings`)."""
     scenario = scenarios.get(scenario)
-    anchors = scripted_anchors(scenario)
+    anchors = UAV_ANCHORS if scenario.name == scenarios.DEFAULT_SCENARIO else GENERIC_ANCHORS
     return Panel(scenario, env_config, float(noise), anchors, anchor_ratings(scenario, env_config, anchors, noise))
 
 

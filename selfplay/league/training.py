@@ -22,7 +22,6 @@ from stable_baselines3.common.utils import set_random_seed
 from policies.presets import make_model
 from selfplay import scenarios
 from selfplay.league.config import PURPOSE, LeagueConfig, LeagueError
-from selfplay.league.pfsp import outcome
 from selfplay.teamview.seeding import derive_seed
 from selfplay.teamview.training import make_training_env
 
@@ -82,9 +81,6 @@ class StopAfterEpisodes(BaseCallback):
         self.on_episode_end = on_episode_end
         self.episodes = 0
         self.steps = 0
-        self.outcomes: list[float] = []
-        """Each ended episode's outcome for the team (:func:`selfplay.league.pfsp.outcome`), in the order they
-        ended, where the env reports both teams' episode rewards."""
 
     def _on_step(self) -> bool:
         self.steps += 1
@@ -92,10 +88,6 @@ class StopAfterEpisodes(BaseCallback):
         if not dones.any():
             return True
         self.episodes += int(dones.sum())
-        for index in np.flatnonzero(dones):
-            info = self.locals["infos"][index]
-            if "enemy_episode_reward" in info:
-                self.outcomes.append(outcome(info["episode_reward"], info["enemy_episode_reward"]))
         if self.episodes < self.n_episodes:
             if self.on_episode_end is not None:
                 self.on_episode_end(self.episodes)

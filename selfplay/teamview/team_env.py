@@ -15,8 +15,8 @@ Action: the agents' actions concatenated in the same order, ``Box(-1, 1, (A n,))
 block onto its agent's action space. Reward: the scenario game's team reward (the sum over the team's
 agents, except where a scenario defines its own: the UAVs pay docs/environment.md#rewards's team reward, see
 :mod:`selfplay.scenarios.uav`). ``info`` holds the game's team facts, ``paper_reward`` (the untransformed
-team reward) and, at the episode's end, the game's end facts, ``episode_reward`` (the sum of
-``paper_reward``) and ``enemy_episode_reward`` (the enemy team's). :meth:`TeamEnv.episode_facts` gives the scenario's ``rounds.csv`` facts, and
+team reward) and, at the episode's end, the game's end facts and ``episode_reward`` (the sum of
+``paper_reward``). :meth:`TeamEnv.episode_facts` gives the scenario's ``rounds.csv`` facts, and
 ``last_team_rewards`` both teams' rewards of the last step.
 
 For the UAV scenario (``uav_confrontation_v0``, the default; bit-for-bit the team view the UAVs had
@@ -166,7 +166,6 @@ class TeamEnv(gym.Env):
         else:
             self.game.reset(None)
         self._episode_reward = 0.0
-        self._enemy_episode_reward = 0.0
         if self.shaping_gamma is not None:
             self._potential = self._potential_of(self.game.shaping_level(self.team, self.zero_sum))
         obs = self._observe()
@@ -187,7 +186,6 @@ class TeamEnv(gym.Env):
         self.last_team_rewards = dict(outcome.rewards)
         reward = float(outcome.rewards[self.team])
         self._episode_reward += reward
-        self._enemy_episode_reward += float(outcome.rewards[self.enemy])
         terminated, truncated = outcome.terminated, outcome.truncated
         obs = self._observe()
         info = self.game.team_info(self.team)
@@ -204,7 +202,6 @@ class TeamEnv(gym.Env):
         if terminated or truncated:
             info.update(self.game.end_info(self.team))
             info["episode_reward"] = self._episode_reward
-            info["enemy_episode_reward"] = self._enemy_episode_reward
         return obs, reward, terminated, truncated, info
 
     def episode_facts(self) -> dict[str, int | float]:

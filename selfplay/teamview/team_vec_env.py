@@ -10,7 +10,7 @@ them:
   whose episode ended (terminated or truncated) is reset at once, its row of ``obs`` is the next episode's
   first observation, and its info holds ``terminal_observation`` (the last observation of the episode) and
   ``TimeLimit.truncated`` (truncated and not terminated), with ``kills``, ``losses``, ``arrivals``,
-  ``enemy_arrivals``, ``episode_reward`` and ``enemy_episode_reward`` as :class:`TeamEnv` gives them. Every info holds
+  ``enemy_arrivals`` and ``episode_reward`` as :class:`TeamEnv` gives them. Every info holds
   ``paper_reward``; the per-drone facts of :class:`TeamEnv` (positions, blood, reward terms, ...) are
   added only with ``drone_facts=True`` (building B dicts of arrays a step costs more than the physics).
 - Seeds: ``seed(s)`` then ``reset()`` seeds arena b as ``TeamEnv.reset(seed=s + b)`` does (SB3's
@@ -105,7 +105,6 @@ class TeamVecEnv(VecEnv):
         super().__init__(self.vector_env.num_envs, observation_space, action_space)
         b = self.num_envs
         self._episode_reward = np.zeros(b)
-        self._enemy_episode_reward = np.zeros(b)
         self._potential = np.zeros(b)
         self._opponent_obs: np.ndarray | None = None
         self._actions: np.ndarray | None = None
@@ -152,7 +151,6 @@ class TeamVecEnv(VecEnv):
         self._reset_seeds()
         self._reset_options()
         self._episode_reward = np.zeros(self.num_envs)
-        self._enemy_episode_reward = np.zeros(self.num_envs)
         self._start_potential(np.ones(self.num_envs, dtype=bool))
         obs, self._opponent_obs = self._observations()
         self.reset_infos = [{} for _ in range(self.num_envs)]
@@ -193,7 +191,6 @@ class TeamVecEnv(VecEnv):
             facts.team_reward, facts.r_distance, terminated, self._potential, self.team_id, self.own_index,
             self.enemy_index, self.shaping_gamma, self.zero_sum)
         self._episode_reward = self._episode_reward + paper
-        self._enemy_episode_reward = self._enemy_episode_reward + facts.team_reward[..., 1 - self.team_id]
         obs, self._opponent_obs = self._observations()
         infos = [{"paper_reward": r, "TimeLimit.truncated": False} for r in paper.tolist()]  # ended: set below
         if self.drone_facts:
@@ -208,12 +205,10 @@ class TeamVecEnv(VecEnv):
                 info["arrivals"] = int(world._reached[b, self.own_index].sum())
                 info["enemy_arrivals"] = int(world._reached[b, self.enemy_index].sum())
                 info["episode_reward"] = float(self._episode_reward[b])
-                info["enemy_episode_reward"] = float(self._enemy_episode_reward[b])
                 info["TimeLimit.truncated"] = bool(truncated[b] and not terminated[b])
                 info["terminal_observation"] = obs[b].copy()
             venv.reset_arenas(ended)
             self._episode_reward = np.where(ended, 0.0, self._episode_reward)
-            self._enemy_episode_reward = np.where(ended, 0.0, self._enemy_episode_reward)
             self._start_potential(ended)
             obs, self._opponent_obs = self._observations()
         return obs, reward.astype(np.float32), ended.copy(), infos
