@@ -266,11 +266,14 @@ def seed_dominance(rows: Sequence[dict[str, Any]]) -> list[str]:
 def versus(rows_a: Sequence[dict[str, Any]], rows_b: Sequence[dict[str, Any]]) -> list[str]:
     """A's win share minus B's, paired by (mode, seed, team, episode) within each (speed, round, anchor)."""
     rng = np.random.default_rng(0)
-    index = {(r["mode"], r["obstacle_speed"], r["round"], r["anchor"], r["seed"], r["team"], r["episode"]):
-             r["outcome"] for r in rows_b}
+
+    def pair_key(r: dict[str, Any]) -> tuple:
+        return r["mode"], r["obstacle_speed"], r["round"], r["anchor"], r["seed"], r["team"], r["episode"]
+
+    index = {pair_key(r): r["outcome"] for r in rows_b}
     cells: dict[tuple[float, int, str], dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
     for r in rows_a:
-        key = (r["mode"], r["obstacle_speed"], r["round"], r["anchor"], r["seed"], r["team"], r["episode"])
+        key = pair_key(r)
         if key in index:
             cells[(r["obstacle_speed"], r["round"], r["anchor"])][r["seed"]].append(r["outcome"] - index[key])
     lines = ["A minus B, win share in points, paired by mode, seed, team and episode (95 % run bootstrap):"]
