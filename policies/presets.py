@@ -1,4 +1,4 @@
-"""Named algorithm presets (MADDPG / MATD3) and a factory that builds the SB3 model.
+"""Named algorithm presets (MADDPG / MATD3 / MAPPO) and a factory that builds the SB3 model.
 
 Both presets use the paper's hyper-parameters (docs/environment.md#training-protocol): actor with one hidden
 layer of 256, critic with one hidden layer of 512, learning rate 1e-3, batch 32, one gradient step every 5 env
@@ -13,6 +13,10 @@ What the env makes of the task (an action prior, zero-sum or shaped rewards) is 
 
 * ``maddpg``: SB3 :class:`~stable_baselines3.DDPG` (one critic, no delay, no target smoothing).
 * ``matd3``: SB3 :class:`~stable_baselines3.TD3` (twin critics, policy delay 2, target smoothing 0.2 / 0.5).
+* ``mappo``: SB3 :class:`~stable_baselines3.PPO` with :class:`~policies.central_value.CentralValuePPOPolicy`
+  (decentralized Gaussian actor, centralized value; :class:`OnPolicyPreset`). Its round is one rollout of
+  ``n_steps`` steps per arena, about one episode, so a round sees the data a MADDPG round sees, and its
+  minibatches make about as many gradient steps.
 
 Example::
 
@@ -23,23 +27,25 @@ Example::
 from __future__ import annotations
 
 import dataclasses
+import math
 import numbers
 from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
 from gymnasium import spaces
-from stable_baselines3 import TD3
+from stable_baselines3 import PPO, TD3
 from stable_baselines3.common.noise import ActionNoise, NormalActionNoise
 from stable_baselines3.common.type_aliases import GymEnv
 
 from stable_baselines3.common.policies import BasePolicy
 
 from policies.central_critic import CentralCriticTD3Policy, drop_removed_options
+from policies.central_value import CentralValuePPOPolicy
 from policies.fast_update import CentralCriticDDPG, CentralCriticTD3
 
-__all__ = ["PRESETS", "REMOVED_FIELDS", "TRAINING_FIELDS", "AlgoPreset", "applied_training", "make_action_noise",
-           "make_model", "without_removed_fields"]
+__all__ = ["PRESETS", "REMOVED_FIELDS", "TRAINING_FIELDS", "AlgoPreset", "OnPolicyPreset", "applied_training",
+           "make_action_noise", "make_model", "without_removed_fields"]
 
 # SB3's DDPG / TD3 with the leaner, arithmetic-preserving train (policies.fast_update)
 _ALGORITHMS: dict[str, type[TD3]] = {"DDPG": CentralCriticDDPG, "TD3": CentralCriticTD3}
@@ -166,7 +172,87 @@ class AlgoPreset:
         return dict(pi=list(self.actor_hidden), qf=list(self.critic_hidden))
 
 
-PRESETS: dict[str, AlgoPreset] = {
+@dataclass(frozen=True)
+class OnPolicyPreset:
+    """Hyper-parameters of the centralized-value PPO learner, MAPPO (validated on creation)."""
+
+    name: str
+    """Preset name, e.g. ``"mappo"``."""
+    algorithm: Literal["PPO"] = "PPO"
+    """SB3 algorithm class to build: ``"PPO"``."""
+    actor_hidden: tuple[int, ...] = (256,)
+    """Hidden layer sizes of the drone-level actor MLP (the mean of the Gaussian)."""
+    critic_hidden: tuple[int, ...] = (512,)
+    """Hidden layer sizes of the centralized value MLP."""
+    learning_rate: float = 5e-4
+    """Adam learning rate of the actor and the value (MAPPO's)."""
+    n_steps: int = 300
+    """Env steps per arena in a round's rollout (a league round trains on ``episodes_per_round`` times this)."""
+    batch_size: int = 50
+    """Minibatch size of each gradient step."""
+    n_epochs: int = 10
+    """Passes over a rollout per update."""
+    gamma: float = 0.95
+    """Discount factor."""
+    gae_lambda: float = 0.95
+    """GAE's lambda."""
+    clip_range: float = 0.2
+    """PPO's probability-ratio clip."""
+    ent_coef: float = 0.0
+    """Weight of the entropy bonus."""
+    vf_coef: float = 0.5
+    """Weight of the value loss."""
+    max_grad_norm: float = 0.5
+    """Global gradient-norm clip."""
+    log_std_init: float = math.log(0.1)
+    """Initial log standard deviation of each action entry (0.1: the MADDPG presets' exploration noise)."""
+    output_init_scale: float | None = 0.0
+    """Initial range of the actor's last layer: None = PyTorch's default, 0 = zeros (the mean starts at action 0)."""
+    action_noise_sigma: float = 0.1
+    """Std of the Gaussian action noise the league evaluates with by default (the MADDPG presets' value, so every
+    learner is judged alike; training explores with the learned standard deviation)."""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise ValueError(f"name must be a non-empty str, got {self.name!r}")
+        if self.algorithm != "PPO":
+            raise ValueError(f"algorithm must be 'PPO', got {self.algorithm!r}")
+        _check_hidden("actor_hidden", self.actor_hidden)
+        _check_hidden("critic_hidden", self.critic_hidden)
+        for field_name in ("n_steps", "batch_size", "n_epochs"):
+            _check_pos_int(field_name, getattr(self, field_name))
+        for field_name in ("learning_rate", "clip_range", "max_grad_norm"):
+            value = getattr(self, field_name)
+            if not (isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
+                    and value > 0):
+                raise ValueError(f"{field_name} must be a finite number > 0, got {value!r}")
+        for field_name in ("gamma", "gae_lambda"):
+            value = getattr(self, field_name)
+            if not (isinstance(value, numbers.Real) and not isinstance(value, bool) and 0.0 <= value <= 1.0):
+                raise ValueError(f"{field_name} must be in [0, 1], got {value!r}")
+        for field_name in ("ent_coef", "vf_coef", "action_noise_sigma"):
+            value = getattr(self, field_name)
+            if not (isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
+                    and value >= 0):
+                raise ValueError(f"{field_name} must be a finite number >= 0, got {value!r}")
+        if not (isinstance(self.log_std_init, numbers.Real) and not isinstance(self.log_std_init, bool)
+                and math.isfinite(self.log_std_init)):
+            raise ValueError(f"log_std_init must be a finite number, got {self.log_std_init!r}")
+        if self.output_init_scale is not None and not (
+                isinstance(self.output_init_scale, numbers.Real) and self.output_init_scale >= 0.0):
+            raise ValueError(f"output_init_scale must be None or >= 0, got {self.output_init_scale!r}")
+
+    @property
+    def algo_class(self) -> type[PPO]:
+        """SB3's :class:`~stable_baselines3.PPO`."""
+        return PPO
+
+    def net_arch(self) -> dict[str, list[int]]:
+        """``net_arch`` in SB3 convention for :class:`~policies.central_value.CentralValuePPOPolicy`."""
+        return dict(pi=list(self.actor_hidden), vf=list(self.critic_hidden))
+
+
+PRESETS: dict[str, AlgoPreset | OnPolicyPreset] = {
     "maddpg": AlgoPreset(
         name="maddpg",
         algorithm="DDPG",
@@ -183,28 +269,32 @@ PRESETS: dict[str, AlgoPreset] = {
         target_policy_noise=0.2,
         target_noise_clip=0.5,
     ),
+    "mappo": OnPolicyPreset(name="mappo"),
 }
 
 
-def _resolve_preset(preset: str | AlgoPreset) -> AlgoPreset:
-    if isinstance(preset, AlgoPreset):
+def _resolve_preset(preset: str | AlgoPreset | OnPolicyPreset) -> AlgoPreset | OnPolicyPreset:
+    if isinstance(preset, (AlgoPreset, OnPolicyPreset)):
         return preset
     if isinstance(preset, str):
         try:
             return PRESETS[preset]
         except KeyError:
             raise ValueError(f"unknown preset {preset!r}; known presets: {sorted(PRESETS)}") from None
-    raise ValueError(f"preset must be a preset name or an AlgoPreset, got {preset!r}")
+    raise ValueError(f"preset must be a preset name, an AlgoPreset or an OnPolicyPreset, got {preset!r}")
 
 
 def without_removed_fields(values: dict[str, Any], where: str = "preset") -> dict[str, Any]:
     """A recorded preset's field values without the :data:`REMOVED_FIELDS` that hold their default.
 
-    :data:`TRAINING_FIELDS` are dropped whatever their value (they live in the training env's config now).
+    :data:`TRAINING_FIELDS` are dropped whatever their value (they live in the training env's config now). A record
+    of an :class:`OnPolicyPreset` (``algorithm`` ``PPO``) has no removed fields: it is returned as it is.
 
     :raises ValueError: naming ``where`` and the field when a removed field holds another value (an option
         that was switched on, which this code no longer has).
     """
+    if values.get("algorithm") == "PPO":
+        return dict(values)
     return drop_removed_options({k: v for k, v in values.items() if k not in TRAINING_FIELDS}, REMOVED_FIELDS, where)
 
 
@@ -251,7 +341,7 @@ def applied_training(env: Any) -> dict[str, Any]:
 
 
 def make_model(
-    preset: str | AlgoPreset,
+    preset: str | AlgoPreset | OnPolicyPreset,
     env: GymEnv,
     *,
     n_agents: int | None = None,
@@ -262,10 +352,12 @@ def make_model(
     overrides: dict[str, Any] | None = None,
     training: Any = None,
     **policy_overrides: Any,
-) -> TD3:
-    """Build an SB3 DDPG/TD3 model with :class:`CentralCriticTD3Policy` from a preset.
+) -> TD3 | PPO:
+    """Build an SB3 DDPG/TD3 model with :class:`CentralCriticTD3Policy`, or (an :class:`OnPolicyPreset`) an SB3
+    PPO model with :class:`~policies.central_value.CentralValuePPOPolicy`, from a preset.
 
-    :param preset: a name in :data:`PRESETS` (``"maddpg"``, ``"matd3"``) or an :class:`AlgoPreset`.
+    :param preset: a name in :data:`PRESETS` (``"maddpg"``, ``"matd3"``, ``"mappo"``), an :class:`AlgoPreset` or
+        an :class:`OnPolicyPreset`.
     :param env: the team environment (gymnasium Env or SB3 VecEnv) with the flat layout
         ``[local_0 .. local_{n-1}, global_state]`` observation and ``[-1, 1]^(n*A)`` action.
     :param n_agents: number of drones ``n``; ``None``: the env's :class:`~policies.central_critic.TeamObservationSpace`
@@ -274,7 +366,7 @@ def make_model(
     :param seed: seed of the SB3 model (networks, noise, env).
     :param device: torch device.
     :param tensorboard_log: tensorboard log folder, or ``None``.
-    :param overrides: keyword overrides; keys that are :class:`AlgoPreset` fields replace the preset's
+    :param overrides: keyword overrides; keys that are fields of the preset replace the preset's
         value (e.g. ``{"batch_size": 8, "learning_starts": 10}``), any other key is passed to the
         SB3 algorithm constructor as is (e.g. ``{"verbose": 1}``).
     :param training: the training settings the caller means the env to apply (a
@@ -284,17 +376,19 @@ def make_model(
     :param policy_overrides: ``actor_hidden=(16,)`` / ``critic_hidden=(32,)`` override the preset's
         hidden sizes; anything else goes into ``policy_kwargs`` (e.g. ``share_actor_weights=False``,
         ``critic_uses_local_obs=False``, ``activation_fn=nn.Tanh``).
-    :return: the model (a :class:`~stable_baselines3.TD3`; :class:`~stable_baselines3.DDPG` subclasses it).
+    :return: the model (a :class:`~stable_baselines3.TD3`, which :class:`~stable_baselines3.DDPG` subclasses, or a
+        :class:`~stable_baselines3.PPO`).
     :raises ValueError: on an unknown preset name, a bad preset value, a reserved policy keyword, a
         :data:`REMOVED_FIELDS` field switched on, a ``training`` field the env does not apply (named), or an env
         that shapes with another discount than ``gamma``.
     """
     spec = _resolve_preset(preset)
-    field_names = {f.name for f in dataclasses.fields(AlgoPreset)}
+    field_names = {f.name for f in dataclasses.fields(spec)}
 
     preset_changes: dict[str, Any] = {}
     algo_extra: dict[str, Any] = {}
-    for key, value in without_removed_fields(dict(overrides or {}), "overrides").items():
+    given = dict(overrides or {})
+    for key, value in (given if isinstance(spec, OnPolicyPreset) else without_removed_fields(given, "overrides")).items():
         (preset_changes if key in field_names else algo_extra)[key] = value
     for key in ("actor_hidden", "critic_hidden"):
         if key in policy_overrides:
@@ -326,6 +420,9 @@ def make_model(
     if not isinstance(action_space, spaces.Box) or len(action_space.shape) != 1:
         raise ValueError(f"env.action_space must be a flat 1-D Box, got {action_space!r}")
     action_dim = int(action_space.shape[0])
+    if isinstance(spec, OnPolicyPreset):
+        return _make_on_policy_model(spec, env, applied, n_agents, local_obs_dim, seed, device, tensorboard_log,
+                                     algo_extra, policy_overrides)
     action_noise = make_action_noise(spec, action_dim)
 
     # the layout only when given: otherwise the env's TeamObservationSpace carries it
@@ -371,3 +468,26 @@ def make_model(
         )
     algo_kwargs.update(algo_extra)
     return spec.algo_class(CentralCriticTD3Policy, env, **algo_kwargs)
+
+
+def _make_on_policy_model(spec: OnPolicyPreset, env: GymEnv, applied: dict[str, Any], n_agents: int | None,
+                          local_obs_dim: int | None, seed: int | None, device: str, tensorboard_log: str | None,
+                          algo_extra: dict[str, Any], policy_overrides: dict[str, Any]) -> PPO:
+    """:func:`make_model` for an :class:`OnPolicyPreset`: SB3's PPO with the centralized-value policy."""
+    policy_kwargs: dict[str, Any] = {key: value for key, value in (("n_agents", n_agents),
+                                                                   ("local_obs_dim", local_obs_dim)) if value is not None}
+    policy_kwargs.update(net_arch=spec.net_arch(), log_std_init=spec.log_std_init,
+                         output_init_scale=spec.output_init_scale, optimizer_kwargs={"foreach": True})
+    if applied["action_prior"] is not None:
+        policy_kwargs["action_prior"] = applied["action_prior"]
+    if applied["action_prior_scale"] != 1.0:
+        policy_kwargs["action_prior_scale"] = applied["action_prior_scale"]
+    policy_kwargs.update(policy_overrides)
+    algo_kwargs: dict[str, Any] = dict(
+        learning_rate=spec.learning_rate, n_steps=spec.n_steps, batch_size=spec.batch_size, n_epochs=spec.n_epochs,
+        gamma=spec.gamma, gae_lambda=spec.gae_lambda, clip_range=spec.clip_range, ent_coef=spec.ent_coef,
+        vf_coef=spec.vf_coef, max_grad_norm=spec.max_grad_norm, policy_kwargs=policy_kwargs,
+        tensorboard_log=tensorboard_log, seed=seed, device=device,
+    )
+    algo_kwargs.update(algo_extra)
+    return PPO(CentralValuePPOPolicy, env, **algo_kwargs)

@@ -150,7 +150,8 @@ class Checkpoint:
         for team in self.teams:
             model = models[team]
             atomic_write(folder / f"{team}.zip", lambda tmp, m=model: m.save(tmp, exclude=["replay_buffer"]))
-            self.buffer_files[team] = self._append_buffer_file(model.replay_buffer, team, round_index, buffers)
+            if getattr(model, "replay_buffer", None) is not None:  # an on-policy learner keeps no buffer
+                self.buffer_files[team] = self._append_buffer_file(model.replay_buffer, team, round_index, buffers)
         record = {"round": round_index, **state,
                   "num_timesteps": {t: models[t].num_timesteps for t in self.teams}, "buffers": self.buffer_files}
         atomic_write(folder / "state.json", lambda tmp: Path(tmp).write_text(json.dumps(record)))

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from envs.config import UAVConfig
-from policies.presets import PRESETS, AlgoPreset
+from policies.presets import PRESETS, AlgoPreset, OnPolicyPreset
 from selfplay import scenarios
 from selfplay.teamview.training import TrainingConfig, training_config
 
@@ -50,7 +50,8 @@ class LeagueConfig:
     mode: str = "semi-static"
     """``semi-static`` (S-MADDPG: only the last loser trains) or ``simultaneous`` (MADDPG: both train)."""
     algo: str = "maddpg"
-    """Algorithm preset of :mod:`policies.presets`: ``maddpg`` (DDPG-style) or ``matd3``."""
+    """Algorithm preset of :mod:`policies.presets`: ``maddpg`` (DDPG-style), ``matd3`` or ``mappo`` (centralized-value
+    PPO: a round is one rollout of ``episodes_per_round`` x ``n_steps`` steps per arena)."""
     seed: int = 1
     """The one seed every random stream is derived from."""
     obstacle_speed: float = 0.05
@@ -109,6 +110,9 @@ class LeagueConfig:
         if not (isinstance(self.latest_ratio, (int, float)) and not isinstance(self.latest_ratio, bool)
                 and 0.0 <= self.latest_ratio <= 1.0):
             raise LeagueError(f"latest-ratio must be a number in [0, 1], got {self.latest_ratio!r}")
+        if self.opponents == "pool" and isinstance(PRESETS[self.algo], OnPolicyPreset):
+            raise LeagueError(f"--opponents pool draws an opponent per training episode, and a {self.algo} round is "
+                              "one rollout of steps, not of episodes: use --opponents latest")
         if self.opponents == "pool" and self.n_envs != 1:
             raise LeagueError("--opponents pool needs --n-envs 1 (one opponent per training episode)")
         if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
@@ -176,9 +180,9 @@ class LeagueConfig:
             return dict(self.env)
         return UAVConfig.from_dict(self.env, obstacle_max_speed=self.obstacle_speed)
 
-    def preset(self) -> AlgoPreset:
+    def preset(self) -> AlgoPreset | OnPolicyPreset:
         """The validated algorithm preset: the named preset, then ``preset_overrides``."""
-        fields = {f.name for f in dataclasses.fields(AlgoPreset)}
+        fields = {f.name for f in dataclasses.fields(PRESETS[self.algo])}
         unknown = sorted(set(self.preset_overrides) - fields)
         if unknown:
             raise ValueError(f"unknown preset field(s) {', '.join(unknown)}; valid: {', '.join(sorted(fields))}")

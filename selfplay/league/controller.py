@@ -51,8 +51,8 @@ from selfplay.league.checkpoint import (Checkpoint, code_version, machine_facts,
 from selfplay.league.config import PURPOSE, LeagueConfig, LeagueError
 from selfplay.league.metrics import summarize
 from selfplay.league.rating import make_panel, rate, rated_round
-from selfplay.league.training import (StopAfterEpisodes, make_team_env, make_team_model, policy_is_finite,
-                                      seed_training)
+from selfplay.league.training import (StopAfterEpisodes, is_on_policy, make_team_env, make_team_model,
+                                      policy_is_finite, rollout_gradient_steps, seed_training)
 from selfplay.teamview.match import play_episode, team_env
 from selfplay.teamview.opponents import FrozenPolicy, NoisyTeam
 from selfplay.teamview.seeding import derive_seed
@@ -129,7 +129,8 @@ class League:
         return opponents, rounds
 
     def train_team(self, team: str, round_index: int, opponent: Any) -> tuple[int, int]:
-        """Train one team for ``episodes_per_round`` episodes against ``opponent``, the other team's policy
+        """Train one team for ``episodes_per_round`` episodes (an on-policy preset: one rollout) against ``opponent``,
+        the other team's policy
         frozen at the start of the round (so in a round where both train, the second trainer never meets
         the first one's freshly trained weights), or against a list of opponents, one per episode.
 
@@ -143,18 +144,25 @@ class League:
         updates_before = model._n_updates
         # the next episode's opponent is set after the auto-reset, before its first step
         switch = (lambda ended: env.unwrapped.set_opponent(schedule[ended])) if schedule else None
+        on_policy = is_on_policy(self.preset)
         callback = StopAfterEpisodes(self.config.episodes_per_round * self.config.n_envs, on_episode_end=switch)
         message = (f"training diverged: the {team} team's policy holds NaN or inf in round {round_index}; "
                    f"the files of round {round_index - 1} are intact and resumable")
+        rollout = model.n_steps * model.n_envs if on_policy else 0
         try:
-            model.learn(total_timesteps=10 ** 9, callback=callback, reset_num_timesteps=False, tb_log_name=team,
-                        progress_bar=False)
+            if on_policy:  # one rollout and one update (selfplay.league.training)
+                model.learn(total_timesteps=rollout, reset_num_timesteps=False, tb_log_name=team, progress_bar=False)
+            else:
+                model.learn(total_timesteps=10 ** 9, callback=callback, reset_num_timesteps=False, tb_log_name=team,
+                            progress_bar=False)
         except ValueError as exc:  # the env rejects the NaN actions of a diverged policy
             if policy_is_finite(model):
                 raise
             raise DivergenceError(message) from exc
         if not policy_is_finite(model):
             raise DivergenceError(message)
+        if on_policy:
+            return rollout, rollout_gradient_steps(model, model._n_updates - updates_before)
         return callback.steps * self.config.n_envs, model._n_updates - updates_before
 
     def evaluate(self, round_index: int) -> dict[str, Any]:

@@ -7,10 +7,15 @@ cannot drift apart. :func:`seed_training` seeds the streams a training phase dra
 Repeated ``learn()`` calls behave like one long run: the timestep counter, the replay buffer, the action noise and
 ``learning_starts`` (applied once) carry over (``reset_num_timesteps=False``). A league training phase ends
 exactly at an episode's last step: :class:`StopAfterEpisodes` stores the final transition itself and stops there.
+
+An on-policy preset (``mappo``) trains a round as one PPO rollout of ``episodes_per_round`` x ``n_steps`` steps per
+arena and one update on it; the episode in flight at the rollout's end is bootstrapped from the value, and the
+next round starts from a fresh reset, as every round does.
 """
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any, Callable
 
@@ -19,14 +24,14 @@ import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.utils import set_random_seed
 
-from policies.presets import make_model
+from policies.presets import OnPolicyPreset, make_model
 from selfplay import scenarios
 from selfplay.league.config import PURPOSE, LeagueConfig, LeagueError
 from selfplay.teamview.seeding import derive_seed
 from selfplay.teamview.training import make_training_env
 
-__all__ = ["StopAfterEpisodes", "make_team_env", "make_team_model", "policy_is_finite", "seed_training",
-           "train_team"]
+__all__ = ["StopAfterEpisodes", "is_on_policy", "make_team_env", "make_team_model", "policy_is_finite",
+           "rollout_gradient_steps", "seed_training", "train_team"]
 
 
 def make_team_env(config: LeagueConfig, team: str):
@@ -45,12 +50,27 @@ def make_team_model(config: LeagueConfig, team: str, env: Any, tensorboard_log: 
     """
     teams = scenarios.get(config.scenario).teams
     view = env.unwrapped  # the team view under a prior's wrapper (a VecEnv's unwrapped is the TeamVecEnv)
-    return make_model(config.preset(), env, n_agents=view.n_agents, local_obs_dim=view.local_obs_dim,
+    preset = config.preset()
+    if is_on_policy(preset):  # one rollout a round: episodes_per_round times the preset's steps per arena
+        overrides: dict[str, Any] = {"verbose": 0, "n_steps": preset.n_steps * config.episodes_per_round}
+    else:
+        overrides = {"optimize_memory_usage": False, "verbose": 0,
+                     "replay_buffer_kwargs": {"handle_timeout_termination": True}}
+    return make_model(preset, env, n_agents=view.n_agents, local_obs_dim=view.local_obs_dim,
                       seed=derive_seed(config.seed, PURPOSE["model"], teams.index(team)), device=config.device,
                       tensorboard_log=None if tensorboard_log is None else str(tensorboard_log),
-                      training=config.training(),
-                      overrides={"optimize_memory_usage": False, "verbose": 0,
-                                 "replay_buffer_kwargs": {"handle_timeout_termination": True}})
+                      training=config.training(), overrides=overrides)
+
+
+def is_on_policy(preset: Any) -> bool:
+    """The preset trains on-policy (MAPPO): a round is one rollout, not a number of episodes."""
+    return isinstance(preset, OnPolicyPreset)
+
+
+def rollout_gradient_steps(model: Any, epochs: int) -> int:
+    """Gradient steps PPO took in ``epochs`` passes over its rollout: one per minibatch (the last one may be
+    short)."""
+    return epochs * math.ceil(model.rollout_buffer.buffer_size * model.rollout_buffer.n_envs / model.batch_size)
 
 
 def seed_training(model: Any, stream: int) -> None:

@@ -286,7 +286,7 @@ class PriorTeam:
 
 
 class FrozenPolicy:
-    """A private copy of an SB3 TD3/DDPG policy's actor, in eval mode, with gradients off: later training
+    """A private copy of an SB3 TD3/DDPG policy's actor (a PPO policy's: the actor of its mean), in eval mode, with gradients off: later training
     of the source model does not change it, and it cannot be trained. Its actions equal the source
     policy's deterministic ``predict`` bit for bit.
 
@@ -328,7 +328,9 @@ class FrozenPolicy:
             env = model.get_env()
             config = env.get_attr("config")[0] if env is not None else None
             prior_config = config if isinstance(config, UAVConfig) else None
-        return cls(model.policy, prior_config=prior_config)
+        # an on-policy (PPO) policy plays its mean through the same actor its snapshot holds
+        policy = model.policy.play_policy() if hasattr(model.policy, "play_policy") else model.policy
+        return cls(policy, prior_config=prior_config)
 
     @classmethod
     def load(cls, path: str | Path, device: str = "cpu", *, trust: bool = False) -> "FrozenPolicy":

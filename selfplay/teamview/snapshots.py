@@ -8,18 +8,19 @@ File               ``round_XXX.safetensors``: one `safetensors <https://huggingf
                    file; the policy's tensors (``actor.*``, and ``critic.*`` / targets where kept) plus a
                    JSON header. Nothing in it is pickled, and nothing pickled is read to load it.
 Header             ``__metadata__["uav_selfplay"]``: a JSON object (format ``uav-selfplay-policy``,
-                   ``format_version`` 1) with what rebuilds the policy: ``algorithm`` (``DDPG`` / ``TD3``),
+                   ``format_version`` 1) with what rebuilds the policy: ``algorithm`` (``DDPG`` / ``TD3`` / ``PPO``),
                    ``policy_class`` (``CentralCriticTD3Policy``), ``policy_kwargs`` (classes by name from a
                    fixed list, e.g. ``"activation_fn": "ReLU"``), ``algorithm_kwargs`` (the SB3
-                   hyper-parameters, to rebuild a trainable model), ``preset`` (``{"name", "values"}`` of
-                   :class:`policies.presets.AlgoPreset`, or null), ``layout`` (``n_agents``,
+                   hyper-parameters, to rebuild a trainable model; null for ``PPO``, whose snapshot
+                   holds the actor only), ``preset`` (``{"name", "values"}`` of
+                   :class:`policies.presets.AlgoPreset` / ``OnPolicyPreset``, or null), ``layout`` (``n_agents``,
                    ``local_obs_dim``, ``state_dim``, ``agent_action_dim``), ``observation_space`` /
                    ``action_space`` as numbers (``shape``, ``dtype``, ``low``, ``high``), ``env``
                    (``{"id": "uav_confrontation_v0", "revision": 2}``), ``scenario``, ``env_config`` (the
                    :class:`envs.config.UAVConfig` it was trained in, or null), ``parts``, ``team`` and
                    ``round`` (league snapshots), ``actor_source`` (``online``: the stored actor is the
-                   one that trained; older files may say ``target`` or ``average``, the actor they
-                   stored), ``written_by``.
+                   one that trained; ``mean``: a PPO policy's mean action; older files may say ``target``
+                   or ``average``, the actor they stored), ``written_by``.
 Integrity          ``__metadata__["content_sha256"]``: SHA-256 of the JSON text and of every tensor (name,
                    dtype, shape, bytes, in name order). A changed byte anywhere that matters is refused.
                    It detects corruption and edits, it is not a signature: safety comes from the format
@@ -72,6 +73,7 @@ from torch import nn
 
 from envs.uav_confrontation_v0 import ENV_NAME, ENV_REVISION
 from policies.central_critic import CentralCriticTD3Policy
+from policies.central_value import CentralValuePPOPolicy
 from policies.presets import without_removed_fields
 
 __all__ = ["ALGORITHMS", "FORMAT", "FORMAT_VERSION", "SUFFIX", "LEGACY_SUFFIX", "SNAPSHOT_PARTS", "SnapshotEntry",
@@ -333,7 +335,10 @@ def _env_config_of(model) -> Any:
 def save_snapshot(model, path: str | Path, parts: tuple[str, ...] = SNAPSHOT_PARTS, *, preset: Any = None,
                   env_config: Any = None, scenario: str | None = None, team: str | None = None,
                   round_index: int | None = None) -> None:
-    """Write a weights-only snapshot of an SB3 TD3/DDPG model with a :class:`CentralCriticTD3Policy` (atomic).
+    """Write a weights-only snapshot of an SB3 TD3/DDPG model with a :class:`CentralCriticTD3Policy` (atomic), or of
+    an SB3 PPO model with a :class:`~policies.central_value.CentralValuePPOPolicy`: then its actor alone, the mean
+    action it plays, as the actor of a :class:`CentralCriticTD3Policy` (``algorithm`` ``PPO``; ``parts`` does not
+    apply), which every player loads alike.
 
     :param path: the file, ending in ``.safetensors``.
     :param parts: which sub-networks to keep. The default keeps all of them, so the policy round-trips exactly; ``("actor",)`` keeps what is needed to play
@@ -352,9 +357,18 @@ def save_snapshot(model, path: str | Path, parts: tuple[str, ...] = SNAPSHOT_PAR
     unknown = set(parts) - set(SNAPSHOT_PARTS)
     if unknown or "actor" not in parts:
         raise ValueError(f"parts must include 'actor' and be among {SNAPSHOT_PARTS}, got {parts}")
-    algorithm = _algorithm_name(model)
     if env_config is None:
         env_config = _env_config_of(model)
+    if isinstance(model.policy, CentralValuePPOPolicy):
+        # an on-policy model plays its actor's mean: the snapshot is that actor as a CentralCriticTD3Policy's
+        play = model.policy.play_policy()
+        state = {k: v for k, v in play.state_dict().items() if k.split(".")[0] == "actor"}
+        metadata = _describe(play, model.policy.play_policy_kwargs(), "PPO", None, ("actor",), preset, env_config,
+                             scenario, team, round_index)
+        metadata["actor_source"] = "mean"
+        _write(path, metadata, state)
+        return
+    algorithm = _algorithm_name(model)
     state = model.policy.state_dict()
     metadata = _describe(model.policy, model.policy_kwargs, algorithm, _algorithm_kwargs(algorithm, vars(model)),
                          parts, preset, env_config, scenario, team, round_index)
@@ -605,6 +619,9 @@ def load_model(path: str | Path, env=None, device: str = "cpu", *, trust: bool =
     where = f"snapshot {str(path)!r}"
     algorithm = metadata.get("algorithm")
     kwargs = metadata.get("algorithm_kwargs")
+    if algorithm == "PPO":
+        raise ValueError(f"{where} holds the actor of a PPO-trained (mappo) policy, not a trainable model; play it "
+                         "with load_policy")
     if algorithm not in ALGORITHMS or not isinstance(kwargs, dict):
         raise ValueError(f"{where} does not record its algorithm (exported from a plain SB3 file?); load its "
                          "policy with load_policy")
