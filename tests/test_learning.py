@@ -7,13 +7,15 @@ import pytest
 import torch as th
 
 from policies import PRESETS, make_model
+from policies.presets import OnPolicyPreset
 from selfplay.teamview.team_env import TeamEnv, team_layout
 
 
 def _model(env, preset="maddpg", **overrides):
     n, local, _ = team_layout(env.config)
-    return make_model(preset, env, n_agents=n, local_obs_dim=local, seed=0,
-                      overrides={"learning_starts": 10, "buffer_size": 2000, **overrides})
+    small = {"n_steps": 50} if isinstance(PRESETS[preset], OnPolicyPreset) else {"learning_starts": 10,
+                                                                                "buffer_size": 2000}
+    return make_model(preset, env, n_agents=n, local_obs_dim=local, seed=0, overrides={**small, **overrides})
 
 
 @pytest.mark.parametrize("preset", sorted(PRESETS))

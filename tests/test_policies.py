@@ -363,7 +363,7 @@ def test_preset_matd3_builds_td3() -> None:
     _common_preset_checks(model)
 
 
-@pytest.mark.parametrize("name", sorted(PRESETS))
+@pytest.mark.parametrize("name", sorted(n for n, p in PRESETS.items() if isinstance(p, AlgoPreset)))
 def test_make_model_tiny_overrides_apply_and_train(name: str) -> None:
     model = make_model(
         name,
@@ -385,7 +385,7 @@ def test_make_model_tiny_overrides_apply_and_train(name: str) -> None:
 
 
 def test_presets_are_frozen_dataclasses() -> None:
-    assert set(PRESETS) == {"maddpg", "matd3"}
+    assert set(PRESETS) == {"maddpg", "matd3", "mappo"}
     with pytest.raises(dataclasses.FrozenInstanceError):
         PRESETS["matd3"].batch_size = 64  # type: ignore[misc]
     custom = dataclasses.replace(PRESETS["matd3"], name="custom", actor_hidden=(8,), critic_hidden=(8,))
