@@ -321,6 +321,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error("give RUN directories and --out (or --from-csv)")
     if args.episodes < 1:
         parser.error(f"--episodes must be >= 1, got {args.episodes}")
+    for run in args.runs:
+        if not (Path(run) / "config.json").is_file():
+            parser.error(f"{run!r} is not a league run directory (no config.json in it)")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / "episodes.csv"

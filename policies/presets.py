@@ -44,8 +44,8 @@ from policies.central_critic import CentralCriticTD3Policy, drop_removed_options
 from policies.central_value import CentralValuePPOPolicy
 from policies.fast_update import CentralCriticDDPG, CentralCriticTD3
 
-__all__ = ["PRESETS", "REMOVED_FIELDS", "TRAINING_FIELDS", "AlgoPreset", "OnPolicyPreset", "applied_training",
-           "make_action_noise", "make_model", "without_removed_fields"]
+__all__ = ["ADDED_FIELDS", "PRESETS", "REMOVED_FIELDS", "TRAINING_FIELDS", "AlgoPreset", "OnPolicyPreset",
+           "applied_training", "make_action_noise", "make_model", "round_learning_rate", "without_removed_fields"]
 
 # SB3's DDPG / TD3 with the leaner, arithmetic-preserving train (policies.fast_update)
 _ALGORITHMS: dict[str, type[TD3]] = {"DDPG": CentralCriticDDPG, "TD3": CentralCriticTD3}
@@ -62,6 +62,9 @@ REMOVED_FIELDS: dict[str, Any] = {
 """Former :class:`AlgoPreset` fields, each with its default: a recorded preset (a snapshot's description, a run's
 ``config.json``) that holds one at that value reads as without it; any other value is refused
 (:func:`without_removed_fields`)."""
+ADDED_FIELDS: dict[str, Any] = {"learning_rate_halflife": None}
+"""Preset fields added since runs were first recorded, each with its default: a recorded preset without one reads as
+at that default (:func:`without_removed_fields`)."""
 TRAINING_FIELDS = ("zero_sum", "potential_shaping", "action_prior", "action_prior_scale")
 """Former :class:`AlgoPreset` fields that are now the training env's settings
 (:class:`selfplay.teamview.training.TrainingConfig`): a recorded preset that holds them reads as without them."""
@@ -82,6 +85,21 @@ def _check_hidden(name: str, value: Any) -> None:
         isinstance(v, numbers.Integral) and not isinstance(v, bool) and v >= 1 for v in value
     ):
         raise ValueError(f"{name} must be a tuple of positive ints, got {value!r}")
+
+
+def _check_halflife(value: Any) -> None:
+    if value is not None and not (isinstance(value, numbers.Real) and not isinstance(value, bool)
+                                  and math.isfinite(value) and value > 0):
+        raise ValueError(f"learning_rate_halflife must be None or a finite number > 0 (rounds), got {value!r}")
+
+
+def round_learning_rate(preset: Any, round_index: int) -> float:
+    """The learning rate a league trains round ``round_index`` (1-based) at: the preset's ``learning_rate``, halved
+    every ``learning_rate_halflife`` rounds when that is set."""
+    halflife = getattr(preset, "learning_rate_halflife", None)
+    if halflife is None:
+        return float(preset.learning_rate)
+    return float(preset.learning_rate) * 0.5 ** ((round_index - 1) / float(halflife))
 
 
 @dataclass(frozen=True)
@@ -126,6 +144,8 @@ class AlgoPreset:
     """Initial range of the actor's last layer: None = PyTorch's default, 0 = zeros (actions start at 0, the flow field)."""
     preactivation_penalty: float = 0.1
     """Weight c of the actor's pre-tanh penalty c * mean(pre_tanh^2) (the original MADDPG code: 1e-3; see README)."""
+    learning_rate_halflife: float | None = None
+    """A league's learning-rate decay: round r trains at learning_rate * 0.5 ** ((r - 1) / halflife); None: constant."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -146,6 +166,7 @@ class AlgoPreset:
         if self.output_init_scale is not None and not (
                 isinstance(self.output_init_scale, numbers.Real) and self.output_init_scale >= 0.0):
             raise ValueError(f"output_init_scale must be None or >= 0, got {self.output_init_scale!r}")
+        _check_halflife(self.learning_rate_halflife)
         for field_name in ("action_noise_sigma", "target_policy_noise", "target_noise_clip", "preactivation_penalty"):
             value = getattr(self, field_name)
             if not (isinstance(value, numbers.Real) and value >= 0.0):
@@ -211,6 +232,8 @@ class OnPolicyPreset:
     action_noise_sigma: float = 0.1
     """Std of the Gaussian action noise the league evaluates with by default (the MADDPG presets' value, so every
     learner is judged alike; training explores with the learned standard deviation)."""
+    learning_rate_halflife: float | None = None
+    """A league's learning-rate decay: round r trains at learning_rate * 0.5 ** ((r - 1) / halflife); None: constant."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -235,6 +258,7 @@ class OnPolicyPreset:
             if not (isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
                     and value >= 0):
                 raise ValueError(f"{field_name} must be a finite number >= 0, got {value!r}")
+        _check_halflife(self.learning_rate_halflife)
         if not (isinstance(self.log_std_init, numbers.Real) and not isinstance(self.log_std_init, bool)
                 and math.isfinite(self.log_std_init)):
             raise ValueError(f"log_std_init must be a finite number, got {self.log_std_init!r}")
@@ -285,7 +309,8 @@ def _resolve_preset(preset: str | AlgoPreset | OnPolicyPreset) -> AlgoPreset | O
 
 
 def without_removed_fields(values: dict[str, Any], where: str = "preset") -> dict[str, Any]:
-    """A recorded preset's field values without the :data:`REMOVED_FIELDS` that hold their default.
+    """A recorded preset's field values without the :data:`REMOVED_FIELDS` that hold their default, and with the
+    :data:`ADDED_FIELDS` it lacks at theirs.
 
     :data:`TRAINING_FIELDS` are dropped whatever their value (they live in the training env's config now). A record
     of an :class:`OnPolicyPreset` (``algorithm`` ``PPO``) has no removed fields: it is returned as it is.
@@ -293,6 +318,7 @@ def without_removed_fields(values: dict[str, Any], where: str = "preset") -> dic
     :raises ValueError: naming ``where`` and the field when a removed field holds another value (an option
         that was switched on, which this code no longer has).
     """
+    values = {**ADDED_FIELDS, **values}
     if values.get("algorithm") == "PPO":
         return dict(values)
     return drop_removed_options({k: v for k, v in values.items() if k not in TRAINING_FIELDS}, REMOVED_FIELDS, where)
@@ -388,7 +414,10 @@ def make_model(
     preset_changes: dict[str, Any] = {}
     algo_extra: dict[str, Any] = {}
     given = dict(overrides or {})
-    for key, value in (given if isinstance(spec, OnPolicyPreset) else without_removed_fields(given, "overrides")).items():
+    if not isinstance(spec, OnPolicyPreset):
+        given = drop_removed_options({k: v for k, v in given.items() if k not in TRAINING_FIELDS}, REMOVED_FIELDS,
+                                     "overrides")
+    for key, value in given.items():
         (preset_changes if key in field_names else algo_extra)[key] = value
     for key in ("actor_hidden", "critic_hidden"):
         if key in policy_overrides:

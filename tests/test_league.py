@@ -334,3 +334,41 @@ def test_replay_buffer_checkpoint_round_trips_exactly(tmp_path, transitions):
                            handle_timeout_termination=False)
     with pytest.raises(ValueError, match="next observations"):
         load_replay_buffer(compact, tmp_path / "b.npz")
+
+
+def test_learning_rate_halflife_sets_each_rounds_rate(tmp_path):
+    config = LeagueConfig(mode="simultaneous", rounds=3, seed=3, env=dict(TINY_ENV), quiet=True, rate_every=0,
+                          preset_overrides={**TINY_PRESET, "learning_rate_halflife": 2})
+    league = League(config, tmp_path)
+    for round_index in (1, 2, 3):
+        league.play_round(round_index)
+        for team in ("red", "blue"):
+            model = league.models[team]
+            for optimizer in (model.actor.optimizer, model.critic.optimizer):
+                assert optimizer.param_groups[0]["lr"] == pytest.approx(1e-3 * 0.5 ** ((round_index - 1) / 2))
+    league.close()
+
+
+@pytest.mark.slow
+def test_a_halflife_run_records_it_resumes_as_a_straight_run_and_bad_values_exit_2(tmp_path, capsys):
+    flags = [*CLI_TINY, "--preset", "learning_rate_halflife=1.5", "--rate-every", "0"]
+    straight, resumed = tmp_path / "straight", tmp_path / "resumed"
+    assert main(["--rounds", "4", "--out", str(straight), *flags]) == 0
+    assert main(["--rounds", "2", "--out", str(resumed), *flags]) == 0
+    assert main(["--rounds", "4", "--out", str(resumed), "--resume", *flags]) == 0
+    assert without_times(rows_of(resumed)) == without_times(rows_of(straight))
+    assert json.loads((straight / "config.json").read_text())["preset_resolved"]["learning_rate_halflife"] == 1.5
+    assert main(["--out", str(tmp_path / "bad"), "--preset", "learning_rate_halflife=0"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "learning_rate_halflife" in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "bad").exists()
+
+
+def test_a_run_recorded_before_a_preset_field_was_added_resumes_at_its_default(tmp_path):
+    out = tmp_path / "run"
+    assert main(["--rounds", "1", "--out", str(out), *CLI_TINY]) == 0
+    config = json.loads((out / "config.json").read_text())
+    del config["preset_resolved"]["learning_rate_halflife"]  # what a run written before the field recorded
+    (out / "config.json").write_text(json.dumps(config))
+    assert main(["--rounds", "2", "--out", str(out), "--resume", *CLI_TINY]) == 0
+    assert len(rows_of(out)) == 2

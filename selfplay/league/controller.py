@@ -44,7 +44,9 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 import torch as th
+from stable_baselines3.common.utils import ConstantSchedule
 
+from policies.presets import round_learning_rate
 from selfplay import scenarios
 from selfplay.league.checkpoint import (Checkpoint, code_version, machine_facts, package_versions, prepare_run_dir,
                                         write_rounds_csv)
@@ -141,6 +143,8 @@ class League:
         schedule = list(opponent) if isinstance(opponent, (list, tuple)) else None
         env.unwrapped.set_opponent(schedule[0] if schedule else opponent)
         seed_training(model, derive_seed(self.config.seed, PURPOSE["train"], round_index, self.teams.index(team)))
+        if self.preset.learning_rate_halflife is not None:  # SB3 reads the rate from the schedule at every update
+            model.lr_schedule = ConstantSchedule(round_learning_rate(self.preset, round_index))
         updates_before = model._n_updates
         # the next episode's opponent is set after the auto-reset, before its first step
         switch = (lambda ended: env.unwrapped.set_opponent(schedule[ended])) if schedule else None
