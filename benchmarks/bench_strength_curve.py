@@ -6,6 +6,7 @@ Usage::
         [--against idle intercept pursuit] [--episodes 10] [--noise 0.1] [--workers 2]
     python benchmarks/bench_strength_curve.py --from-csv DIR/episodes.csv [--rounds 1 50 100]   # reprint the summary
     python benchmarks/bench_strength_curve.py --from-csv A/episodes.csv --versus B/episodes.csv   # A against B
+    (``--from-csv`` and ``--versus`` also read a gzipped ``episodes.csv.gz``)
 
 For every run directory, team and round, the team's snapshot of that round flies its own team (a red snapshot red,
 a blue one blue) against every ``--against`` scripted team for ``--episodes`` episodes, both teams with evaluation
@@ -46,6 +47,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import gzip
 import json
 import sys
 from collections import defaultdict
@@ -112,7 +114,9 @@ def _one_thread() -> None:
 
 
 def read_episodes(path: Path) -> list[dict[str, Any]]:
-    with open(path, newline="") as handle:
+    """The rows of an ``episodes.csv``, or of a gzipped one (``episodes.csv.gz``, how ``results/`` stores them)."""
+    opener = gzip.open if Path(path).suffix == ".gz" else open
+    with opener(path, "rt", newline="") as handle:
         rows = list(csv.DictReader(handle))
     for row in rows:
         row["obstacle_speed"] = float(row["obstacle_speed"])

@@ -724,8 +724,16 @@ def test_bench_strength_curve_plays_every_snapshot_and_resumes(tmp_path, capsys)
     capsys.readouterr()
     assert bench.main(["--from-csv", str(out / "episodes.csv"), "--versus", str(out / "episodes.csv")]) == 0
     assert "round   2, vs the panel:  +0.0 [ +0.0,  +0.0]" in capsys.readouterr().out  # itself: no difference
+    import gzip
+    import shutil
+
+    with open(out / "episodes.csv", "rb") as plain, gzip.open(tmp_path / "episodes.csv.gz", "wb") as packed:
+        shutil.copyfileobj(plain, packed)  # how results/ stores them
+    assert bench.read_episodes(tmp_path / "episodes.csv.gz") == rows
     with pytest.raises(SystemExit):
         bench.main([str(run), "--out", str(out), "--episodes", "0"])
+    with pytest.raises(SystemExit):  # a folder that is not a run
+        bench.main([str(out), "--out", str(tmp_path / "other")])
 
 
 def test_bench_rating_cost_sets_the_ratings_against_the_run(tmp_path, capsys):
