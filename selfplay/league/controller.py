@@ -23,6 +23,9 @@ opponent with probability ``latest_ratio``, otherwise one of the other team's la
 window includes it). rounds.csv then gains ``<team>_opponents``, the round of the snapshot each training episode
 of that team met (0: the untrained initial policy of round 1).
 
+Learning rate: constant, or (preset ``learning_rate_halflife``) halved every that many rounds: the league sets
+each training round's rate, ``policies.presets.round_learning_rate``, before it trains.
+
 Reproducibility: one seed derives every stream (:func:`selfplay.teamview.seeding.derive_seed`, with the purpose,
 the round and the team in the key): model initialisation, each round's training streams, each evaluation episode's
 hits and noise, the pool's draws. So a run resumed at round k replays rounds k+1... exactly, and the checkpoint
