@@ -44,8 +44,8 @@ from policies.central_critic import CentralCriticTD3Policy, drop_removed_options
 from policies.central_value import CentralValuePPOPolicy
 from policies.fast_update import CentralCriticDDPG, CentralCriticTD3
 
-__all__ = ["ADDED_FIELDS", "PRESETS", "REMOVED_FIELDS", "TRAINING_FIELDS", "AlgoPreset", "OnPolicyPreset",
-           "applied_training", "make_action_noise", "make_model", "round_learning_rate", "without_removed_fields"]
+__all__ = ["ON_POLICY_REMOVED_FIELDS", "PRESETS", "REMOVED_FIELDS", "TRAINING_FIELDS", "AlgoPreset", "OnPolicyPreset", "applied_training",
+           "make_action_noise", "make_model", "without_removed_fields"]
 
 # SB3's DDPG / TD3 with the leaner, arithmetic-preserving train (policies.fast_update)
 _ALGORITHMS: dict[str, type[TD3]] = {"DDPG": CentralCriticDDPG, "TD3": CentralCriticTD3}
@@ -57,14 +57,13 @@ _RESERVED_POLICY_KWARGS = ("net_arch", "n_critics", "n_agents", "local_obs_dim",
 REMOVED_FIELDS: dict[str, Any] = {
     "critic_layer_norm": False, "actor_learning_rate": None, "grad_clip_norm": None, "actor_average_tau": None,
     "action_noise_kind": "normal", "ou_theta": 0.15, "ou_dt": 1e-2, "n_steps": 1, "adam_fused": False,
-    "fast_arithmetic": False, "attack_bonus": 0.0,
+    "fast_arithmetic": False, "attack_bonus": 0.0, "learning_rate_halflife": None,
 }
 """Former :class:`AlgoPreset` fields, each with its default: a recorded preset (a snapshot's description, a run's
 ``config.json``) that holds one at that value reads as without it; any other value is refused
 (:func:`without_removed_fields`)."""
-ADDED_FIELDS: dict[str, Any] = {"learning_rate_halflife": None}
-"""Preset fields added since runs were first recorded, each with its default: a recorded preset without one reads as
-at that default (:func:`without_removed_fields`)."""
+ON_POLICY_REMOVED_FIELDS: dict[str, Any] = {"learning_rate_halflife": None}
+"""Former :class:`OnPolicyPreset` fields, each with its default, read as :data:`REMOVED_FIELDS` are."""
 TRAINING_FIELDS = ("zero_sum", "potential_shaping", "action_prior", "action_prior_scale")
 """Former :class:`AlgoPreset` fields that are now the training env's settings
 (:class:`selfplay.teamview.training.TrainingConfig`): a recorded preset that holds them reads as without them."""
@@ -85,21 +84,6 @@ def _check_hidden(name: str, value: Any) -> None:
         isinstance(v, numbers.Integral) and not isinstance(v, bool) and v >= 1 for v in value
     ):
         raise ValueError(f"{name} must be a tuple of positive ints, got {value!r}")
-
-
-def _check_halflife(value: Any) -> None:
-    if value is not None and not (isinstance(value, numbers.Real) and not isinstance(value, bool)
-                                  and math.isfinite(value) and value > 0):
-        raise ValueError(f"learning_rate_halflife must be None or a finite number > 0 (rounds), got {value!r}")
-
-
-def round_learning_rate(preset: Any, round_index: int) -> float:
-    """The learning rate a league trains round ``round_index`` (1-based) at: the preset's ``learning_rate``, halved
-    every ``learning_rate_halflife`` rounds when that is set."""
-    halflife = getattr(preset, "learning_rate_halflife", None)
-    if halflife is None:
-        return float(preset.learning_rate)
-    return float(preset.learning_rate) * 0.5 ** ((round_index - 1) / float(halflife))
 
 
 @dataclass(frozen=True)
@@ -144,8 +128,6 @@ class AlgoPreset:
     """Initial range of the actor's last layer: None = PyTorch's default, 0 = zeros (actions start at 0, the flow field)."""
     preactivation_penalty: float = 0.1
     """Weight c of the actor's pre-tanh penalty c * mean(pre_tanh^2) (the original MADDPG code: 1e-3; see README)."""
-    learning_rate_halflife: float | None = None
-    """A league's learning-rate decay: round r trains at learning_rate * 0.5 ** ((r - 1) / halflife); None: constant."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -166,7 +148,6 @@ class AlgoPreset:
         if self.output_init_scale is not None and not (
                 isinstance(self.output_init_scale, numbers.Real) and self.output_init_scale >= 0.0):
             raise ValueError(f"output_init_scale must be None or >= 0, got {self.output_init_scale!r}")
-        _check_halflife(self.learning_rate_halflife)
         for field_name in ("action_noise_sigma", "target_policy_noise", "target_noise_clip", "preactivation_penalty"):
             value = getattr(self, field_name)
             if not (isinstance(value, numbers.Real) and value >= 0.0):
@@ -232,8 +213,6 @@ class OnPolicyPreset:
     action_noise_sigma: float = 0.1
     """Std of the Gaussian action noise the league evaluates with by default (the MADDPG presets' value, so every
     learner is judged alike; training explores with the learned standard deviation)."""
-    learning_rate_halflife: float | None = None
-    """A league's learning-rate decay: round r trains at learning_rate * 0.5 ** ((r - 1) / halflife); None: constant."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -258,7 +237,6 @@ class OnPolicyPreset:
             if not (isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
                     and value >= 0):
                 raise ValueError(f"{field_name} must be a finite number >= 0, got {value!r}")
-        _check_halflife(self.learning_rate_halflife)
         if not (isinstance(self.log_std_init, numbers.Real) and not isinstance(self.log_std_init, bool)
                 and math.isfinite(self.log_std_init)):
             raise ValueError(f"log_std_init must be a finite number, got {self.log_std_init!r}")
@@ -309,18 +287,16 @@ def _resolve_preset(preset: str | AlgoPreset | OnPolicyPreset) -> AlgoPreset | O
 
 
 def without_removed_fields(values: dict[str, Any], where: str = "preset") -> dict[str, Any]:
-    """A recorded preset's field values without the :data:`REMOVED_FIELDS` that hold their default, and with the
-    :data:`ADDED_FIELDS` it lacks at theirs.
+    """A recorded preset's field values without the :data:`REMOVED_FIELDS` that hold their default.
 
     :data:`TRAINING_FIELDS` are dropped whatever their value (they live in the training env's config now). A record
-    of an :class:`OnPolicyPreset` (``algorithm`` ``PPO``) has no removed fields: it is returned as it is.
+    of an :class:`OnPolicyPreset` (``algorithm`` ``PPO``) is checked against :data:`ON_POLICY_REMOVED_FIELDS`.
 
     :raises ValueError: naming ``where`` and the field when a removed field holds another value (an option
         that was switched on, which this code no longer has).
     """
-    values = {**ADDED_FIELDS, **values}
     if values.get("algorithm") == "PPO":
-        return dict(values)
+        return drop_removed_options(values, ON_POLICY_REMOVED_FIELDS, where)
     return drop_removed_options({k: v for k, v in values.items() if k not in TRAINING_FIELDS}, REMOVED_FIELDS, where)
 
 
@@ -414,9 +390,8 @@ def make_model(
     preset_changes: dict[str, Any] = {}
     algo_extra: dict[str, Any] = {}
     given = dict(overrides or {})
-    if not isinstance(spec, OnPolicyPreset):
-        given = drop_removed_options({k: v for k, v in given.items() if k not in TRAINING_FIELDS}, REMOVED_FIELDS,
-                                     "overrides")
+    removed = ON_POLICY_REMOVED_FIELDS if isinstance(spec, OnPolicyPreset) else REMOVED_FIELDS
+    given = drop_removed_options({k: v for k, v in given.items() if k not in TRAINING_FIELDS}, removed, "overrides")
     for key, value in given.items():
         (preset_changes if key in field_names else algo_extra)[key] = value
     for key in ("actor_hidden", "critic_hidden"):

@@ -196,3 +196,14 @@ def test_bad_mappo_input_exits_2_with_one_line_and_writes_nothing(tmp_path, caps
     assert not out.exists()
     with pytest.raises(LeagueError):
         LeagueConfig(algo="mappo", opponents="pool")
+
+
+def test_a_recorded_mappo_preset_with_a_removed_field_reads_at_its_default_and_is_refused_when_on():
+    import dataclasses
+
+    from policies.presets import ON_POLICY_REMOVED_FIELDS, without_removed_fields
+
+    values = dataclasses.asdict(PRESETS["mappo"])
+    assert without_removed_fields({**values, **ON_POLICY_REMOVED_FIELDS}) == values
+    with pytest.raises(ValueError, match="learning_rate_halflife=25 was removed"):
+        without_removed_fields({**values, "learning_rate_halflife": 25})

@@ -23,9 +23,6 @@ opponent with probability ``latest_ratio``, otherwise one of the other team's la
 window includes it). rounds.csv then gains ``<team>_opponents``, the round of the snapshot each training episode
 of that team met (0: the untrained initial policy of round 1).
 
-Learning rate: constant, or (preset ``learning_rate_halflife``) halved every that many rounds: the league sets
-each training round's rate, ``policies.presets.round_learning_rate``, before it trains.
-
 Reproducibility: one seed derives every stream (:func:`selfplay.teamview.seeding.derive_seed`, with the purpose,
 the round and the team in the key): model initialisation, each round's training streams, each evaluation episode's
 hits and noise, the pool's draws. So a run resumed at round k replays rounds k+1... exactly, and the checkpoint
@@ -47,9 +44,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 import torch as th
-from stable_baselines3.common.utils import ConstantSchedule
 
-from policies.presets import round_learning_rate
 from selfplay import scenarios
 from selfplay.league.checkpoint import (Checkpoint, code_version, machine_facts, package_versions, prepare_run_dir,
                                         write_rounds_csv)
@@ -146,8 +141,6 @@ class League:
         schedule = list(opponent) if isinstance(opponent, (list, tuple)) else None
         env.unwrapped.set_opponent(schedule[0] if schedule else opponent)
         seed_training(model, derive_seed(self.config.seed, PURPOSE["train"], round_index, self.teams.index(team)))
-        if self.preset.learning_rate_halflife is not None:  # SB3 reads the rate from the schedule at every update
-            model.lr_schedule = ConstantSchedule(round_learning_rate(self.preset, round_index))
         updates_before = model._n_updates
         # the next episode's opponent is set after the auto-reset, before its first step
         switch = (lambda ended: env.unwrapped.set_opponent(schedule[ended])) if schedule else None
