@@ -1,6 +1,6 @@
 """Named algorithm presets (MADDPG / MATD3 / MAPPO) and a factory that builds the SB3 model.
 
-Both presets use the paper's hyper-parameters (docs/environment.md#training-protocol): actor with one hidden
+The two MADDPG-style presets use the paper's hyper-parameters (docs/environment.md#training-protocol): actor with one hidden
 layer of 256, critic with one hidden layer of 512, learning rate 1e-3, batch 32, one gradient step every 5 env
 steps, gamma 0.95, tau 0.01, Gaussian exploration noise sigma 0.1 and a 1e6 replay buffer. Chosen by measurement
 (docs/experiments.md): the actor's last layer starts at zero, so a new team flies what its env flies for action 0;
@@ -44,8 +44,8 @@ from policies.central_critic import CentralCriticTD3Policy, drop_removed_options
 from policies.central_value import CentralValuePPOPolicy
 from policies.fast_update import CentralCriticDDPG, CentralCriticTD3
 
-__all__ = ["ON_POLICY_REMOVED_FIELDS", "PRESETS", "REMOVED_FIELDS", "TRAINING_FIELDS", "AlgoPreset", "OnPolicyPreset", "applied_training",
-           "make_action_noise", "make_model", "without_removed_fields"]
+__all__ = ["ON_POLICY_REMOVED_FIELDS", "PRESETS", "REMOVED_FIELDS", "TRAINING_FIELDS", "AlgoPreset", "OnPolicyPreset",
+           "applied_training", "make_action_noise", "make_model", "without_removed_fields"]
 
 # SB3's DDPG / TD3 with the leaner, arithmetic-preserving train (policies.fast_update)
 _ALGORITHMS: dict[str, type[TD3]] = {"DDPG": CentralCriticDDPG, "TD3": CentralCriticTD3}

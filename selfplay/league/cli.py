@@ -48,7 +48,8 @@ def build_parser(prog: str = "python -m selfplay.league") -> argparse.ArgumentPa
     parser.add_argument("--scenario", default=UAV_SCENARIO, help=f"registered scenario: {', '.join(scenarios.names())}")
     parser.add_argument("--rounds", type=int, default=100, help="rounds to run")
     parser.add_argument("--mode", default="semi-static", help=f"{' or '.join(MODES)}: only the loser trains, or both")
-    parser.add_argument("--algo", default="maddpg", help="algorithm preset: maddpg (DDPG-style), matd3, or mappo (centralized-value PPO: a "
+    parser.add_argument("--algo", default="maddpg",
+                        help="algorithm preset: maddpg (DDPG-style), matd3, or mappo (centralized-value PPO: a "
                              "round is one rollout of episodes-per-round x n_steps steps per arena)")
     parser.add_argument("--seed", type=int, default=1, help="the one seed every random stream derives from")
     parser.add_argument("--obstacle-speed", type=float, default=0.05,

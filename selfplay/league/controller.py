@@ -129,10 +129,10 @@ class League:
         return opponents, rounds
 
     def train_team(self, team: str, round_index: int, opponent: Any) -> tuple[int, int]:
-        """Train one team for ``episodes_per_round`` episodes (an on-policy preset: one rollout) against ``opponent``,
-        the other team's policy
-        frozen at the start of the round (so in a round where both train, the second trainer never meets
-        the first one's freshly trained weights), or against a list of opponents, one per episode.
+        """Train one team for ``episodes_per_round`` episodes (an on-policy preset: one rollout) against
+        ``opponent``, the other team's policy frozen at the start of the round (so in a round where both train, the
+        second trainer never meets the first one's freshly trained weights), or against a list of opponents, one per
+        episode.
 
         :returns: (arena steps, gradient steps).
         """

@@ -286,9 +286,9 @@ class PriorTeam:
 
 
 class FrozenPolicy:
-    """A private copy of an SB3 TD3/DDPG policy's actor (a PPO policy's: the actor of its mean), in eval mode, with gradients off: later training
-    of the source model does not change it, and it cannot be trained. Its actions equal the source
-    policy's deterministic ``predict`` bit for bit.
+    """A private copy of an SB3 TD3/DDPG policy's actor (of a PPO policy: the actor of its mean), in eval mode, with
+    gradients off: later training of the source model does not change it, and it cannot be trained. Its actions
+    equal the source policy's deterministic ``predict`` bit for bit.
 
     A policy with an ``action_prior`` (a residual over a scripted prior) is flown over a fresh prior of that
     name (``self.prior``), built for ``prior_config`` (default: the scenario of its snapshot or model, else the

@@ -8,13 +8,13 @@ File               ``round_XXX.safetensors``: one `safetensors <https://huggingf
                    file; the policy's tensors (``actor.*``, and ``critic.*`` / targets where kept) plus a
                    JSON header. Nothing in it is pickled, and nothing pickled is read to load it.
 Header             ``__metadata__["uav_selfplay"]``: a JSON object (format ``uav-selfplay-policy``,
-                   ``format_version`` 1) with what rebuilds the policy: ``algorithm`` (``DDPG`` / ``TD3`` / ``PPO``),
-                   ``policy_class`` (``CentralCriticTD3Policy``), ``policy_kwargs`` (classes by name from a
+                   ``format_version`` 1) with what rebuilds the policy: ``algorithm`` (``DDPG`` / ``TD3`` /
+                   ``PPO``), ``policy_class`` (``CentralCriticTD3Policy``), ``policy_kwargs`` (classes by name from a
                    fixed list, e.g. ``"activation_fn": "ReLU"``), ``algorithm_kwargs`` (the SB3
                    hyper-parameters, to rebuild a trainable model; null for ``PPO``, whose snapshot
                    holds the actor only), ``preset`` (``{"name", "values"}`` of
-                   :class:`policies.presets.AlgoPreset` / ``OnPolicyPreset``, or null), ``layout`` (``n_agents``,
-                   ``local_obs_dim``, ``state_dim``, ``agent_action_dim``), ``observation_space`` /
+                   :class:`policies.presets.AlgoPreset` / ``OnPolicyPreset``, or null), ``layout``
+                   (``n_agents``, ``local_obs_dim``, ``state_dim``, ``agent_action_dim``), ``observation_space`` /
                    ``action_space`` as numbers (``shape``, ``dtype``, ``low``, ``high``), ``env``
                    (``{"id": "uav_confrontation_v0", "revision": 2}``), ``scenario``, ``env_config`` (the
                    :class:`envs.config.UAVConfig` it was trained in, or null), ``parts``, ``team`` and
