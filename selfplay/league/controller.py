@@ -145,7 +145,8 @@ class League:
         # the next episode's opponent is set after the auto-reset, before its first step
         switch = (lambda ended: env.unwrapped.set_opponent(schedule[ended])) if schedule else None
         on_policy = is_on_policy(self.preset)
-        callback = StopAfterEpisodes(self.config.episodes_per_round * self.config.n_envs, on_episode_end=switch)
+        callback = None if on_policy else StopAfterEpisodes(self.config.episodes_per_round * self.config.n_envs,
+                                                              on_episode_end=switch)
         message = (f"training diverged: the {team} team's policy holds NaN or inf in round {round_index}; "
                    f"the files of round {round_index - 1} are intact and resumable")
         rollout = model.n_steps * model.n_envs if on_policy else 0
