@@ -56,6 +56,7 @@ __all__ = [
     "drop_removed_options",
     "TeamLayout",
     "TeamObservationSpace",
+    "resolve_team_layout",
     "validate_team_layout",
 ]
 
@@ -231,6 +232,25 @@ def validate_team_layout(
         state_dim=obs_dim - n_agents * local_obs_dim,
         agent_action_dim=act_dim // n_agents,
     )
+
+
+def resolve_team_layout(observation_space: spaces.Space, action_space: spaces.Space, n_agents: Any = None,
+                        local_obs_dim: Any = None) -> TeamLayout:
+    """:func:`validate_team_layout` with ``n_agents`` and ``local_obs_dim`` defaulting to what a
+    :class:`TeamObservationSpace` carries (given values win).
+
+    :raises ValueError: naming the missing argument when neither the caller nor the space gives it, or as
+        :func:`validate_team_layout`.
+    """
+    carried = layout_of_space(observation_space)
+    if carried is not None:
+        n_agents = carried[0] if n_agents is None else n_agents
+        local_obs_dim = carried[1] if local_obs_dim is None else local_obs_dim
+    for name, value in (("n_agents", n_agents), ("local_obs_dim", local_obs_dim)):
+        if value is None:
+            raise ValueError(f"{name} is required: the observation space carries no team layout (not a "
+                             "TeamObservationSpace); pass policy_kwargs=dict(n_agents=..., local_obs_dim=...)")
+    return validate_team_layout(observation_space, action_space, n_agents, local_obs_dim)
 
 
 class BatchedLinear(nn.Module):
@@ -627,17 +647,7 @@ class CentralCriticTD3Policy(TD3Policy):
         if unknown:
             raise TypeError(f"CentralCriticTD3Policy got an unexpected keyword argument {unknown[0]!r}")
         drop_removed_options(removed_kwargs, REMOVED_POLICY_KWARGS, "CentralCriticTD3Policy")
-        carried = layout_of_space(observation_space)
-        if carried is not None:
-            n_agents = carried[0] if n_agents is None else n_agents
-            local_obs_dim = carried[1] if local_obs_dim is None else local_obs_dim
-        if n_agents is None:
-            raise ValueError("n_agents is required: the observation space carries no team layout (not a "
-                             "TeamObservationSpace); pass policy_kwargs=dict(n_agents=..., local_obs_dim=...)")
-        if local_obs_dim is None:
-            raise ValueError("local_obs_dim is required: the observation space carries no team layout (not a "
-                             "TeamObservationSpace); pass policy_kwargs=dict(n_agents=..., local_obs_dim=...)")
-        layout = validate_team_layout(observation_space, action_space, n_agents, local_obs_dim)
+        layout = resolve_team_layout(observation_space, action_space, n_agents, local_obs_dim)
         if not (isinstance(features_extractor_class, type) and issubclass(features_extractor_class, FlattenExtractor)):
             raise ValueError(
                 f"features_extractor_class must be FlattenExtractor (the actor slices the raw observation), "

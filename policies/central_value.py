@@ -37,7 +37,7 @@ from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
 from policies.central_critic import (CentralCriticTD3Policy, DecentralizedActor, check_action_prior,
-                                     layout_of_space, validate_team_layout)
+                                     resolve_team_layout)
 
 __all__ = ["CentralValuePPOPolicy"]
 
@@ -87,14 +87,7 @@ class CentralValuePPOPolicy(ActorCriticPolicy):
     ) -> None:
         if use_sde:
             raise ValueError("use_sde=True is not supported: the policy's noise is a state-independent Gaussian")
-        carried = layout_of_space(observation_space)
-        if carried is not None:
-            n_agents = carried[0] if n_agents is None else n_agents
-            local_obs_dim = carried[1] if local_obs_dim is None else local_obs_dim
-        if n_agents is None or local_obs_dim is None:
-            raise ValueError("n_agents and local_obs_dim are required: the observation space carries no team layout "
-                             "(not a TeamObservationSpace); pass policy_kwargs=dict(n_agents=..., local_obs_dim=...)")
-        self.layout = validate_team_layout(observation_space, action_space, n_agents, local_obs_dim)
+        self.layout = resolve_team_layout(observation_space, action_space, n_agents, local_obs_dim)
         if net_arch is None:
             net_arch = dict(pi=[256], vf=[512])
         if not (isinstance(net_arch, dict) and set(net_arch) == {"pi", "vf"}
