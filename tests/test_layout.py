@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-LAYERS = ("envs", "selfplay.scenarios", "selfplay.teamview", "selfplay.league", "selfplay.analysis")
+LAYERS = ("envs", "selfplay.scenarios", "selfplay.teamview", "selfplay.measure", "selfplay.league",
+          "selfplay.analysis")
 """Bottom to top. ``policies`` sits beside the team view: it may be imported from layer 2 (the team view) up."""
 
 
@@ -52,7 +53,7 @@ def test_the_layer_rule_catches_an_upward_import(tmp_path):
     bad.write_text("from selfplay.analysis.replay import record_match\n")
     assert layer_of("selfplay.scenarios.registry") == 1
     assert layer_of("selfplay.teamview.team_env") == 2
-    assert any(layer_of(name) == 4 for name in imported_modules(bad))
+    assert any(layer_of(name) == 5 for name in imported_modules(bad))
 
 
 def test_the_scenarios_do_not_import_policies():
