@@ -19,7 +19,8 @@ import argparse
 import sys
 
 from envs.config import UAVConfig
-from selfplay.analysis.evaluation import episode_margins, evaluate_matchup, mean_interval, summarize_matches
+from selfplay.analysis.evaluation import episode_margins, evaluate_matchup, summarize_matches
+from selfplay.measure import t_interval
 from selfplay.teamview.opponents import IdleTeam, InterceptTeam
 
 EVAL_SEED_BASE = 10_000
@@ -63,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
         if idle_margins is None:
             idle_margins = margins
         else:
-            gain, low, high = mean_interval([m - i for m, i in zip(margins, idle_margins)])
+            gain, low, high = t_interval([m - i for m, i in zip(margins, idle_margins)])
             line += f"  gain over idle (paired) {gain:+6.1f} [{low:+6.1f}, {high:+6.1f}]"
         print(line, flush=True)
     return 0

@@ -35,8 +35,8 @@ from pathlib import Path
 import torch
 
 from envs.config import UAVConfig
-from selfplay.analysis.evaluation import (episode_kills, episode_margins, evaluate_matchup, mean_interval,
-                                         paired_interval, summarize_matches)
+from selfplay.analysis.evaluation import episode_kills, episode_margins, evaluate_matchup, summarize_matches
+from selfplay.measure import paired_t_interval, t_interval
 from selfplay.analysis.replay import ReplayError, load_run_env
 from selfplay.teamview import snapshots
 from selfplay.teamview.opponents import IdleTeam, load_snapshot
@@ -100,7 +100,7 @@ def paired_against_idle(result: dict, team: str) -> tuple[float, float, float] |
     if own is None or idle is None:
         return None
     seat = idle if team == "red" else [-m for m in idle]
-    return paired_interval(own, seat)
+    return paired_t_interval(own, seat)
 
 
 def paired_kills_against_idle(result: dict, team: str) -> tuple[float, float, float] | None:
@@ -109,7 +109,7 @@ def paired_kills_against_idle(result: dict, team: str) -> tuple[float, float, fl
     own, idle = result[team].get("episode_kills"), result["idle"].get("episode_kills")
     if own is None or idle is None:
         return None
-    return paired_interval(own, idle[team])
+    return paired_t_interval(own, idle[team])
 
 
 def summarize(results: list[dict]) -> list[dict]:
@@ -126,7 +126,7 @@ def summarize(results: list[dict]) -> list[dict]:
                                                "kills": paired_kills_against_idle(result, team)})
     rows = []
     for (mode, speed, round_index), snaps in sorted(groups.items(), key=lambda item: str(item[0])):
-        advantage = mean_interval([s["advantage"] for s in snaps])
+        advantage = t_interval([s["advantage"] for s in snaps])
         rows.append({"mode": mode, "obstacle_speed": speed, "round": round_index, "snapshots": len(snaps),
                      "advantage": advantage[0], "advantage_low": advantage[1], "advantage_high": advantage[2],
                      "win_rate": sum(s["win_rate"] for s in snaps) / len(snaps),
@@ -135,7 +135,7 @@ def summarize(results: list[dict]) -> list[dict]:
             rows[-1]["significantly_below_idle"] = sum(s["paired"][2] < 0 for s in snaps)
             rows[-1]["significantly_above_idle"] = sum(s["paired"][1] > 0 for s in snaps)
         if all(s["kills"] is not None for s in snaps):
-            gain = mean_interval([s["kills"][0] for s in snaps])
+            gain = t_interval([s["kills"][0] for s in snaps])
             rows[-1].update(kills_gain=gain[0], kills_gain_low=gain[1], kills_gain_high=gain[2],
                             kills_at_least_idle=sum(s["kills"][0] >= 0 for s in snaps),
                             kills_significantly_below_idle=sum(s["kills"][2] < 0 for s in snaps))
@@ -173,7 +173,7 @@ def paired_differences(results: list[dict], baseline: list[dict]) -> dict[str, t
     missing = sorted(set(ours) - set(theirs), key=str)
     if missing:
         raise ValueError(f"--versus has no snapshot for (mode, obstacle speed, seed, round, team) {missing[0]}")
-    return {name: mean_interval([ours[k][name] - theirs[k][name] for k in ours])
+    return {name: t_interval([ours[k][name] - theirs[k][name] for k in ours])
             for name in ("margin", "win_rate", "kills")}
 
 

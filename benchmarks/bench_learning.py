@@ -73,8 +73,8 @@ import torch
 
 from envs.config import UAVConfig, parse_env_overrides
 from selfplay import scenarios
-from selfplay.analysis.evaluation import (ActionRecorder, episode_kills, evaluate_matchup, paired_interval,
-                                         summarize_matches)
+from selfplay.analysis.evaluation import ActionRecorder, episode_kills, evaluate_matchup, summarize_matches
+from selfplay.measure import paired_t_interval
 from selfplay.league.checkpoint import machine_facts
 from selfplay.league.cli import parse_overrides
 from selfplay.league.config import PURPOSE, LeagueConfig, LeagueError
@@ -193,7 +193,7 @@ class CheckpointSelection:
 def kills_against_idle(point: dict, baseline: dict) -> dict:
     """``point`` with its kills per episode minus idle's, paired by evaluation seed (the same initial state; both
     flew the same seat against idle): ``kills_gain`` and its 95 % t interval ``kills_gain_low`` / ``_high``."""
-    gain, low, high = paired_interval(point["episode_kills"], baseline["episode_kills"])
+    gain, low, high = paired_t_interval(point["episode_kills"], baseline["episode_kills"])
     return {**point, "kills_gain": gain, "kills_gain_low": low, "kills_gain_high": high}
 
 

@@ -11,7 +11,7 @@ Measures, for each seed:
    its training (lower is better for it);
 3. a short semi-static and simultaneous league on ``mpe2_simple_tag`` (rounds, wins, touches).
 
-Prints means with 95 % Student-t intervals over the seeds (``selfplay.league.metrics.t_interval``).
+Prints means with 95 % Student-t intervals over the seeds (``selfplay.measure.t_interval``).
 
     python3 benchmarks/bench_mpe.py                      # defaults: about 5-10 min on one core
     python3 benchmarks/bench_mpe.py --seeds 0 1 --steps 3000 --eval-every 1500 --league-rounds 4
@@ -36,7 +36,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from policies.presets import AlgoPreset, make_model  # noqa: E402
 from selfplay.league import LeagueConfig, LeagueError, run_league  # noqa: E402
 from selfplay.league.cli import parse_overrides  # noqa: E402
-from selfplay.league.metrics import t_interval  # noqa: E402
+from selfplay.measure import t_interval  # noqa: E402
 from selfplay.teamview.opponents import FrozenPolicy, RandomTeam  # noqa: E402
 from selfplay.teamview.team_env import TeamEnv  # noqa: E402
 

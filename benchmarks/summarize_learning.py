@@ -21,7 +21,7 @@ import json
 import sys
 from pathlib import Path
 
-from selfplay.analysis.evaluation import mean_interval, paired_interval
+from selfplay.measure import paired_t_interval, t_interval
 
 
 def load_curves(runs: list[str], curve: str = "actor") -> list[dict]:
@@ -56,7 +56,7 @@ def kill_gains(curves: list[dict], k: int) -> list[tuple[float, float, float]] |
         own, idle = curve["curve"][k].get("episode_kills"), curve["baseline"].get("episode_kills")
         if own is None or idle is None:
             return None
-        gains.append(paired_interval(own, idle))
+        gains.append(paired_t_interval(own, idle))
     return gains
 
 
@@ -82,14 +82,14 @@ def main(argv: list[str] | None = None) -> int:
         margins = [c["curve"][k]["margin"] for c in curves]
         kills = [c["curve"][k]["kills"] for c in curves]
         losses = [c["curve"][k]["losses"] for c in curves]
-        w, w_low, w_high = mean_interval(wins)
-        m, m_low, m_high = mean_interval(margins)
+        w, w_low, w_high = t_interval(wins)
+        m, m_low, m_high = t_interval(margins)
         print(f"step {point['steps']:>6}: win % {' '.join(f'{x:3.0f}' for x in wins)}  mean {w:5.1f} "
               f"[{w_low:5.1f}, {w_high:5.1f}]   margin mean {m:+6.1f} [{m_low:+6.1f}, {m_high:+6.1f}]"
               f"   kills {sum(kills) / len(kills):.2f} losses {sum(losses) / len(losses):.2f}")
         gains = kill_gains(curves, k)
         if gains is not None:
-            g, g_low, g_high = mean_interval([gain[0] for gain in gains])
+            g, g_low, g_high = t_interval([gain[0] for gain in gains])
             print(f"{'':>13} kills {' '.join(f'{x:.2f}' for x in kills)}; vs idle, paired by seed: "
                   f"{' '.join(f'{gain[0]:+.2f}' for gain in gains)}  mean {g:+.2f} [{g_low:+.2f}, {g_high:+.2f}]; "
                   f"{sum(gain[0] >= 0 for gain in gains)} of {len(gains)} at least idle's, "

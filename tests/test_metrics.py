@@ -1,4 +1,4 @@
-"""Per-run metrics (docs/environment.md#metrics) on a hand-computed example, windows, CSV parsing and the small statistics."""
+"""Per-run metrics (docs/environment.md#metrics) on a hand-computed example, windows, and CSV parsing (the intervals: tests/test_measure.py)."""
 
 from __future__ import annotations
 
@@ -9,12 +9,9 @@ import pytest
 
 from selfplay.league.metrics import (
     ROUNDS_COLUMNS,
-    bootstrap_interval,
     compute_metrics,
     read_rounds,
     summarize,
-    t_interval,
-    welch_interval,
     window_rounds,
 )
 
@@ -161,36 +158,3 @@ def test_read_rounds_types_and_errors(tmp_path):
     (tmp_path / "short.csv").write_text("round,red_reward\n1,2\n")
     with pytest.raises(ValueError, match="lacks"):
         read_rounds(tmp_path / "short.csv")
-
-
-def test_t_welch_and_bootstrap_intervals():
-    # a sample scaled to s / sqrt(n) = 1 has the t quantile t(0.975, n - 1) as its half-width (tables' values)
-    for df, expected in ((1, 12.7062), (2, 4.3027), (4, 2.7764), (9, 2.2622), (30, 2.0423), (1000, 1.9623)):
-        raw = [float(i * i % 7) for i in range(df + 1)]
-        mean = sum(raw) / len(raw)
-        sem = math.sqrt(sum((v - mean) ** 2 for v in raw) / (len(raw) - 1) / len(raw))
-        centre, low, high = t_interval([v / sem for v in raw])
-        assert (high - low) / 2 == pytest.approx(expected, abs=1e-4)
-        assert centre == pytest.approx(mean / sem) and low < centre < high
-    mean, low, high = t_interval([1.0, 2.0, 3.0, 4.0])
-    half = 3.1824463 * math.sqrt(5 / 3) / math.sqrt(4)  # t(0.975, 3) * s / sqrt(n)
-    assert mean == 2.5 and (high - low) / 2 == pytest.approx(half, rel=1e-6)
-    assert t_interval([1.0]) is None
-    # Welch: variances of the means 1/3 and 5/3, df = 216/53, t(0.975, 216/53) = 2.75625
-    diff, low, high = welch_interval([1.0, 2.0, 3.0], [2.0, 4.0, 6.0, 8.0])
-    assert diff == -3.0
-    assert (low, high) == pytest.approx((-3.0 - 2.75625 * math.sqrt(2.0), -3.0 + 2.75625 * math.sqrt(2.0)), abs=1e-4)
-    assert welch_interval([1.0, 1.0], [3.0, 3.0]) == (-2.0, -2.0, -2.0)  # no spread: the exact difference
-    assert welch_interval([1.0], [2.0, 3.0]) is None
-    ratio = lambda a, b: (a.mean() - b.mean()) / abs(b.mean())  # noqa: E731
-    first = bootstrap_interval([1.0, 1.1, 0.9], [2.0, 2.2, 1.8], ratio)
-    assert first == bootstrap_interval([1.0, 1.1, 0.9], [2.0, 2.2, 1.8], ratio)  # fixed RNG seed
-    assert first[0] == pytest.approx(-0.5) and first[1] <= -0.5 <= first[2] < 0
-    # with 3 values a side the resampled ratios are discrete; the 2.5 % and 97.5 % points are two of them
-    assert first[1] == pytest.approx(-0.5625) and first[2] == pytest.approx(-3 / 7)
-    assert bootstrap_interval([1.0, 1.0], [2.0, 2.0], ratio) == (-0.5, -0.5, -0.5)
-    assert bootstrap_interval([1.0], [2.0, 3.0], ratio) is None
-    # a statistic that is not finite on the data, or on some resamples (here b = (-2, 1, 1)), gives no interval
-    safe_ratio = lambda a, b: ratio(a, b) if b.mean() != 0 else math.nan  # noqa: E731
-    assert bootstrap_interval([1.0, 2.0], [-1.0, 1.0], safe_ratio) is None
-    assert bootstrap_interval([1.0, 2.0], [-2.0, 1.0, 4.0], safe_ratio) is None

@@ -198,17 +198,16 @@ def run_one(config: LeagueConfig, run_dir: str, torch_threads: int | None = None
     record: dict[str, Any] = {"run_name": config.run_name, "run_dir": str(path), "status": "done",
                               "resumed": False, "rounds": 0, "seconds": 0.0, "host": platform.node(),
                               "pid": os.getpid()}
-    try:
-        if torch_threads is not None:
-            import torch
+    from selfplay.measure import TORCH_THREADS, pinned_threads
 
-            torch.set_num_threads(max(1, int(torch_threads)))
-        if finished(config, path):
-            record["status"] = "skipped"
-        else:
-            record["resumed"] = (path / "config.json").is_file()
-            rows = run_league(config, path, resume=record["resumed"])
-            record["last_winner"] = rows[-1]["winner"] if rows else None
+    try:
+        with pinned_threads(TORCH_THREADS if torch_threads is None else int(torch_threads)):
+            if finished(config, path):
+                record["status"] = "skipped"
+            else:
+                record["resumed"] = (path / "config.json").is_file()
+                rows = run_league(config, path, resume=record["resumed"])
+                record["last_winner"] = rows[-1]["winner"] if rows else None
     except Exception as exc:  # noqa: BLE001 - every failure is reported, the grid goes on
         record.update(status="failed", error_type=type(exc).__name__, error=str(exc),
                       traceback=traceback.format_exc())

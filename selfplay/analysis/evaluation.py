@@ -1,10 +1,11 @@
 """Evaluation matches between two teams over fixed seeds, with confidence intervals.
 
-:func:`evaluate_matchup` plays one episode per seed with :func:`selfplay.teamview.match.play_match` (both teams
-with evaluation noise ``noise``, as the league's evaluation plays them, docs/environment.md#training-protocol) and :func:`summarize_matches`
-turns the episodes into the figures a learning curve needs: the red − blue margin with a 95 % Student-t
-interval, red's win rate with a 95 % Wilson interval (a tie is no win), kills per episode with a 95 % Student-t
-interval, losses per episode, and
+:func:`evaluate_matchup` plays one game per seed through the measurement core (:func:`selfplay.measure.play_games`,
+both teams with evaluation noise ``noise``, as the league's evaluation plays them,
+docs/environment.md#training-protocol) and :func:`summarize_matches` turns the games into the figures a learning
+curve needs, each with the core's 95 % Student-t interval over the episodes (``None`` bounds for one episode): the
+margin, the win share ``win_rate`` (a win 1, a tie ½, a loss 0: docs/guide.md#how-games-are-scored), kills per
+episode, losses per episode, and
 the share of saturated actions (``|a| > 0.95`` before the noise) when red is an :class:`ActionRecorder`.
 """
 
@@ -13,9 +14,9 @@ from __future__ import annotations
 from typing import Any, Sequence
 
 import numpy as np
-from scipy import stats
 
 from envs.config import UAVConfig
+from selfplay.measure import outcome, play_games, t_interval
 
 SATURATION = 0.95
 """An action entry with ``|a|`` above this counts as saturated."""
@@ -43,50 +44,16 @@ class ActionRecorder:
 
 
 def evaluate_matchup(red: Any, blue: Any, config: UAVConfig, seeds: Sequence[int], noise: float) -> list[dict]:
-    """One episode per seed: red against blue, both with Gaussian action noise ``noise``.
+    """One game per seed: red against blue, both with Gaussian action noise ``noise``
+    (:func:`selfplay.measure.play_games`, red's seat).
 
     :return: per episode ``margin`` (red − blue team cumulative reward), ``red_reward``, ``blue_reward``,
-        ``winner``, ``red_kills``, ``blue_kills``, ``steps`` and ``seed``.
+        ``winner``, ``outcome`` (red's: 1, ½ for a tie, 0), ``red_kills``, ``blue_kills``, ``steps`` and ``seed``.
     """
-    from selfplay.teamview.match import play_match
-
-    rows = []
-    for seed in seeds:
-        result = play_match(red, blue, config, seed=int(seed), noise=noise)
-        rewards = result.rewards
-        rows.append({"seed": int(seed), "red_reward": rewards["red"], "blue_reward": rewards["blue"],
-                     "margin": result.margin, "winner": result.winner,
-                     "red_kills": result.facts["red_kills"], "blue_kills": result.facts["blue_kills"],
-                     "steps": result.steps})
-    return rows
-
-
-def mean_interval(values: Sequence[float], confidence: float = 0.95) -> tuple[float, float, float]:
-    """(mean, low, high): a Student-t interval of the mean (``low = high = mean`` for one value)."""
-    array = np.asarray(values, dtype=np.float64)
-    mean = float(array.mean())
-    if array.size < 2:
-        return mean, mean, mean
-    half = float(stats.t.ppf(0.5 + confidence / 2.0, array.size - 1) * array.std(ddof=1) / np.sqrt(array.size))
-    return mean, mean - half, mean + half
-
-
-def paired_interval(values: Sequence[float], baseline: Sequence[float],
-                    confidence: float = 0.95) -> tuple[float, float, float]:
-    """(mean, low, high) of ``values[k] - baseline[k]``: two sets of episodes paired item by item (the same
-    evaluation seeds), with :func:`mean_interval`'s Student-t interval.
-
-    :raises ValueError: when the two have different lengths.
-    """
-    return mean_interval([a - b for a, b in zip(values, baseline, strict=True)], confidence)
-
-
-def win_rate_interval(wins: int, games: int, confidence: float = 0.95) -> tuple[float, float, float]:
-    """(rate, low, high): the Wilson score interval of a win rate (``scipy.stats.binomtest``)."""
-    if games < 1:
-        raise ValueError(f"games must be >= 1, got {games!r}")
-    interval = stats.binomtest(int(wins), int(games)).proportion_ci(confidence_level=confidence, method="wilson")
-    return wins / games, float(interval.low), float(interval.high)
+    games = play_games(red, blue, [int(seed) for seed in seeds], seats=["red"], noise=noise, env_config=config)
+    return [{"seed": g.seed, "red_reward": g.own_reward, "blue_reward": g.other_reward, "margin": g.margin,
+             "winner": g.winner, "outcome": g.outcome, "red_kills": g.facts["red_kills"],
+             "blue_kills": g.facts["blue_kills"], "steps": g.steps} for g in games]
 
 
 def episode_margins(rows: Sequence[dict], team: str = "red") -> list[float]:
@@ -110,6 +77,12 @@ def episode_kills(rows: Sequence[dict], team: str = "red") -> list[int]:
     return [int(row[f"{team}_kills"]) for row in rows]
 
 
+def _interval(values: Sequence[float]) -> tuple[float, float | None, float | None]:
+    mean = float(np.mean(values))
+    interval = t_interval(values)
+    return (mean, None, None) if interval is None else interval
+
+
 def summarize_matches(rows: Sequence[dict], recorder: ActionRecorder | None = None,
                       team: str = "red") -> dict[str, Any]:
     """The figures of a set of evaluation episodes (see the module docstring), from ``team``'s side.
@@ -123,10 +96,9 @@ def summarize_matches(rows: Sequence[dict], recorder: ActionRecorder | None = No
     if team not in ("red", "blue"):
         raise ValueError(f"team must be 'red' or 'blue', got {team!r}")
     enemy = "blue" if team == "red" else "red"
-    margin = mean_interval(episode_margins(rows, team))
-    kills = mean_interval(episode_kills(rows, team))
-    wins = sum(r["winner"] == team for r in rows)
-    rate = win_rate_interval(wins, len(rows))
+    margin = _interval(episode_margins(rows, team))
+    kills = _interval(episode_kills(rows, team))
+    rate = _interval([outcome(r["winner"], team) for r in rows])
     out = {
         "episodes": len(rows),
         "margin": margin[0], "margin_low": margin[1], "margin_high": margin[2],
@@ -142,5 +114,4 @@ def summarize_matches(rows: Sequence[dict], recorder: ActionRecorder | None = No
     return out
 
 
-__all__ = ["SATURATION", "ActionRecorder", "episode_kills", "episode_margins", "evaluate_matchup", "mean_interval",
-           "paired_interval", "summarize_matches", "win_rate_interval"]
+__all__ = ["SATURATION", "ActionRecorder", "episode_kills", "episode_margins", "evaluate_matchup", "summarize_matches"]

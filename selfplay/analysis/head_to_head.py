@@ -6,17 +6,20 @@ simultaneous blue team, and the simultaneous red team against the semi-static bl
 team it was trained as. Each pairing plays ``episodes`` episodes with the league's evaluation noise on seeds that
 no training or evaluation draws (``derive_seed(0, H2H_PURPOSE, k)``, the same for every pairing).
 
-The semi-static side's **win share** (a win 1, a tie ½, a loss 0) and **mean margin** (its team reward minus the
-other's) are averaged over every episode; their 95 % intervals come from a two-way cluster bootstrap that
-resamples the semi-static runs and the simultaneous runs (each with replacement, independently), so the pairing of
-the episodes inside a run pair is respected and the interval says how much the verdict depends on the seeds
-drawn. Written to ``head_to_head.csv`` (one row an episode) and drawn as ``head_to_head_speed{v}.png`` (the win
+The games are played by the measurement core (:func:`selfplay.measure.play_games`). The semi-static side's
+**win share** (a win 1, a tie ½, a loss 0) and **mean margin** (its team reward minus the other's) are averaged over
+every episode; their 95 % intervals come from the core's crossed cluster bootstrap
+(:func:`selfplay.measure.cluster_bootstrap`), whose unit is the run: it resamples the semi-static runs and the
+simultaneous runs (each with replacement, independently), so the pairing of the episodes inside a run pair is
+respected and the interval says how much the verdict depends on the seeds drawn. The runs of a cell must share
+their env config and evaluation noise. Written to ``head_to_head.csv`` (one row an episode) and drawn as ``head_to_head_speed{v}.png`` (the win
 share of each run pair).
 """
 
 from __future__ import annotations
 
 import csv
+import json
 import os
 from collections import defaultdict
 from collections.abc import Mapping, Sequence
@@ -26,14 +29,16 @@ from typing import Any
 
 import numpy as np
 
+from selfplay.measure import cluster_bootstrap
+
 __all__ = ["H2H_COLUMNS", "H2H_PURPOSE", "HeadToHead", "play_head_to_head", "read_head_to_head", "summarize"]
 
 H2H_PURPOSE = 400
 """The seed purpose of the head-to-head episodes."""
 H2H_COLUMNS = ("obstacle_speed", "algorithm", "round", "semi_static_run", "simultaneous_run", "semi_static_seat",
                "episode", "seed", "semi_static_reward", "simultaneous_reward", "outcome")
-BOOTSTRAP_DRAWS = 2000
-BOOTSTRAP_SEED = 0
+EVAL_NOISE = 0.1
+"""The evaluation noise of runs that do not record theirs."""
 
 
 def _episode_seeds(episodes: int) -> list[int]:
@@ -43,12 +48,27 @@ def _episode_seeds(episodes: int) -> list[int]:
 
 
 def _cells(runs: Sequence[Any]) -> dict[tuple[float, str], dict[str, list[Any]]]:
-    """The UAV runs of a grid by (speed, algorithm) and mode."""
+    """The UAV runs of a grid by (speed, algorithm) and mode.
+
+    :raises ValueError: when the runs of one cell differ in env config or evaluation noise (their games would
+        not be one experiment).
+    """
     cells: dict[tuple[float, str], dict[str, list[Any]]] = defaultdict(lambda: {"semi-static": [], "simultaneous": []})
     for run in runs:
         if run.is_uav and run.mode in ("semi-static", "simultaneous"):
             cells[(run.obstacle_speed, run.algo)][run.mode].append(run)
-    return {key: value for key, value in cells.items() if value["semi-static"] and value["simultaneous"]}
+    cells = {key: value for key, value in cells.items() if value["semi-static"] and value["simultaneous"]}
+    for (speed, algo), by_mode in cells.items():
+        cell_runs = by_mode["semi-static"] + by_mode["simultaneous"]
+        settings = {(json.dumps(run.config.get("env_resolved"), sort_keys=True), _noise(run)) for run in cell_runs}
+        if len(settings) > 1:
+            raise ValueError(f"the {speed:g} m/s {algo} runs differ in env config or evaluation noise "
+                             f"({', '.join(run.path.name for run in cell_runs)}): head to head plays one of each")
+    return cells
+
+
+def _noise(run: Any) -> float:
+    return float(run.config.get("eval_noise_used", EVAL_NOISE))
 
 
 def play_head_to_head(runs: Sequence[Any], out_dir: str | os.PathLike[str], episodes: int = 2,
@@ -61,32 +81,30 @@ def play_head_to_head(runs: Sequence[Any], out_dir: str | os.PathLike[str], epis
     :returns: the rows written.
     :raises ValueError: for ``episodes`` < 1 or a round some run has no snapshot of.
     """
-    from selfplay.teamview.match import play_match
+    from selfplay.measure import pinned_threads, play_games
     from selfplay.teamview.opponents import load_snapshot
 
     if not isinstance(episodes, int) or isinstance(episodes, bool) or episodes < 1:
         raise ValueError(f"head-to-head episodes must be an integer >= 1, got {episodes!r}")
     rows: list[dict[str, Any]] = []
     seeds = _episode_seeds(episodes)
-    for (speed, algo), by_mode in sorted(_cells(runs).items()):
-        cell_runs = by_mode["semi-static"] + by_mode["simultaneous"]
-        last = min(len(run.rows) for run in cell_runs) if round_index is None else round_index
-        noise = float(cell_runs[0].config.get("eval_noise_used", 0.1))
-        for semi in by_mode["semi-static"]:
-            for simul in by_mode["simultaneous"]:
-                for seat in ("red", "blue"):
-                    other = "blue" if seat == "red" else "red"
-                    mine = load_snapshot(semi.path, seat, round=last)
-                    theirs = load_snapshot(simul.path, other, round=last)
-                    first, second = (mine, theirs) if seat == "red" else (theirs, mine)
-                    for k, seed in enumerate(seeds):
-                        result = play_match(first, second, seed=seed, noise=noise)
-                        own, enemy = result.rewards[seat], result.rewards[other]
-                        outcome = 1.0 if result.winner == seat else 0.5 if result.winner == "tie" else 0.0
-                        rows.append({"obstacle_speed": speed, "algorithm": algo, "round": last,
-                                     "semi_static_run": semi.path.name, "simultaneous_run": simul.path.name,
-                                     "semi_static_seat": seat, "episode": k, "seed": seed,
-                                     "semi_static_reward": own, "simultaneous_reward": enemy, "outcome": outcome})
+    with pinned_threads():
+        for (speed, algo), by_mode in sorted(_cells(runs).items()):
+            cell_runs = by_mode["semi-static"] + by_mode["simultaneous"]
+            last = min(len(run.rows) for run in cell_runs) if round_index is None else round_index
+            noise = _noise(cell_runs[0])
+            for semi in by_mode["semi-static"]:
+                for simul in by_mode["simultaneous"]:
+                    for seat in ("red", "blue"):
+                        other = "blue" if seat == "red" else "red"
+                        mine = load_snapshot(semi.path, seat, round=last)
+                        theirs = load_snapshot(simul.path, other, round=last)
+                        for game in play_games(mine, theirs, seeds, seats=[seat], noise=noise):
+                            rows.append({"obstacle_speed": speed, "algorithm": algo, "round": last,
+                                         "semi_static_run": semi.path.name, "simultaneous_run": simul.path.name,
+                                         "semi_static_seat": seat, "episode": game.episode, "seed": game.seed,
+                                         "semi_static_reward": game.own_reward,
+                                         "simultaneous_reward": game.other_reward, "outcome": game.outcome})
     path = Path(out_dir) / "head_to_head.csv"
     with open(path, "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=list(H2H_COLUMNS))
@@ -129,18 +147,6 @@ class HeadToHead:
     """Win share of each (semi-static run, simultaneous run) pair, rows in ``semi_static_runs`` order."""
 
 
-def _cluster_bootstrap(pair_values: np.ndarray, rng: np.random.Generator) -> tuple[float, float]:
-    """95 % percentile interval of the mean of a (S, M) matrix of run-pair means, resampling rows and columns."""
-    s, m = pair_values.shape
-    means = np.empty(BOOTSTRAP_DRAWS)
-    for b in range(BOOTSTRAP_DRAWS):
-        rows = rng.integers(0, s, s)
-        cols = rng.integers(0, m, m)
-        means[b] = pair_values[np.ix_(rows, cols)].mean()
-    low, high = np.percentile(means, [2.5, 97.5])
-    return float(low), float(high)
-
-
 def summarize(rows: Sequence[Mapping[str, Any]]) -> list[HeadToHead]:
     """One :class:`HeadToHead` per cell of ``rows`` (:func:`read_head_to_head`)."""
     cells: dict[tuple[float, str], list[Mapping[str, Any]]] = defaultdict(list)
@@ -157,9 +163,8 @@ def summarize(rows: Sequence[Mapping[str, Any]]) -> list[HeadToHead]:
                 pair = [r for r in cell if r["semi_static_run"] == semi and r["simultaneous_run"] == simul]
                 shares[i, j] = np.mean([r["outcome"] for r in pair])
                 margins[i, j] = np.mean([r["semi_static_reward"] - r["simultaneous_reward"] for r in pair])
-        rng = np.random.default_rng(BOOTSTRAP_SEED)
-        share = (float(shares.mean()), *_cluster_bootstrap(shares, rng))
-        margin = (float(margins.mean()), *_cluster_bootstrap(margins, rng))
+        share = cluster_bootstrap(shares)
+        margin = cluster_bootstrap(margins)
         episodes = len({(r["semi_static_seat"], r["episode"]) for r in cell}) // 2
         out.append(HeadToHead(speed, algo, int(cell[0]["round"]), episodes, semis, simuls, share, margin, shares))
     return out

@@ -4,7 +4,8 @@ Input: the runs' ``rounds.csv`` columns ``<team>_rating`` (:mod:`selfplay.league
 rounds). A run's rating in a rated round is the mean μ of its two teams; ratings of one env config and evaluation
 noise share one scale across rounds, runs and grids, so the modes can be set side by side.
 
-Per (obstacle speed, algorithm, mode, training budget) and rated round: the mean rating over the runs with a 95 %
+Per (obstacle speed, algorithm, mode, training budget, rating scale) and rated round (the scale: the env config and
+the evaluation noise, :func:`rating_scale`; runs of another scale are never averaged together): the mean rating over the runs with a 95 %
 Student t interval across runs, and the mean gradient steps both teams spent up to that round (``gradient_steps``,
 cumulative). Then, per cell, the change from the first rated round to the last: per round, and per 10,000 gradient
 steps, each with its interval across runs; and semi-static minus simultaneous at the last rated round, paired by
@@ -17,12 +18,9 @@ from collections import defaultdict
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from selfplay.league.metrics import t_interval
+from selfplay.measure.intervals import GRADIENT_UNIT, gain_rates, t_interval
 
-__all__ = ["GRADIENT_UNIT", "live_rating_results", "render"]
-
-GRADIENT_UNIT = 10_000
-"""Gradient steps per unit of the per-gradient-step figures."""
+__all__ = ["live_rating_results", "render"]
 
 
 def _fmt(interval: tuple[float, float, float] | None, digits: int = 2) -> str:
@@ -39,12 +37,24 @@ def _plain(interval: tuple[float, float, float] | None, digits: int = 2) -> str:
     return f"{mean:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
 
 
+def _rating_cell(row: Mapping[str, Any]) -> str:
+    return _plain(row["rating"]) if row["rating"] is not None else f"{row['mean']:.2f} (1 run)"
+
+
 def budget_label(config: Mapping[str, Any]) -> str:
     """The run's training budget in words: episodes per round (and arenas)."""
     episodes = int(config.get("episodes_per_round", 1))
     arenas = int(config.get("n_envs", 1))
     label = f"{episodes} episode{'s' if episodes != 1 else ''} a round"
     return label + (f" x {arenas} arenas" if arenas != 1 else "")
+
+
+def rating_scale(config: Mapping[str, Any]) -> str:
+    """What a rating's scale depends on besides the scenario: the env config and the evaluation noise (the
+    anchors' ratings come from games under both). Runs of one cell share it."""
+    import json
+
+    return json.dumps({"env": config.get("env_resolved"), "noise": config.get("eval_noise_used")}, sort_keys=True)
 
 
 def run_ratings(run: Any) -> dict[int, tuple[float, int]]:
@@ -61,12 +71,12 @@ def run_ratings(run: Any) -> dict[int, tuple[float, int]]:
 
 def live_rating_results(runs: Sequence[Any]) -> list[dict[str, Any]]:
     """One result per (speed, algorithm, mode, budget) cell whose runs were rated (module docstring)."""
-    cells: dict[tuple[float, str, str, str], list[Any]] = defaultdict(list)
+    cells: dict[tuple[float, str, str, str, str], list[Any]] = defaultdict(list)
     for run in runs:
         if run_ratings(run):
-            cells[(run.obstacle_speed, run.algo, budget_label(run.config), run.mode)].append(run)
+            cells[(run.obstacle_speed, run.algo, budget_label(run.config), run.mode, rating_scale(run.config))].append(run)
     results = []
-    for (speed, algo, budget, mode), cell in sorted(cells.items()):
+    for (speed, algo, budget, mode, scale), cell in sorted(cells.items()):
         per_run = {run.seed: run_ratings(run) for run in cell}
         rounds = sorted(set.intersection(*(set(r) for r in per_run.values())))
         if not rounds:
@@ -75,14 +85,15 @@ def live_rating_results(runs: Sequence[Any]) -> list[dict[str, Any]]:
         for r in rounds:
             ratings = [per_run[s][r][0] for s in per_run]
             steps = [per_run[s][r][1] for s in per_run]
-            table.append({"round": r, "rating": t_interval(ratings) or (ratings[0], ratings[0], ratings[0]),
+            table.append({"round": r, "rating": t_interval(ratings), "mean": sum(ratings) / len(ratings),
                           "gradient_steps": sum(steps) / len(steps), "runs": len(ratings)})
         first, last = rounds[0], rounds[-1]
         gains = [per_run[s][last][0] - per_run[s][first][0] for s in per_run]
         spent = [per_run[s][last][1] - per_run[s][first][1] for s in per_run]
-        per_round = [g / (last - first) for g in gains] if last > first else []
-        per_step = [g / (d / GRADIENT_UNIT) for g, d in zip(gains, spent) if d > 0]
-        results.append({"obstacle_speed": speed, "algorithm": algo, "budget": budget, "mode": mode,
+        rates = [gain_rates(g, last - first, d) for g, d in zip(gains, spent)]
+        per_round = [r for r, _ in rates if r is not None]
+        per_step = [u for _, u in rates if u is not None]
+        results.append({"obstacle_speed": speed, "algorithm": algo, "budget": budget, "mode": mode, "scale": scale,
                         "rounds": table, "first": first, "last": last,
                         "last_by_seed": {s: per_run[s][last][0] for s in per_run},
                         "gain": t_interval(gains), "per_round": t_interval(per_round),
@@ -102,7 +113,7 @@ def render(results: Sequence[Mapping[str, Any]]) -> list[str]:
     for result in results:
         for row in result["rounds"]:
             md.append(f"| {result['obstacle_speed']:g} | {result['algorithm']} | {result['budget']} | "
-                      f"{result['mode']} | {row['round']} | {row['gradient_steps']:,.0f} | {_plain(row['rating'])} |")
+                      f"{result['mode']} | {row['round']} | {row['gradient_steps']:,.0f} | {_rating_cell(row)} |")
     md += ["", f"Change from the first rated round to the last, per round and per {GRADIENT_UNIT:,} gradient steps "
                "(both teams'):", "",
            "| v_max | algorithm | budget | mode | rounds | change | per round | per 10k gradient steps |",
@@ -113,10 +124,10 @@ def render(results: Sequence[Mapping[str, Any]]) -> list[str]:
                   f"| {_fmt(result['per_gradient_steps'], 3)} |")
     pairs = defaultdict(dict)
     for result in results:
-        pairs[(result["obstacle_speed"], result["algorithm"], result["last"])][(result["budget"], result["mode"])] = \
-            result
+        pairs[(result["obstacle_speed"], result["algorithm"], result["last"], result["scale"])][
+            (result["budget"], result["mode"])] = result
     lines = []
-    for (speed, algo, last), by in sorted(pairs.items()):
+    for (speed, algo, last, _scale), by in sorted(pairs.items()):
         for (budget_s, mode_s), semi in sorted(by.items()):
             if mode_s != "semi-static":
                 continue

@@ -24,8 +24,9 @@ Matches: ``--episodes`` evaluation episodes per pairing and side, played by
 :func:`selfplay.teamview.match.play_match` with both teams under Gaussian action noise ``--noise`` (the
 league's evaluation noise, docs/environment.md#training-protocol). Episode k of every pairing has the seed ``derive_seed(--seed, 200, k)``,
 so all pairings meet the same initial states and hit rolls (common random numbers). The env config is the
-runs' ``config["env_resolved"]``; every run of one tournament must share it. The higher team cumulative
-reward wins an episode; equal rewards are a tie.
+runs' ``config["env_resolved"]``; every run of one tournament must share it. The games are played and scored by
+the measurement core (:mod:`selfplay.measure`): the scenario's winner (the higher team cumulative reward) wins an
+episode; equal rewards are a tie, worth ½ to each player.
 
 Ratings: OpenSkill's Plackett–Luce model (``openskill.models.PlackettLuce``, defaults μ = 25,
 σ = 25 / 3), each episode a two-player game (a tie ranks both equal). The ratings are recomputed from the
@@ -36,15 +37,16 @@ gives exactly the ratings of one played straight through. The conservative ratin
 
 Written to ``--out`` (default ``RUN/ratings`` for one run; required for several):
 
-* ``tournament.json``: scenario, its env config, noise, seed, players (a rerun with other settings is refused);
+* ``tournament.json``: scenario, its env config, noise, seed, players, the torch threads the games ran on (a rerun
+  with other settings is refused);
 * ``matches.csv``: every episode (red, blue, episode, seed, noise, both rewards, winner, kills, steps),
   appended as played: a rerun resumes and never plays an episode twice. Another scenario's columns: its two
   team names (the players), episode, seed, noise, ``<team>_reward`` of both, winner, its fact columns (e.g.
   ``touches``), steps;
 * ``ratings.csv``: player, run, team (the team the snapshot was trained as, or ``scripted``), round, mu, sigma,
   conservative, games, wins, ties;
-* ``winrate.csv``: the win-rate matrix (row player's wins over its episodes against the column player, both
-  sides, a tie no win; empty on the diagonal);
+* ``winrate.csv``: the win-share matrix (row player's mean outcome against the column player, both sides, a
+  win 1, a tie ½; empty on the diagonal);
 * ``rating_vs_round_<run>.png``: μ ± σ against round for the run's snapshots of both teams, the scripted
   teams as horizontal bands (μ ± σ);
 * ``winrate_heatmap.png``.
@@ -241,28 +243,20 @@ def _play_pairing(red: Player, blue: Player, env: Mapping[str, Any], episodes: S
                   noise: float, scenario: str = DEFAULT_SCENARIO) -> list[dict[str, Any]]:
     """Play the given (episode, seed) pairs of one pairing (``red`` plays the scenario's first team, ``blue``
     its second); one matches.csv row each."""
-    import torch as th
-
     from envs.config import UAVConfig
-    from selfplay.teamview.match import play_match
+    from selfplay.measure import pinned_threads, play_games
 
-    threads = th.get_num_threads()
-    th.set_num_threads(1)  # the same float rounding in every worker and in-process
-    try:
+    with pinned_threads():  # the same float rounding in every worker and in-process
         uav = scenario == DEFAULT_SCENARIO
         first, second = UAV_TEAMS if uav else _scenario_of(scenario).teams
         facts = scenario_facts(scenario)
         config = UAVConfig.from_dict(dict(env)) if uav else dict(env)
-        red_policy, blue_policy = _policy(red.spec, config), _policy(blue.spec, config)
-        rows = []
-        for episode, seed in episodes:
-            result = play_match(red_policy, blue_policy, config, seed=seed, noise=noise, scenario=scenario)
-            rows.append({first: red.name, second: blue.name, "episode": episode, "seed": seed, "noise": noise,
-                         f"{first}_reward": result.rewards[first], f"{second}_reward": result.rewards[second],
-                         "winner": result.winner, **{k: result.facts[k] for k in facts}, "steps": result.steps})
-        return rows
-    finally:
-        th.set_num_threads(threads)
+        games = play_games(_policy(red.spec, config), _policy(blue.spec, config), [seed for _, seed in episodes],
+                           episodes=[episode for episode, _ in episodes], seats=[first], noise=noise,
+                           env_config=config, scenario=scenario)
+        return [{first: red.name, second: blue.name, "episode": game.episode, "seed": game.seed, "noise": noise,
+                 f"{first}_reward": game.own_reward, f"{second}_reward": game.other_reward, "winner": game.winner,
+                 **{k: game.facts[k] for k in facts}, "steps": game.steps} for game in games]
 
 
 def _number(text: str) -> int | float:
@@ -335,19 +329,19 @@ def compute_ratings(players: Sequence[Player], matches: Sequence[Mapping[str, An
     """OpenSkill Plackett–Luce ratings of ``players`` from ``matches`` (module docstring), one row per player
     in ``players``' order; matches of players not listed are ignored. ``teams``: the scenario's teams, the
     keys of a match row's two players."""
-    from openskill.models import PlackettLuce
+    from selfplay.measure import outcome
+    from selfplay.measure.skill import model, update_pair
 
     first, second = teams
-    model = PlackettLuce()
-    ratings = {p.name: model.rating(name=p.name) for p in players}
+    rating_model = model()
+    ratings = {p.name: rating_model.rating(name=p.name) for p in players}
     counts = {p.name: {"games": 0, "wins": 0, "ties": 0} for p in players}
     for row in sorted(matches, key=lambda m: _canonical_key(m, teams)):
         red, blue = row[first], row[second]
         if red not in ratings or blue not in ratings:
             continue
-        ranks = {first: [0, 1], second: [1, 0], "tie": [0, 0]}[row["winner"]]
-        (new_red,), (new_blue,) = model.rate([[ratings[red]], [ratings[blue]]], ranks=ranks)
-        ratings[red], ratings[blue] = new_red, new_blue
+        ratings[red], ratings[blue] = update_pair(rating_model, ratings[red], ratings[blue],
+                                                  outcome(row["winner"], first))
         for name, side in ((red, first), (blue, second)):
             counts[name]["games"] += 1
             counts[name]["wins"] += row["winner"] == side
@@ -363,8 +357,10 @@ def compute_ratings(players: Sequence[Player], matches: Sequence[Mapping[str, An
 
 def win_rates(players: Sequence[Player], matches: Sequence[Mapping[str, Any]],
               teams: Sequence[str] = UAV_TEAMS) -> np.ndarray:
-    """``(P, P)`` matrix: row player's share of won episodes against the column player (both sides; a tie is
-    no win); NaN where they did not meet."""
+    """``(P, P)`` matrix: row player's win share against the column player (both sides; a win 1, a tie ½, a loss
+    0: :func:`selfplay.measure.outcome`); NaN where they did not meet."""
+    from selfplay.measure import outcome
+
     first, second = teams
     index = {p.name: i for i, p in enumerate(players)}
     wins = np.zeros((len(players), len(players)))
@@ -375,8 +371,8 @@ def win_rates(players: Sequence[Player], matches: Sequence[Mapping[str, Any]],
         r, b = index[row[first]], index[row[second]]
         games[r, b] += 1
         games[b, r] += 1
-        wins[r, b] += row["winner"] == first
-        wins[b, r] += row["winner"] == second
+        wins[r, b] += outcome(row["winner"], first)
+        wins[b, r] += outcome(row["winner"], second)
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(games > 0, wins / np.maximum(games, 1), np.nan)
 
@@ -535,7 +531,9 @@ def run_tournament(run_dirs: Sequence[str | os.PathLike[str]], out: str | os.Pat
     settings = {"scenario": name, "env_resolved": env, "noise": float(noise), "seed": int(seed)}
     _check_settings(out, settings)
     out.mkdir(parents=True, exist_ok=True)
-    record = {**settings, "episodes": episodes, "runs": [str(r) for r in run_dirs],
+    from selfplay.measure import TORCH_THREADS
+
+    record = {**settings, "episodes": episodes, "runs": [str(r) for r in run_dirs], "torch_threads": TORCH_THREADS,
               "players": [p.name for p in players]}
     (out / "tournament.json").write_text(json.dumps(record, indent=2))
 

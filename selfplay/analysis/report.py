@@ -87,14 +87,8 @@ from selfplay.analysis.head_to_head import summarize as summarize_head_to_head
 from selfplay.analysis.live_ratings import live_rating_results
 from selfplay.analysis.live_ratings import render as render_live_ratings
 from selfplay.analysis.strength import STRENGTH_COLUMNS, render_strength, strength_results
-from selfplay.league.metrics import (
-    bootstrap_interval,
-    read_rounds,
-    summarize,
-    t_interval,
-    teams_of,
-    welch_interval,
-)
+from selfplay.league.metrics import read_rounds, summarize, teams_of
+from selfplay.measure.intervals import bootstrap_interval, t_interval, welch_interval
 
 __all__ = [
     "MODES",

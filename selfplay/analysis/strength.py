@@ -23,11 +23,10 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from selfplay.league.metrics import t_interval, welch_interval
+from selfplay.measure.intervals import gain_rates, t_interval, welch_interval
 
 __all__ = ["find_tournaments", "render_strength", "run_strength", "strength_results", "strength_section"]
 
-GRADIENT_UNIT = 10_000
 STRENGTH_COLUMNS = ("obstacle_speed", "mode", "seed", "tournament", "round", "rating", "rating_red", "rating_blue",
                     "first_round", "gain_per_round", "gradient_steps", "gain_per_10k_gradient_steps",
                     "episodes_per_round")
@@ -81,11 +80,10 @@ def run_strength(run: Any, tournament: Path, ratings: Mapping[str, Mapping[str, 
         values = [rates.get(f"{name}/{t}/r{last:03d}", {}).get(opponent, "") for t in ("red", "blue")]
         values = [float(v) for v in values if v not in ("", None)]
         win[opponent] = sum(values) / len(values) if values else None
+    per_round, per_unit = gain_rates(gain, last - first, steps)
     return {"obstacle_speed": run.obstacle_speed, "mode": run.mode, "seed": run.seed, "tournament": str(tournament),
             "round": last, "rating": rating, "rating_red": red, "rating_blue": blue, "first_round": first,
-            "gain_per_round": None if gain is None else gain / (last - first),
-            "gradient_steps": steps,
-            "gain_per_10k_gradient_steps": None if gain is None or steps == 0 else gain / steps * GRADIENT_UNIT,
+            "gain_per_round": per_round, "gradient_steps": steps, "gain_per_10k_gradient_steps": per_unit,
             "episodes_per_round": run.config.get("episodes_per_round", 1), "win": win}
 
 

@@ -8,13 +8,12 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import torch as th
-
 from envs.config import parse_env_overrides
 from selfplay import scenarios
 from selfplay.league.checkpoint import prepare_run_dir, read_progress
 from selfplay.league.config import MODES, OPPONENT_MODES, LeagueConfig, LeagueError
 from selfplay.league.controller import DivergenceError, run_league
+from selfplay.measure import TORCH_THREADS, pinned_threads
 
 __all__ = ["build_parser", "config_from_args", "main"]
 
@@ -85,7 +84,7 @@ def build_parser(prog: str = "python -m selfplay.league") -> argparse.ArgumentPa
                         help="rate both teams against the fixed panel of scripted anchors in round 1 and every this "
                              "many rounds (0: never); rounds.csv gains <team>_rating and <team>_rating_sigma")
     parser.add_argument("--device", default="cpu", help="torch device (cpu, cuda)")
-    parser.add_argument("--threads", type=int, default=1,
+    parser.add_argument("--threads", type=int, default=TORCH_THREADS,
                         help="torch CPU threads of this process (recorded in config.json; not part of the run "
                              "identity): the presets' small networks run fastest on one")
     return parser
@@ -142,12 +141,8 @@ def main(argv: list[str] | None = None, prog: str = "python -m selfplay.league")
     args = parser.parse_args(argv)
     if args.threads < 1:
         parser.error(f"--threads must be a positive int, got {args.threads}")
-    threads_before = th.get_num_threads()
-    th.set_num_threads(args.threads)
-    try:
+    with pinned_threads(args.threads):
         return _run(args)
-    finally:
-        th.set_num_threads(threads_before)
 
 
 def _run(args: argparse.Namespace) -> int:

@@ -1,4 +1,4 @@
-"""Per-run metrics of a league run (docs/environment.md#metrics) and the small statistics the report needs (from scipy.stats).
+"""Per-run metrics of a league run (docs/environment.md#metrics); their intervals are :mod:`selfplay.measure.intervals`.
 
 A run directory holds ``rounds.csv``, one row per round::
 
@@ -44,12 +44,10 @@ from __future__ import annotations
 import csv
 import math
 import os
-import warnings
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any, TypedDict
 
 import numpy as np
-from scipy import stats
 
 __all__ = [
     "ROUNDS_COLUMNS",
@@ -59,9 +57,6 @@ __all__ = [
     "window_rounds",
     "compute_metrics",
     "summarize",
-    "t_interval",
-    "welch_interval",
-    "bootstrap_interval",
 ]
 
 ROUNDS_COLUMNS: tuple[str, ...] = (
@@ -360,71 +355,3 @@ def summarize(rows: Iterable[Mapping[str, Any]]) -> dict[str, Any]:
         "late": metrics["late"],
         "conversion_share": float(metrics["late"]["conversions"] / conv_all) if conv_all else None,
     }
-
-
-# --------------------------------------------------------------------------------------------- statistics
-
-def _sample(values: Sequence[float]) -> np.ndarray:
-    return np.asarray([float(v) for v in values], dtype=float)
-
-
-def t_interval(values: Sequence[float], confidence: float = 0.95) -> tuple[float, float, float] | None:
-    """Student t confidence interval for the mean of ``values`` (e.g. per-seed values or paired differences):
-    mean ± t_{(1+c)/2, n-1} s / sqrt(n), the quantile from :data:`scipy.stats.t`.
-
-    :returns: ``(mean, low, high)``, or ``None`` with fewer than two values.
-    """
-    sample = _sample(values)
-    if sample.size < 2:
-        return None
-    mean = float(math.fsum(sample) / sample.size)
-    half = float(stats.t.ppf(0.5 + confidence / 2.0, sample.size - 1) * stats.sem(sample))
-    return mean, mean - half, mean + half
-
-
-def welch_interval(a: Sequence[float], b: Sequence[float],
-                   confidence: float = 0.95) -> tuple[float, float, float] | None:
-    """Welch t confidence interval for ``mean(a) - mean(b)`` (independent samples, unequal variances), from
-    :func:`scipy.stats.ttest_ind` with ``equal_var=False``.
-
-    :returns: ``(difference, low, high)``, or ``None`` unless both samples have at least two values. With no
-        spread in either sample the interval is the difference itself.
-    """
-    a_arr, b_arr = _sample(a), _sample(b)
-    if a_arr.size < 2 or b_arr.size < 2:
-        return None
-    diff = float(math.fsum(a_arr) / a_arr.size - math.fsum(b_arr) / b_arr.size)
-    if np.ptp(a_arr) == 0.0 and np.ptp(b_arr) == 0.0:  # t is undefined (0 / 0); the difference is exact
-        return diff, diff, diff
-    interval = stats.ttest_ind(a_arr, b_arr, equal_var=False).confidence_interval(confidence_level=confidence)
-    return diff, float(interval.low), float(interval.high)
-
-
-def bootstrap_interval(a: Sequence[float], b: Sequence[float], statistic, confidence: float = 0.95,
-                       n_resamples: int = 10000, seed: int = 20240368) -> tuple[float, float, float] | None:
-    """Percentile bootstrap interval of ``statistic(a, b)``, resampling ``a`` and ``b`` independently, from
-    :func:`scipy.stats.bootstrap` (``method="percentile"``, ``paired=False``).
-
-    Used for ratios of unpaired per-seed values, e.g. ``(mean(a) - mean(b)) / |mean(b)|``. The RNG seed is
-    fixed, so the interval is reproducible.
-
-    :param statistic: ``f(a_array, b_array) -> float``.
-    :returns: ``(statistic on the data, low, high)``, or ``None`` unless both samples have ≥ 2 values, or
-        when the statistic is not finite on the data or on some resample (the interval is then not finite).
-    """
-    a_arr, b_arr = _sample(a), _sample(b)
-    if a_arr.size < 2 or b_arr.size < 2:
-        return None
-    estimate = float(statistic(a_arr, b_arr))
-    if not math.isfinite(estimate):
-        return None
-    with warnings.catch_warnings():
-        # identical values make a degenerate bootstrap distribution: the percentile interval is still exact
-        warnings.simplefilter("ignore", stats.DegenerateDataWarning)
-        result = stats.bootstrap((a_arr, b_arr), statistic, n_resamples=n_resamples, vectorized=False,
-                                 paired=False, confidence_level=confidence, method="percentile",
-                                 rng=np.random.default_rng(seed))
-    low, high = float(result.confidence_interval.low), float(result.confidence_interval.high)
-    if not (math.isfinite(low) and math.isfinite(high)):
-        return None
-    return estimate, low, high

@@ -4,7 +4,8 @@ Every ``rate_every`` rounds (and in round 1) both teams' current policies play t
 own seat against every anchor (:data:`UAV_ANCHORS` for the drones, :data:`GENERIC_ANCHORS` elsewhere),
 :data:`RATING_EPISODES` episodes each, with the league's evaluation noise, on seeds that no run's training or
 evaluation draws and that are the same in every run (``derive_seed(0, RATING_PURPOSE, k)``: common random
-numbers). The team's OpenSkill Plackett–Luce rating starts at the model's prior (μ = 25, σ = 25/3) and is updated
+numbers), played and scored by the measurement core (:func:`selfplay.measure.play_games`; a tie is ½). The team's
+OpenSkill Plackett–Luce rating starts at the model's prior (μ = 25, σ = 25/3) and is updated
 after each episode in a fixed order, while the anchors' ratings stay fixed: so a rating means the same in every
 round and every run of one scenario and env config. The anchors' own ratings come from a round robin among them
 on the same seeds (:func:`anchor_ratings`), computed once per league; it depends on the env config and the noise
@@ -21,7 +22,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from selfplay import scenarios
-from selfplay.teamview.match import MatchResult, play_match
+from selfplay.measure import play_games, rate_against_fixed
+from selfplay.measure.skill import model, update_pair
 from selfplay.teamview.seeding import derive_seed
 
 __all__ = ["GENERIC_ANCHORS", "RATING_EPISODES", "RATING_PURPOSE", "UAV_ANCHORS", "Panel", "anchor_ratings",
@@ -46,13 +48,6 @@ def _seeds(episodes: int) -> list[int]:
     return [derive_seed(0, RATING_PURPOSE, k) for k in range(episodes)]
 
 
-def _ranks(result: MatchResult, side: int) -> list[int]:
-    """OpenSkill ranks of (the side's player, its opponent) in one episode: 0 wins, equal ranks tie."""
-    if result.winner == "tie":
-        return [0, 0]
-    return [0, 1] if result.winner == result.teams[side] else [1, 0]
-
-
 @dataclass(frozen=True)
 class Panel:
     """The anchor panel of one scenario and env config: its anchors and their fixed ratings."""
@@ -69,18 +64,17 @@ def anchor_ratings(scenario: scenarios.Scenario, env_config: Any, anchors: tuple
                    noise: float) -> dict[str, tuple[float, float]]:
     """The anchors' (μ, σ) from a round robin among them: every ordered pair (both seats),
     :data:`RATING_EPISODES` episodes each, in a fixed order, on the rating seeds."""
-    from openskill.models import PlackettLuce
-
-    model = PlackettLuce()
-    ratings = {name: model.rating(name=name) for name in anchors}
+    rating_model = model()
+    ratings = {name: rating_model.rating(name=name) for name in anchors}
+    first_team = scenario.teams[0]
     for first in anchors:
         for second in anchors:
             if first == second:
                 continue
-            for seed in _seeds(RATING_EPISODES):
-                result = play_match(first, second, env_config, seed=seed, noise=noise, scenario=scenario)
-                (a,), (b,) = model.rate([[ratings[first]], [ratings[second]]], ranks=_ranks(result, 0))
-                ratings[first], ratings[second] = a, b
+            for game in play_games(first, second, _seeds(RATING_EPISODES), seats=[first_team], noise=noise,
+                                   env_config=env_config, scenario=scenario):
+                ratings[first], ratings[second] = update_pair(rating_model, ratings[first], ratings[second],
+                                                              game.outcome)
     return {name: (float(r.mu), float(r.sigma)) for name, r in ratings.items()}
 
 
@@ -93,17 +87,9 @@ def make_panel(scenario: str | scenarios.Scenario, env_config: Any, noise: float
 
 def rate(player: Any, team: str, panel: Panel) -> tuple[float, float]:
     """(μ, σ) of ``player`` flying ``team`` against every anchor of ``panel`` (the anchors' ratings fixed)."""
-    from openskill.models import PlackettLuce
-
-    model = PlackettLuce()
-    rating = model.rating()
-    side = panel.scenario.teams.index(team)
+    games = []
     for anchor in panel.anchors:
-        mu, sigma = panel.ratings[anchor]
-        for seed in _seeds(RATING_EPISODES):
-            first, second = (player, anchor) if side == 0 else (anchor, player)
-            result = play_match(first, second, panel.env_config, seed=seed, noise=panel.noise,
-                                scenario=panel.scenario)
-            ranks = _ranks(result, side)
-            (rating,), _ = model.rate([[rating], [model.rating(mu=mu, sigma=sigma)]], ranks=ranks)
-    return float(rating.mu), float(rating.sigma)
+        for game in play_games(player, anchor, _seeds(RATING_EPISODES), seats=[team], noise=panel.noise,
+                               env_config=panel.env_config, scenario=panel.scenario):
+            games.append((panel.ratings[anchor], game.outcome))
+    return rate_against_fixed(games)
