@@ -43,6 +43,7 @@ from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from stable_baselines3.td3.policies import TD3Policy
 from torch import nn
 
+from policies import sb3_adapter
 from policies.action_scaling import is_unit_box, unit_rescale
 
 __all__ = [
@@ -408,7 +409,7 @@ class DecentralizedActor(BasePolicy):
             _init_output_layer(self.mu[-2], output_init_scale)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
-        data = super()._get_constructor_parameters()
+        data = sb3_adapter.parent_constructor_parameters(self, DecentralizedActor)
         data.update(
             dict(
                 net_arch=self.net_arch,
@@ -570,6 +571,16 @@ class CentralizedCritic(ContinuousCritic):
         return run_layers(self.q_networks[0], self.q_input(features, actions))
 
 
+def _with_features_extractor(policy: BasePolicy, net_kwargs: dict[str, Any],
+                             features_extractor: BaseFeaturesExtractor | None = None) -> dict[str, Any]:
+    """``net_kwargs`` with a features extractor and its ``features_dim``: ``features_extractor`` (shared) or, for
+    None, a fresh one from the policy's public ``make_features_extractor``, as SB3's ``make_actor`` /
+    ``make_critic`` add them."""
+    if features_extractor is None:
+        features_extractor = policy.make_features_extractor()
+    return {**net_kwargs, "features_extractor": features_extractor, "features_dim": features_extractor.features_dim}
+
+
 class CentralCriticTD3Policy(TD3Policy):
     """TD3/DDPG policy with a decentralized actor and a centralized critic (MADDPG-style CTDE).
 
@@ -699,7 +710,7 @@ class CentralCriticTD3Policy(TD3Policy):
         )
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
-        data = super()._get_constructor_parameters()
+        data = sb3_adapter.parent_constructor_parameters(self, CentralCriticTD3Policy)
         data.update(
             dict(
                 n_agents=self.n_agents,
@@ -715,7 +726,7 @@ class CentralCriticTD3Policy(TD3Policy):
         return data
 
     def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> DecentralizedActor:  # type: ignore[override]
-        actor_kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
+        actor_kwargs = _with_features_extractor(self, self.actor_kwargs, features_extractor)
         return DecentralizedActor(
             n_agents=self.n_agents,
             local_obs_dim=self.local_obs_dim,
@@ -726,7 +737,7 @@ class CentralCriticTD3Policy(TD3Policy):
         ).to(self.device)
 
     def make_critic(self, features_extractor: BaseFeaturesExtractor | None = None) -> CentralizedCritic:
-        critic_kwargs = self._update_features_extractor(self.critic_kwargs, features_extractor)
+        critic_kwargs = _with_features_extractor(self, self.critic_kwargs, features_extractor)
         return CentralizedCritic(
             n_agents=self.n_agents,
             local_obs_dim=self.local_obs_dim,

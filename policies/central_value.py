@@ -36,6 +36,7 @@ from stable_baselines3.common.torch_layers import FlattenExtractor, create_mlp
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
+from policies import sb3_adapter
 from policies.central_critic import (CentralCriticTD3Policy, DecentralizedActor, check_action_prior,
                                      resolve_team_layout)
 
@@ -111,7 +112,7 @@ class CentralValuePPOPolicy(ActorCriticPolicy):
                          optimizer_class=optimizer_class, optimizer_kwargs=optimizer_kwargs)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
-        data = super()._get_constructor_parameters()
+        data = sb3_adapter.parent_constructor_parameters(self, CentralValuePPOPolicy)
         for key in ("use_sde", "full_std", "use_expln", "squash_output", "sde_net_arch", "ortho_init",
                     "features_extractor_class", "features_extractor_kwargs", "share_features_extractor",
                     "normalize_images"):

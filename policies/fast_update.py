@@ -34,6 +34,7 @@ from stable_baselines3 import DDPG, TD3
 from stable_baselines3.common.buffers import ReplayBuffer
 from torch.nn import functional as F
 
+from policies import sb3_adapter
 from policies.central_critic import CentralCriticTD3Policy
 
 __all__ = ["CentralCriticDDPG", "CentralCriticTD3", "FastUpdateMixin"]
@@ -145,7 +146,7 @@ class FastUpdateMixin:
             super().train(gradient_steps, batch_size)  # type: ignore[misc]
             return
         self.policy.set_training_mode(True)
-        self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
+        sb3_adapter.update_learning_rate(self, [self.actor.optimizer, self.critic.optimizer])
         replay = _ReplayTensors(self.replay_buffer, self.device)
         actor, actor_target, critic, critic_target = self.actor, self.actor_target, self.critic, self.critic_target
         actor_params, critic_params = list(actor.parameters()), list(critic.parameters())
@@ -154,7 +155,7 @@ class FastUpdateMixin:
         actor_losses: list[th.Tensor] = []
         critic_losses: list[th.Tensor] = []
         for _ in range(gradient_steps):
-            self._n_updates += 1
+            n_updates = sb3_adapter.add_gradient_step(self)
             observations, actions, next_observations, dones, rewards = replay.sample(batch_size)
             with th.no_grad():
                 noise = actions.clone().normal_(0, self.target_policy_noise)
@@ -174,14 +175,14 @@ class FastUpdateMixin:
             _set_grads(critic_params, th.autograd.grad(critic_loss, critic_params, allow_unused=True))
             critic.optimizer.step()
 
-            if self._n_updates % self.policy_delay == 0:
+            if n_updates % self.policy_delay == 0:
                 actor_loss = -critic.q1_from_features(observations, actor.actions_from_features(observations)).mean()
                 actor_losses.append(actor_loss.detach())
                 _set_grads(actor_params, th.autograd.grad(actor_loss, actor_params, allow_unused=True))
                 actor.optimizer.step()
                 _polyak(critic_params + actor_params, critic_target_params + actor_target_params, self.tau)
 
-        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/n_updates", sb3_adapter.n_updates(self), exclude="tensorboard")
         if actor_losses:
             self.logger.record("train/actor_loss", _mean(actor_losses))
         self.logger.record("train/critic_loss", _mean(critic_losses))

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import torch as th
 from stable_baselines3 import PPO
+from torch.optim.optimizer import register_optimizer_step_post_hook
 
 from policies.central_value import CentralValuePPOPolicy
 from policies.presets import PRESETS, OnPolicyPreset, make_model
@@ -175,12 +176,21 @@ def test_a_tiny_mappo_league_runs_records_its_preset_and_resumes_as_a_straight_r
             assert all(th.equal(before[k], after[k]) for k in before) == (team not in trained)
 
 
-def test_episodes_per_round_multiplies_a_mappo_rounds_rollout(tmp_path):
+@pytest.mark.parametrize("batch_size, minibatches", [(20, 6), (50, 3)])
+def test_episodes_per_round_multiplies_a_mappo_rounds_rollout(tmp_path, batch_size, minibatches):
+    """gradient_steps is the optimizer steps PPO took, counted apart here by a global optimizer hook: n_epochs x
+    the minibatches of a 120-step rollout (with batch_size 50 the last one holds 20 steps)."""
     config = LeagueConfig(algo="mappo", rounds=1, episodes_per_round=3, env=dict(TINY_ENV),
-                          preset_overrides=dict(TINY_PRESET), rate_every=0, quiet=True)
-    rows = run_league(config, tmp_path)
+                          preset_overrides=dict(TINY_PRESET, batch_size=batch_size), rate_every=0, quiet=True)
+    steps = []
+    handle = register_optimizer_step_post_hook(lambda *args: steps.append(args[0]))
+    try:
+        rows = run_league(config, tmp_path)
+    finally:
+        handle.remove()
     assert rows[0]["env_steps"] == 2 * 3 * 40
-    assert rows[0]["gradient_steps"] == 2 * 2 * 6  # two trainers, two epochs of six minibatches
+    assert len({id(optimizer) for optimizer in steps}) == 2  # the two teams' policy optimizers, nothing else
+    assert rows[0]["gradient_steps"] == len(steps) == 2 * 2 * minibatches  # two trainers, two epochs
 
 
 @pytest.mark.parametrize("args, message", [

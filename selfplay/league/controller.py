@@ -45,6 +45,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 import torch as th
 
+from policies.sb3_adapter import GradientStepCounter
 from selfplay import scenarios
 from selfplay.league.checkpoint import (Checkpoint, code_version, machine_facts, package_versions, prepare_run_dir,
                                         write_rounds_csv)
@@ -52,7 +53,7 @@ from selfplay.league.config import PURPOSE, LeagueConfig, LeagueError
 from selfplay.league.metrics import summarize
 from selfplay.league.rating import make_panel, rate, rated_round
 from selfplay.league.training import (StopAfterEpisodes, is_on_policy, make_team_env, make_team_model,
-                                      policy_is_finite, rollout_gradient_steps, seed_training)
+                                      policy_is_finite, seed_training)
 from selfplay.teamview.match import play_episode, team_env
 from selfplay.teamview.opponents import FrozenPolicy, NoisyTeam
 from selfplay.teamview.seeding import derive_seed
@@ -134,14 +135,14 @@ class League:
         second trainer never meets the first one's freshly trained weights), or against a list of opponents, one per
         episode.
 
-        :returns: (arena steps, gradient steps).
+        :returns: (arena steps, gradient steps: the optimizer steps counted while it trained,
+            :class:`~policies.sb3_adapter.GradientStepCounter`).
         """
         model = self.models[team]
         env = self.train_envs[team]
         schedule = list(opponent) if isinstance(opponent, (list, tuple)) else None
         env.unwrapped.set_opponent(schedule[0] if schedule else opponent)
         seed_training(model, derive_seed(self.config.seed, PURPOSE["train"], round_index, self.teams.index(team)))
-        updates_before = model._n_updates
         # the next episode's opponent is set after the auto-reset, before its first step
         switch = (lambda ended: env.unwrapped.set_opponent(schedule[ended])) if schedule else None
         on_policy = is_on_policy(self.preset)
@@ -151,20 +152,20 @@ class League:
                    f"the files of round {round_index - 1} are intact and resumable")
         rollout = model.n_steps * model.n_envs if on_policy else 0
         try:
-            if on_policy:  # one rollout and one update (selfplay.league.training)
-                model.learn(total_timesteps=rollout, reset_num_timesteps=False, tb_log_name=team, progress_bar=False)
-            else:
-                model.learn(total_timesteps=10 ** 9, callback=callback, reset_num_timesteps=False, tb_log_name=team,
-                            progress_bar=False)
+            with GradientStepCounter(model) as counter:
+                if on_policy:  # one rollout and one update (selfplay.league.training)
+                    model.learn(total_timesteps=rollout, reset_num_timesteps=False, tb_log_name=team,
+                                progress_bar=False)
+                else:
+                    model.learn(total_timesteps=10 ** 9, callback=callback, reset_num_timesteps=False,
+                                tb_log_name=team, progress_bar=False)
         except ValueError as exc:  # the env rejects the NaN actions of a diverged policy
             if policy_is_finite(model):
                 raise
             raise DivergenceError(message) from exc
         if not policy_is_finite(model):
             raise DivergenceError(message)
-        if on_policy:
-            return rollout, rollout_gradient_steps(model, model._n_updates - updates_before)
-        return callback.steps * self.config.n_envs, model._n_updates - updates_before
+        return (rollout if on_policy else callback.steps * self.config.n_envs), counter.steps
 
     def evaluate(self, round_index: int) -> dict[str, Any]:
         """Both current policies play ``eval_episodes`` episodes with evaluation noise."""

@@ -6,7 +6,8 @@ cannot drift apart. :func:`seed_training` seeds the streams a training phase dra
 
 Repeated ``learn()`` calls behave like one long run: the timestep counter, the replay buffer, the action noise and
 ``learning_starts`` (applied once) carry over (``reset_num_timesteps=False``). A league training phase ends
-exactly at an episode's last step: :class:`StopAfterEpisodes` stores the final transition itself and stops there.
+exactly at an episode's last step: :class:`StopAfterEpisodes` stores the final transition itself and stops there
+(through :mod:`policies.sb3_adapter`, which holds every use of SB3's private members).
 
 An on-policy preset (``mappo``) trains a round as one PPO rollout of ``episodes_per_round`` x ``n_steps`` steps per
 arena and one update on it; the episode in flight at the rollout's end is bootstrapped from the value, and the
@@ -15,15 +16,14 @@ next round starts from a fresh reset, as every round does.
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Any, Callable
 
-import numpy as np
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.utils import set_random_seed
 
+from policies import sb3_adapter
 from policies.presets import OnPolicyPreset, make_model
 from selfplay import scenarios
 from selfplay.league.config import PURPOSE, LeagueConfig, LeagueError
@@ -31,7 +31,7 @@ from selfplay.teamview.seeding import derive_seed
 from selfplay.teamview.training import make_training_env
 
 __all__ = ["StopAfterEpisodes", "is_on_policy", "make_team_env", "make_team_model", "policy_is_finite",
-           "rollout_gradient_steps", "seed_training", "train_team"]
+           "seed_training", "train_team"]
 
 
 def make_team_env(config: LeagueConfig, team: str):
@@ -67,20 +67,15 @@ def is_on_policy(preset: Any) -> bool:
     return isinstance(preset, OnPolicyPreset)
 
 
-def rollout_gradient_steps(model: Any, epochs: int) -> int:
-    """Gradient steps PPO took in ``epochs`` passes over its rollout: one per minibatch (the last one may be
-    short)."""
-    return epochs * math.ceil(model.rollout_buffer.buffer_size * model.rollout_buffer.n_envs / model.batch_size)
-
-
 def seed_training(model: Any, stream: int) -> None:
     """Seed every stream a training phase draws from (numpy's, torch's and Python's global generators, the
-    warm-up action sampler, the env) from ``stream``, and start the phase from a fresh reset."""
+    warm-up action sampler, the env) from ``stream``, and start the phase from a fresh reset: ``set_env`` with
+    ``force_reset`` makes the next ``learn()`` reset the env (seeded here) before its first step."""
     set_random_seed(stream)
     model.action_space.seed(stream)  # SB3 samples warm-up actions from it (learning_starts)
-    model.env.seed(stream)
-    model._last_obs = model.env.reset()
-    model._last_episode_starts = np.ones((model.env.num_envs,), dtype=bool)
+    env = model.get_env()
+    env.seed(stream)
+    model.set_env(env, force_reset=True)
 
 
 def policy_is_finite(model: Any) -> bool:
@@ -92,7 +87,8 @@ class StopAfterEpisodes(BaseCallback):
     """Stops ``learn()`` exactly at the end of the n-th episode, keeping its final transition.
 
     SB3 checks a callback before storing the step's transition; returning False there would drop the
-    terminal transition, so this callback stores it (with SB3's own method) before it stops.
+    terminal transition, so this callback stores it (with SB3's own methods,
+    :func:`policies.sb3_adapter.store_stopping_step`) before it stops.
     """
 
     def __init__(self, n_episodes: int, on_episode_end: Callable[[int], None] | None = None):
@@ -112,11 +108,8 @@ class StopAfterEpisodes(BaseCallback):
             if self.on_episode_end is not None:
                 self.on_episode_end(self.episodes)
             return True
-        model, loc = self.model, self.locals
-        model._update_info_buffer(loc["infos"], dones)
-        model._store_transition(model.replay_buffer, loc["buffer_actions"], loc["new_obs"], loc["rewards"],
-                                dones, loc["infos"])
-        model._episode_num += int(dones.sum())
+        model = self.model
+        sb3_adapter.store_stopping_step(model, self.locals)
         if model.action_noise is not None:
             model.action_noise.reset()
         return False

@@ -72,6 +72,7 @@ from stable_baselines3.common.torch_layers import FlattenExtractor
 from torch import nn
 
 from envs.uav_confrontation_v0 import ENV_NAME, ENV_REVISION
+from policies import sb3_adapter
 from policies.central_critic import CentralCriticTD3Policy
 from policies.central_value import CentralValuePPOPolicy
 from policies.presets import without_removed_fields
@@ -219,7 +220,8 @@ def _action_noise(noise: Any) -> dict[str, Any] | None:
     if noise is None:
         return None
     if isinstance(noise, NormalActionNoise):
-        return {"type": "normal", "mean": np.asarray(noise._mu).tolist(), "sigma": np.asarray(noise._sigma).tolist()}
+        mean, sigma = sb3_adapter.normal_noise_parameters(noise)
+        return {"type": "normal", "mean": np.asarray(mean).tolist(), "sigma": np.asarray(sigma).tolist()}
     return {"type": "unsupported", "class": type(noise).__name__}
 
 
@@ -643,12 +645,13 @@ def load_model(path: str | Path, env=None, device: str = "cpu", *, trust: bool =
                                  f"{tuple(space.shape)}")
         if hasattr(env, "parallel_env"):
             info.check_fits(env)
-    model = ALGORITHMS[algorithm](policy=CentralCriticTD3Policy, env=env, device=device,
-                                  policy_kwargs=_decode_policy_kwargs(metadata["policy_kwargs"], where),
-                                  _init_setup_model=False, **kwargs)
+    # built in two steps, so that without an env the snapshot's spaces are set before the networks are built
+    model = sb3_adapter.construct_without_setup(
+        ALGORITHMS[algorithm], policy=CentralCriticTD3Policy, env=env, device=device,
+        policy_kwargs=_decode_policy_kwargs(metadata["policy_kwargs"], where), **kwargs)
     if env is None:
         model.observation_space, model.action_space, model.n_envs = policy.observation_space, policy.action_space, 1
-    model._setup_model()
+    sb3_adapter.setup_model(model)
     _load_parts(model.policy, tensors, where)
     return model
 
@@ -706,14 +709,14 @@ def _load_zip_model(path: Path, env, device: str):
     name = data.pop(_ALGO_KEY, None)
     if name not in ALGORITHMS:
         raise ValueError(f"{str(path)!r} is not a snapshot written by save_snapshot")
-    model = ALGORITHMS[name](policy=data["policy_class"], env=env, device=device, _init_setup_model=False)
+    # what SB3's BaseAlgorithm.load does, which would also demand every network (a league zip holds the actor only)
+    model = sb3_adapter.construct_without_setup(ALGORITHMS[name], policy=data["policy_class"], env=env, device=device)
     if env is not None:
         data.pop("n_envs", None)
-    model.__dict__.update(data)
+    sb3_adapter.restore_saved_attributes(model, data)
     if env is not None:
-        model.env = model._wrap_env(env, data.get("verbose", 0))
-        model.n_envs = model.env.num_envs
-    model._setup_model()
+        model.set_env(env)  # wraps it, checks its spaces against the file's, and resets it before training
+    sb3_adapter.setup_model(model)
     _load_parts(model.policy, params["policy"], f"snapshot {str(path)!r}")
     return model
 

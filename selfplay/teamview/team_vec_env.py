@@ -67,6 +67,15 @@ def training_reward(team_reward: np.ndarray, r_distance: np.ndarray, terminated,
     return paper, reward, next_potential
 
 
+def _arena_indices(indices: VecEnvIndices, num_envs: int) -> list[int]:
+    """The arenas ``indices`` names, as SB3's ``VecEnv`` methods read it: None is every arena, an int one arena."""
+    if indices is None:
+        return list(range(num_envs))
+    if isinstance(indices, int):
+        return [indices]
+    return list(indices)
+
+
 def _check_team(team: str) -> int:
     if team not in TEAMS:
         raise ValueError(f"team must be one of {TEAMS}, got {team!r}")
@@ -104,6 +113,7 @@ class TeamVecEnv(VecEnv):
         action_space = gym.spaces.Box(-1.0, 1.0, (3 * n,), np.float32)
         super().__init__(self.vector_env.num_envs, observation_space, action_space)
         b = self.num_envs
+        self._next_seeds: list[int | None] = [None] * b  # what seed() set for the next reset (VecEnv.seed)
         self._episode_reward = np.zeros(b)
         self._potential = np.zeros(b)
         self._opponent_obs: np.ndarray | None = None
@@ -133,8 +143,14 @@ class TeamVecEnv(VecEnv):
         return np.broadcast_to(actions.reshape(-1, self.n_agents, 3), (self.num_envs, self.n_agents, 3))
 
     # ------------------------------------------------------------------ VecEnv API
+    def seed(self, seed: int | None = None) -> Sequence[int | None]:
+        """SB3's ``VecEnv.seed``: arena b is seeded with ``seed + b`` (a random ``seed`` for None) at the next
+        reset."""
+        self._next_seeds = list(super().seed(seed))
+        return list(self._next_seeds)
+
     def reset(self):
-        seeds = self._seeds
+        seeds = self._next_seeds
         venv = self.vector_env
         if any(s is not None for s in seeds):
             if any(s is None for s in seeds):
@@ -148,8 +164,7 @@ class TeamVecEnv(VecEnv):
                     arena_opponent.seed(seed)
         else:
             venv.reset()
-        self._reset_seeds()
-        self._reset_options()
+        self._next_seeds = [None] * self.num_envs  # a seed applies to one reset, as in SB3's VecEnvs
         self._episode_reward = np.zeros(self.num_envs)
         self._start_potential(np.ones(self.num_envs, dtype=bool))
         obs, self._opponent_obs = self._observations()
@@ -229,23 +244,23 @@ class TeamVecEnv(VecEnv):
 
     # ------------------------------------------------------------------ attributes (one object serves all arenas)
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
-        return [getattr(self, attr_name) for _ in self._get_indices(indices)]
+        return [getattr(self, attr_name) for _ in _arena_indices(indices, self.num_envs)]
 
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
-        if list(self._get_indices(indices)) != list(range(self.num_envs)):
+        if _arena_indices(indices, self.num_envs) != list(range(self.num_envs)):
             raise ValueError(f"set_attr({attr_name!r}) applies to every arena of a TeamVecEnv, not to some")
         setattr(self, attr_name, value)
 
     def env_method(self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs) -> list[Any]:
         if method_name == "set_opponent":
-            if list(self._get_indices(indices)) != list(range(self.num_envs)):
+            if _arena_indices(indices, self.num_envs) != list(range(self.num_envs)):
                 raise ValueError("set_opponent applies to every arena of a TeamVecEnv, not to some")
             self.set_opponent(*method_args, **method_kwargs)
             return [None] * self.num_envs
         raise ValueError(f"TeamVecEnv has no per-arena method {method_name!r}; call it on the TeamVecEnv itself")
 
     def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
-        return [False for _ in self._get_indices(indices)]
+        return [False for _ in _arena_indices(indices, self.num_envs)]
 
     def get_images(self) -> Sequence[np.ndarray | None]:
         return [None for _ in range(self.num_envs)]
