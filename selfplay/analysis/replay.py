@@ -9,7 +9,7 @@ Usage::
 
 ``RED_SNAPSHOT`` / ``BLUE_SNAPSHOT`` are ``.safetensors`` policy snapshots (a league run's
 ``snapshots/<team>/round_XXX.safetensors``, :mod:`selfplay.teamview.snapshots`) or scripted team names
-(:data:`selfplay.teamview.opponents.SCRIPTED_TEAMS`); the first plays the scenario's first team (red for the
+(:func:`selfplay.teamview.opponents.scripted_names`); the first plays the scenario's first team (red for the
 UAVs), the second its second team (blue). Loading them reads no pickle; an older ``.zip`` snapshot is refused
 with a pointer to ``python -m selfplay.teamview.snapshots export ... --trust``. The scenario and its env config
 come from ``--run-dir``'s ``config.json`` (``scenario``, ``env_resolved``); without ``--run-dir``, from the run
@@ -104,17 +104,17 @@ def _as_config(env_config: UAVConfig | Mapping[str, Any] | None) -> UAVConfig:
 
 
 def _player(spec: Any, team: str, scenario: Scenario, action_dim: int, config: Any = None,
-            seed: int | None = None):
+            seed: int | None = None, layout: Any = None):
     """A player for ``team`` from a spec (:func:`selfplay.teamview.match.resolve_player`); bad input is a
     :class:`ReplayError` naming the team."""
     from selfplay.teamview.match import load_player, resolve_player
 
-    from selfplay.teamview.opponents import SCRIPTED_TEAMS
+    from selfplay.teamview.opponents import is_scripted_name
 
-    scripted = isinstance(spec, str) and spec in SCRIPTED_TEAMS
+    scripted = is_scripted_name(spec)
     try:
         return resolve_player(spec if scripted else load_player(spec), action_dim, scenario=scenario, config=config,
-                              seed=seed)
+                              seed=seed, team=team, layout=layout)
     except (ValueError, OSError) as exc:
         raise ReplayError(f"{team} team {spec!r}: {exc}" if scripted else f"{team} snapshot: {exc}") from exc
 
@@ -204,10 +204,10 @@ def _play_recorded(first_spec: Any, second_spec: Any, scenario: Scenario, env_co
     except (TypeError, ValueError) as exc:
         raise ReplayError(f"scenario {scenario.name!r}: bad env config {env_config!r}: {exc}") from exc
     first = _player(first_spec, first_team, scenario, int(env.action_space.shape[0]), env.config,
-                    seed=derive_seed(seed, 2))
+                    seed=derive_seed(seed, 2), layout=env.game.layouts[first_team])
     # a random second team is reseeded by TeamEnv.reset, but not through the noise wrapper: seed it here too
     second = _player(second_spec, second_team, scenario, int(env.enemy_action_dim), env.config,
-                     seed=derive_seed(seed, 3))
+                     seed=derive_seed(seed, 3), layout=env.game.layouts[second_team])
     _check_fits(first, first_team, env)
     _check_fits(second, second_team, env.enemy_view())
     if noise > 0:
@@ -780,11 +780,11 @@ def _json_overrides(pairs: list[str]) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from selfplay.teamview.opponents import SCRIPTED_TEAMS
+    from selfplay.teamview.opponents import is_scripted_name
 
     args = build_parser().parse_args(argv)
     try:
-        files = [Path(spec) for spec in (args.red, args.blue) if spec not in SCRIPTED_TEAMS]
+        files = [Path(spec) for spec in (args.red, args.blue) if not is_scripted_name(spec)]
         run_dir = Path(args.run_dir) if args.run_dir else next(
             (found for found in (_run_dir_of(f) for f in files) if found is not None), None)
         env: dict[str, Any] = {}
@@ -801,7 +801,7 @@ def main(argv: list[str] | None = None) -> int:
         _check_out(args.out, FORMATS if uav else SCENARIO_FORMATS)
         teams = ("red", "blue") if uav else scenario.teams
         for team, spec in zip(teams, (args.red, args.blue)):
-            if spec not in SCRIPTED_TEAMS and not Path(spec).is_file():
+            if not is_scripted_name(spec) and not Path(spec).is_file():
                 raise ReplayError(f"{team} snapshot {spec!r} does not exist")
         if uav:
             try:

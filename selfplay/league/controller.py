@@ -10,7 +10,9 @@ A round:
    the episodes still in flight then are cut there.
 2. *Evaluation.* Both current policies play ``eval_episodes`` episodes
    (:func:`selfplay.teamview.match.play_episode`) with Gaussian action noise ``eval_noise`` (default: the training
-   noise; 0 = deterministic). The team with the higher cumulative team reward wins; equal rewards are a tie.
+   noise; 0 = deterministic). The scenario decides who won (:func:`selfplay.measure.games.round_winner`): by
+   default the team with the higher cumulative team reward (equal rewards are a tie); a scenario with an outcome
+   of its own counts each episode's winner.
 
 3. *Rating* (``rate_every`` > 0, default every 25 rounds and round 1): both teams play a fixed panel of scripted
    anchors on fixed seeds and get an OpenSkill rating on one scale across rounds and runs
@@ -52,6 +54,7 @@ from selfplay.league.checkpoint import (Checkpoint, code_version, machine_facts,
 from selfplay.league.config import PURPOSE, LeagueConfig, LeagueError
 from selfplay.league.metrics import summarize
 from selfplay.league.rating import make_panel, rate, rated_round
+from selfplay.measure.games import round_winner
 from selfplay.league.training import (StopAfterEpisodes, is_on_policy, make_team_env, make_team_model,
                                       policy_is_finite, seed_training)
 from selfplay.teamview.match import play_episode, team_env
@@ -176,19 +179,21 @@ class League:
         facts = dict.fromkeys(self.scenario.fact_columns, 0)
         first_player = FrozenPolicy.from_model(self.models[first])
         second_player = FrozenPolicy.from_model(self.models[second])
+        results = []
         for episode in range(cfg.eval_episodes):
             key = (round_index, episode)
             player = NoisyTeam(first_player, sigma, seed=derive_seed(cfg.seed, PURPOSE["noise"], *key, 0))
             opponent = NoisyTeam(second_player, sigma, seed=derive_seed(cfg.seed, PURPOSE["noise"], *key, 1))
             result = play_episode(self.eval_env, player, opponent, derive_seed(cfg.seed, PURPOSE["eval"], *key),
                                   noise=sigma)
+            results.append(result)
             totals[first] += result.rewards[first]
             totals[second] += result.rewards[second]
             for column, value in result.facts.items():
                 facts[column] += value
         if not all(math.isfinite(v) for v in totals.values()):
             raise DivergenceError(f"evaluation of round {round_index} produced a non-finite reward")
-        winner = "tie" if totals[first] == totals[second] else max(totals, key=totals.get)
+        winner = round_winner(self.scenario, results)
         return {f"{first}_reward": totals[first], f"{second}_reward": totals[second], "winner": winner, **facts}
 
     def play_round(self, round_index: int) -> dict[str, Any]:

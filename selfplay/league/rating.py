@@ -1,7 +1,8 @@
 """Live strength: each team's rating against a fixed panel of scripted anchors, while the league trains.
 
 Every ``rate_every`` rounds (and in round 1) both teams' current policies play the anchor panel: each team from its
-own seat against every anchor (:data:`UAV_ANCHORS` for the drones, :data:`GENERIC_ANCHORS` elsewhere),
+own seat against every anchor of its scenario (:attr:`selfplay.scenarios.Scenario.anchors`; the drones'
+:data:`UAV_ANCHORS`),
 :data:`RATING_EPISODES` episodes each, with the league's evaluation noise, on seeds that no run's training or
 evaluation draws and that are the same in every run (``derive_seed(0, RATING_PURPOSE, k)``: common random
 numbers), played and scored by the measurement core (:func:`selfplay.measure.play_games`; a tie is ½). The team's
@@ -29,10 +30,10 @@ from selfplay.teamview.seeding import derive_seed
 __all__ = ["GENERIC_ANCHORS", "RATING_EPISODES", "RATING_PURPOSE", "UAV_ANCHORS", "Panel", "anchor_ratings",
            "make_panel", "rate", "rated_round"]
 
-UAV_ANCHORS = ("idle", "intercept", "pursuit")
-"""The drones' anchors: the flow field, the scripted interceptor (the default learner's start) and a chaser."""
-GENERIC_ANCHORS = ("idle", "random")
-"""The anchors of any other scenario."""
+UAV_ANCHORS = scenarios.get(scenarios.DEFAULT_SCENARIO).anchors
+"""The drones' anchors (the scenario's ``anchors``): the flow field, the scripted interceptor and a chaser."""
+GENERIC_ANCHORS = scenarios.GENERIC_SCRIPTED
+"""The anchors of a scenario that names none."""
 RATING_EPISODES = 1
 """Episodes per anchor and rating (both the round robin's pairs and each team's games)."""
 RATING_PURPOSE = 300
@@ -81,7 +82,7 @@ def anchor_ratings(scenario: scenarios.Scenario, env_config: Any, anchors: tuple
 def make_panel(scenario: str | scenarios.Scenario, env_config: Any, noise: float) -> Panel:
     """The scenario's anchor panel with its anchors rated (:func:`anchor_ratings`)."""
     scenario = scenarios.get(scenario)
-    anchors = UAV_ANCHORS if scenario.name == scenarios.DEFAULT_SCENARIO else GENERIC_ANCHORS
+    anchors = scenario.anchors
     return Panel(scenario, env_config, float(noise), anchors, anchor_ratings(scenario, env_config, anchors, noise))
 
 

@@ -5,8 +5,8 @@ flies each of ``seats`` (the scenario's team names; default both) against ``oppo
 per seed, through :func:`selfplay.teamview.match.play_match` (the same episode loop the league evaluates with).
 Each game is a :class:`Game` seen from the player's side.
 
-The outcome of a game (:func:`outcome`) is the scenario's winner (``MatchResult.winner``; today the team with the
-higher summed reward) scored **1 for a win, ½ for a tie, 0 for a loss**, everywhere: head to head, exploitability,
+The outcome of a game (:func:`outcome`) is the scenario's winner (``MatchResult.winner``: the scenario's
+``outcome`` hook, by default the team with the higher summed reward) scored **1 for a win, ½ for a tie, 0 for a loss**, everywhere: head to head, exploitability,
 tournaments, live ratings, strength curves and the evaluation helpers. Its margin is the player's summed reward
 minus the opponent's. :func:`score` gives a set of games' win share (mean outcome) and mean margin.
 """
@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["TIE", "Game", "Score", "game_of", "outcome", "play_games", "score"]
+__all__ = ["TIE", "Game", "Score", "game_of", "outcome", "play_games", "round_winner", "score"]
 
 TIE = 0.5
 """What a tie is worth to either player (a win is 1, a loss 0)."""
@@ -99,10 +99,10 @@ def play_games(player: Any, opponent: Any, seeds: Sequence[int], *, seats: Seque
         ``play_match`` refuses.
     """
     from selfplay.teamview.match import load_player, match_env_config, play_match
-    from selfplay.teamview.opponents import SCRIPTED_TEAMS
+    from selfplay.teamview.opponents import is_scripted_name
 
     def loaded(spec: Any) -> Any:
-        return spec if isinstance(spec, str) and spec in SCRIPTED_TEAMS else load_player(spec)
+        return spec if is_scripted_name(spec) else load_player(spec)
 
     player, opponent = loaded(player), loaded(opponent)
     resolved, config = match_env_config({"player": player, "opponent": opponent}, env_config, scenario)
@@ -144,3 +144,21 @@ def score(games: Sequence[Game]) -> Score:
         raise ValueError("no games to score")
     return Score(len(games), float(np.mean([g.outcome for g in games])), float(np.mean([g.margin for g in games])),
                  sum(g.winner == "tie" for g in games))
+
+
+def round_winner(scenario: Any, results: Sequence[Any]) -> str:
+    """The winner of a set of episodes between the same two teams (the league's evaluation of a round): for a
+    scenario with the default outcome the team with the higher reward summed over the episodes; for one with an
+    ``outcome`` hook the team with more points (its episodes' outcomes, a tie ½ each); equal: ``"tie"``.
+
+    :raises ValueError: for no episodes.
+    """
+    if not results:
+        raise ValueError("no episodes to decide a round")
+    teams = scenario.teams
+    if scenario.outcome is None:
+        totals = {team: sum(result.rewards[team] for result in results) for team in teams}
+    else:
+        totals = {team: sum(outcome(result.winner, team) for result in results) for team in teams}
+    return scenario.winner(totals) if scenario.outcome is None else (
+        "tie" if totals[teams[0]] == totals[teams[1]] else max(totals, key=totals.get))

@@ -7,6 +7,8 @@ generic game over any ``ParallelEnv`` are in :mod:`selfplay.scenarios.registry`.
 """
 
 from selfplay.scenarios.registry import (
+    BUILT_IN_SCRIPTED,
+    GENERIC_SCRIPTED,
     ParallelGame,
     Scenario,
     StepOutcome,
@@ -16,6 +18,7 @@ from selfplay.scenarios.registry import (
     get,
     names,
     register,
+    reward_winner,
     unregister,
 )
 from selfplay.scenarios import uav  # noqa: F401,I001  (registers the default first)
@@ -23,5 +26,5 @@ from selfplay.scenarios import mpe  # noqa: F401
 
 DEFAULT_SCENARIO = "uav_confrontation_v0"
 
-__all__ = ["DEFAULT_SCENARIO", "ParallelGame", "Scenario", "StepOutcome", "TeamGame", "TeamLayoutSpec",
-           "box_action", "get", "names", "register", "unregister"]
+__all__ = ["BUILT_IN_SCRIPTED", "DEFAULT_SCENARIO", "GENERIC_SCRIPTED", "ParallelGame", "Scenario", "StepOutcome", "TeamGame", "TeamLayoutSpec",
+           "box_action", "get", "names", "register", "reward_winner", "unregister"]

@@ -26,6 +26,20 @@ two-team env:
                      :class:`selfplay.teamview.training.TrainingConfig`; default none): the league and
                      :func:`selfplay.train_team` apply them under the user's ``--training`` overrides (the
                      drones: the residual over the intercept prior, zero-sum)
+``preset_defaults``  algorithm preset fields (:class:`policies.presets.AlgoPreset` and friends: net sizes,
+                     batch, ...) the scenario's models start from, under the user's ``--preset`` overrides; a
+                     field the chosen preset does not have is skipped
+``league_defaults``  league settings of this scenario (``episodes_per_round``, ``eval_episodes``) used where
+                     the user sets none
+``scripted_teams``   ``{name: factory}``: the scenario's own scripted teams, each ``factory(team, layout,
+                     seed) -> player`` (``layout`` the team's :class:`TeamLayoutSpec`; ``seed`` for a team with
+                     a generator of its own; the player has SB3's ``predict`` over the team's observation).
+                     They play by name wherever a scripted team is taken, beside ``idle`` and ``random``
+``anchors``          the scripted teams that rate this scenario's teams (live ratings, strength curves);
+                     default ``("idle", "random")``
+``outcome``          ``outcome(rewards, facts) -> winner``: who won one episode (a team name or ``"tie"``),
+                     from each team's summed reward and the episode's facts; default :func:`reward_winner`,
+                     the higher summed reward. It decides the league's round, ratings, head to head and reports
 ===================  ======================================================================================
 
 :class:`ParallelGame` is the generic game. A team's observation is its agents' local observations, each
@@ -51,8 +65,24 @@ from typing import Any, Callable, Mapping
 import numpy as np
 from gymnasium import spaces
 
-__all__ = ["Scenario", "TeamGame", "ParallelGame", "TeamLayoutSpec", "StepOutcome", "box_action", "register",
-           "get", "names", "unregister"]
+__all__ = ["BUILT_IN_SCRIPTED", "GENERIC_SCRIPTED", "LEAGUE_DEFAULT_FIELDS", "Scenario", "TeamGame", "ParallelGame",
+           "TeamLayoutSpec", "StepOutcome", "box_action", "register", "get", "names", "reward_winner", "unregister"]
+
+GENERIC_SCRIPTED = ("idle", "random")
+"""The scripted teams that play any scenario: the zero action and uniform random actions."""
+BUILT_IN_SCRIPTED = ("idle", "random", "pursuit", "evade", "intercept")
+"""Every built-in scripted team name (``pursuit``, ``evade`` and ``intercept`` fly drones); a scenario's own
+scripted teams take other names."""
+LEAGUE_DEFAULT_FIELDS = ("episodes_per_round", "eval_episodes")
+"""The league settings a scenario may give defaults for."""
+
+
+def reward_winner(rewards: Mapping[str, float], facts: Mapping[str, float] | None = None) -> str:
+    """The default outcome of an episode: the team with the higher summed reward, or ``"tie"``."""
+    first, second = rewards
+    if rewards[first] == rewards[second]:
+        return "tie"
+    return first if rewards[first] > rewards[second] else second
 
 _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_.\-]*$")
 
@@ -264,6 +294,11 @@ class Scenario:
     description: str = ""
     positions: Callable[[Any], Mapping[str, np.ndarray]] | None = None
     training_defaults: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    preset_defaults: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    league_defaults: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    scripted_teams: Mapping[str, Callable[..., Any]] = dataclasses.field(default_factory=dict)
+    anchors: tuple[str, ...] = GENERIC_SCRIPTED
+    outcome: Callable[[Mapping[str, float], Mapping[str, float]], str] | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not _NAME.match(self.name):
@@ -294,6 +329,50 @@ class Scenario:
             raise ValueError(f"scenario {self.name!r}: training_defaults must map training field names to values, "
                              f"got {self.training_defaults!r}")
         object.__setattr__(self, "training_defaults", dict(self.training_defaults))
+        for field in ("preset_defaults", "league_defaults"):
+            value = getattr(self, field)
+            if not isinstance(value, Mapping) or not all(isinstance(k, str) and k.isidentifier() for k in value):
+                raise ValueError(f"scenario {self.name!r}: {field} must map field names to values, got {value!r}")
+            object.__setattr__(self, field, dict(value))
+        unknown = sorted(set(self.league_defaults) - set(LEAGUE_DEFAULT_FIELDS))
+        if unknown:
+            raise ValueError(f"scenario {self.name!r}: league_defaults takes {', '.join(LEAGUE_DEFAULT_FIELDS)}, "
+                             f"not {', '.join(unknown)}")
+        for key, value in self.league_defaults.items():
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"scenario {self.name!r}: league_defaults[{key!r}] must be an integer >= 1, "
+                                 f"got {value!r}")
+        scripted = self.scripted_teams
+        if not isinstance(scripted, Mapping) or not all(
+                isinstance(k, str) and re.match(r"^[a-z][a-z0-9_]*$", k) and callable(v) for k, v in scripted.items()):
+            raise ValueError(f"scenario {self.name!r}: scripted_teams must map lower-case names to factories, "
+                             f"got {scripted!r}")
+        clash = sorted(set(scripted) & set(BUILT_IN_SCRIPTED))
+        if clash:
+            raise ValueError(f"scenario {self.name!r}: scripted team name(s) {', '.join(clash)} are built in; "
+                             "choose other names")
+        object.__setattr__(self, "scripted_teams", dict(scripted))
+        anchors = tuple(self.anchors) if isinstance(self.anchors, (list, tuple)) else None
+        if not anchors or len(set(anchors)) != len(anchors) or not all(
+                a in BUILT_IN_SCRIPTED or a in self.scripted_teams for a in anchors):
+            raise ValueError(f"scenario {self.name!r}: anchors must be distinct scripted team names (built in or "
+                             f"its own {', '.join(self.scripted_teams) or 'none'}), got {self.anchors!r}")
+        object.__setattr__(self, "anchors", anchors)
+        if self.outcome is not None and not callable(self.outcome):
+            raise ValueError(f"scenario {self.name!r}: outcome must be None or callable")
+
+    def winner(self, rewards: Mapping[str, float], facts: Mapping[str, float] | None = None) -> str:
+        """Who won one episode: :attr:`outcome` of the summed rewards and facts (default :func:`reward_winner`).
+
+        :raises ValueError: when the outcome names neither team nor a tie.
+        """
+        if self.outcome is None:
+            return reward_winner(rewards, facts)
+        winner = self.outcome(dict(rewards), dict(facts or {}))
+        if winner not in (*self.teams, "tie"):
+            raise ValueError(f"scenario {self.name!r}: its outcome gave {winner!r}, not one of "
+                             f"{', '.join(self.teams)} or 'tie'")
+        return winner
 
     def game(self, **env_config: Any) -> TeamGame:
         """A new game of this scenario (``env_config`` goes to ``make_env``)."""

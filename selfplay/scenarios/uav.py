@@ -148,6 +148,11 @@ class UAVGame(TeamGame):
         return float(distance_level(r_distance, self.index[team], self.index[TEAMS[1 - TEAMS.index(team)]], zero_sum))
 
 
+UAV_ANCHORS = ("idle", "intercept", "pursuit")
+"""The drones' rating anchors: the flow field, the scripted interceptor (the default learner's start) and a
+chaser."""
+
+
 def _make_env(**env_config: Any):
     return uav_confrontation_v0.parallel_env(**env_config)
 
@@ -162,4 +167,5 @@ def _team_of(agent: str) -> str:
 UAV_CONFRONTATION = register(Scenario(
     name="uav_confrontation_v0", teams=TEAMS, make_env=_make_env, team_of=_team_of,
     fact_columns=UAV_FACT_COLUMNS, make_game=UAVGame, training_defaults=UAV_TRAINING_DEFAULTS,
+    anchors=UAV_ANCHORS,
     description="S-MADDPG's drone confrontation: two equal drone teams in a 3D arena with moving cylinders"))

@@ -25,7 +25,7 @@ import numpy as np
 
 from envs.config import UAVConfig
 from selfplay import scenarios
-from selfplay.teamview.opponents import (SCRIPTED_TEAMS, UAV_SCRIPTED_TEAMS, FrozenPolicy, NoisyTeam,
+from selfplay.teamview.opponents import (UAV_SCRIPTED_TEAMS, FrozenPolicy, NoisyTeam, is_scripted_name,
                                          make_opponent)
 from selfplay.teamview.seeding import derive_seed
 from selfplay.teamview.team_env import TeamEnv
@@ -44,7 +44,8 @@ class MatchResult:
     teams: tuple[str, str]
     """The scenario's two teams, the first being the one that acted in its own team view."""
     winner: str
-    """The team with the higher cumulative team reward, or ``"tie"``."""
+    """The scenario's winner (:meth:`~selfplay.scenarios.Scenario.winner`; by default the team with the higher
+    cumulative team reward), or ``"tie"``."""
     rewards: dict[str, float]
     """Each team's cumulative team reward (the scenario's reported reward, never a training transform)."""
     steps: int
@@ -91,14 +92,15 @@ def play_episode(env: TeamEnv, player: Any, opponent: Any, seed: int | None, *, 
         done = terminated or truncated
         if on_step is not None:
             on_step(env, action, done)
-    winner = "tie" if totals[first] == totals[second] else max(totals, key=totals.get)
     teams = env.scenario.teams
-    return MatchResult(teams=teams, winner=winner, rewards={team: totals[team] for team in teams}, steps=steps,
-                       facts=dict(env.episode_facts()), seed=None if seed is None else int(seed), noise=float(noise))
+    rewards = {team: totals[team] for team in teams}
+    facts = dict(env.episode_facts())
+    return MatchResult(teams=teams, winner=env.scenario.winner(rewards, facts), rewards=rewards, steps=steps,
+                       facts=facts, seed=None if seed is None else int(seed), noise=float(noise))
 
 
 def resolve_player(spec: Any, action_dim: int, *, scenario: scenarios.Scenario, config: UAVConfig | None = None,
-                   seed: int | None = None) -> Any:
+                   seed: int | None = None, team: str | None = None, layout: Any = None) -> Any:
     """A player from a spec: a scripted team name (:data:`~selfplay.teamview.opponents.SCRIPTED_TEAMS`; ``seed``
     seeds ``random``), a snapshot path, an SB3 model (frozen), or anything with ``predict``.
 
@@ -108,7 +110,8 @@ def resolve_player(spec: Any, action_dim: int, *, scenario: scenarios.Scenario, 
     if isinstance(spec, str) and spec in UAV_SCRIPTED_TEAMS and scenario.name != scenarios.DEFAULT_SCENARIO:
         raise ValueError(f"the scripted team {spec!r} flies drones: it needs the {scenarios.DEFAULT_SCENARIO} "
                          f"scenario, not {scenario.name!r} (use idle or random)")
-    return make_opponent(spec, action_dim, seed=seed, config=config if isinstance(config, UAVConfig) else None)
+    return make_opponent(spec, action_dim, seed=seed, config=config if isinstance(config, UAVConfig) else None,
+                         scenario=scenario, team=team, layout=layout)
 
 
 def _snapshot_of(player: Any) -> Any:
@@ -226,7 +229,7 @@ def play_match(first: Any, second: Any, env_config: Any = None, *, seed: int = 0
     if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool):
         raise ValueError(f"seed must be an integer, got {seed!r}")
     seed = int(seed)
-    loaded = {side: spec if isinstance(spec, str) and spec in SCRIPTED_TEAMS else load_player(spec)
+    loaded = {side: spec if is_scripted_name(spec) else load_player(spec)
               for side, spec in (("first", first), ("second", second))}
     scenario, config = match_env_config(loaded, env_config, scenario)
     first_team, second_team = scenario.teams
@@ -235,8 +238,10 @@ def play_match(first: Any, second: Any, env_config: Any = None, *, seed: int = 0
         players = []
         for side, purpose, action_dim in (("first", _SCRIPTED_FIRST, int(env.action_space.shape[0])),
                                           ("second", _SCRIPTED_SECOND, int(env.enemy_action_dim))):
+            team = first_team if side == "first" else second_team
             players.append(resolve_player(loaded[side], action_dim, scenario=scenario, config=env.config,
-                                          seed=derive_seed(seed, purpose)))
+                                          seed=derive_seed(seed, purpose), team=team,
+                                          layout=env.game.layouts[team]))
         check_fits(players[0], first_team, env)
         check_fits(players[1], second_team, env.enemy_view())
         if noise > 0:

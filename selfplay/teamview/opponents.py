@@ -54,12 +54,30 @@ from envs.config import UAVConfig
 from envs.observations import EXTENDED_ALIVE, EXTENDED_DONE, EXTENDED_STEPS_LEFT, obs_dim
 from policies.action_scaling import is_unit_box, unit_rescale
 from policies.central_critic import check_residual_scale
+from selfplay import scenarios
+from selfplay.scenarios import BUILT_IN_SCRIPTED, GENERIC_SCRIPTED
 from selfplay.teamview.snapshots import (_ZIP_ADVICE, LEGACY_SUFFIX, list_snapshots, load_policy_and_info,
                                          snapshot_path)
 
-SCRIPTED_TEAMS = ("idle", "random", "pursuit", "evade", "intercept")
+SCRIPTED_TEAMS = BUILT_IN_SCRIPTED
+"""The built-in scripted teams (a scenario may register its own: :func:`scripted_names`)."""
 UAV_SCRIPTED_TEAMS = ("pursuit", "evade", "intercept")
 """The scripted teams that read UAV observations (the others fit any scenario)."""
+
+
+def scripted_names(scenario: Any = None) -> tuple[str, ...]:
+    """The scripted teams that play ``scenario`` (a name or a :class:`~selfplay.scenarios.Scenario`; default the
+    drones): ``idle`` and ``random``, the drone-flying teams for the drones, and the scenario's own."""
+    scenario = scenarios.get(scenarios.DEFAULT_SCENARIO if scenario is None else scenario)
+    drones = UAV_SCRIPTED_TEAMS if scenario.name == scenarios.DEFAULT_SCENARIO else ()
+    return (*GENERIC_SCRIPTED, *drones, *scenario.scripted_teams)
+
+
+def is_scripted_name(spec: Any) -> bool:
+    """Whether ``spec`` names a scripted team of some registered scenario (a built-in one or a scenario's own)."""
+    if not isinstance(spec, str):
+        return False
+    return spec in SCRIPTED_TEAMS or any(spec in scenarios.get(name).scripted_teams for name in scenarios.names())
 _BLAS_ALIGNMENT = 16
 """Bytes: the alignment of a fresh numpy array (malloc's on x86-64 Linux), which SB3's ``predict`` gives its input by
 copying it; MKL's float32 products were seen to round differently at 4-, 8- and 12-byte offsets from it."""
@@ -421,7 +439,8 @@ class NoisyTeam:
 
 
 def make_opponent(opponent: Any, action_dim: int, seed: int | None = None,
-                  config: UAVConfig | None = None, *, trust: bool = False) -> Opponent:
+                  config: UAVConfig | None = None, *, trust: bool = False, scenario: Any = None,
+                  team: str | None = None, layout: Any = None) -> Opponent:
     """Resolve an opponent spec: a scripted team name (:data:`SCRIPTED_TEAMS`), a path to a ``.safetensors``
     snapshot, an SB3 model, or anything with ``predict``.
 
@@ -430,7 +449,10 @@ def make_opponent(opponent: Any, action_dim: int, seed: int | None = None,
     :param config: the scenario the ``pursuit`` and ``evade`` teams read observations of (default
         :class:`~envs.config.UAVConfig` with ``action_dim / 3`` drones a team).
     :param trust: also accept an older ``.zip`` snapshot path, which unpickles it (only for files you trust).
-    :raises ValueError: for an unknown name, a snapshot :func:`~selfplay.teamview.snapshots.load_policy`
+    :param scenario, team, layout: the scenario, the team the opponent flies and its
+        :class:`~selfplay.scenarios.TeamLayoutSpec`: a name of the scenario's own scripted teams is built from
+        them (``factory(team, layout, seed)``).
+    :raises ValueError: for an unknown name (naming the scenario's scripted teams), a snapshot :func:`~selfplay.teamview.snapshots.load_policy`
         refuses (a ``.zip`` without ``trust`` among them), an object without ``predict``, or a scripted team
         that does not fit the scenario.
     """
@@ -440,6 +462,11 @@ def make_opponent(opponent: Any, action_dim: int, seed: int | None = None,
             return IdleTeam(action_dim)
         if name == "random":
             return RandomTeam(action_dim, seed)
+        own = scenarios.get(scenario).scripted_teams if scenario is not None else {}
+        if name in own:
+            if team is None or layout is None:
+                raise ValueError(f"the scripted team {name!r} needs the team it flies and its layout")
+            return own[name](team, layout, seed)
         if name in UAV_SCRIPTED_TEAMS:
             if config is None:
                 config = UAVConfig(n_per_team=action_dim // 3)
@@ -451,8 +478,10 @@ def make_opponent(opponent: Any, action_dim: int, seed: int | None = None,
             if not Path(name).is_file():
                 raise ValueError(f"opponent snapshot {name!r} does not exist")
             return FrozenPolicy.load(name, trust=trust)
-        raise ValueError(f"unknown opponent {name!r}: use one of {SCRIPTED_TEAMS}, a .safetensors snapshot path, "
-                         "or an object with predict()")
+        names = scripted_names(scenario) if scenario is not None else SCRIPTED_TEAMS
+        where = f" of {scenarios.get(scenario).name}" if scenario is not None else ""
+        raise ValueError(f"unknown opponent {name!r}: use a scripted team{where} ({', '.join(names)}), a "
+                         ".safetensors snapshot path, or an object with predict()")
     if hasattr(opponent, "policy") and hasattr(opponent, "learn"):  # a live SB3 model: freeze a copy
         return FrozenPolicy.from_model(opponent)
     if not hasattr(opponent, "predict"):

@@ -134,7 +134,8 @@ class TeamEnv(gym.Env):
         if self.config is None and isinstance(opponent, str) and opponent in UAV_SCRIPTED_TEAMS:
             raise ValueError(f"the scripted team {opponent!r} flies drones: it needs the uav_confrontation_v0 "
                              f"scenario, not {self.scenario.name!r}")
-        resolved = make_opponent(opponent, self.enemy_action_dim, config=self.config)
+        resolved = make_opponent(opponent, self.enemy_action_dim, config=self.config, scenario=self.scenario,
+                                 team=self.enemy, layout=self.game.layouts[self.enemy])
         snapshot = getattr(resolved, "snapshot", None)
         if snapshot is not None:
             snapshot.check_fits(self.enemy_view())
