@@ -53,11 +53,13 @@ def build_parser(prog: str = "python -m selfplay.league") -> argparse.ArgumentPa
     parser.add_argument("--seed", type=int, default=1, help="the one seed every random stream derives from")
     parser.add_argument("--obstacle-speed", type=float, default=0.05,
                         help="peak obstacle speed v_max, m/s (UAV scenario only)")
-    parser.add_argument("--episodes-per-round", type=int, default=1, help="training episodes per training team")
+    parser.add_argument("--episodes-per-round", type=int, default=None,
+                        help="training episodes per training team (default: the scenario's, else 1)")
     parser.add_argument("--n-envs", type=int, default=1,
                         help="arenas each training team collects from at once (1: the paper's protocol); a round "
                              "then trains until n-envs x episodes-per-round episodes have ended")
-    parser.add_argument("--eval-episodes", type=int, default=1, help="evaluation episodes per round")
+    parser.add_argument("--eval-episodes", type=int, default=None,
+                        help="evaluation episodes per round (default: the scenario's, else 1)")
     parser.add_argument("--eval-noise", type=float, default=None,
                         help="std of the evaluation action noise (default: the training noise; 0: deterministic)")
     parser.add_argument("--out", default=None, help="run directory (default: runs/<run name>)")

@@ -10,6 +10,7 @@ from typing import Any
 from envs.config import UAVConfig
 from policies.presets import PRESETS, AlgoPreset, OnPolicyPreset
 from selfplay import scenarios
+from selfplay.scenarios import LEAGUE_DEFAULT_FIELDS
 from selfplay.teamview.training import TrainingConfig, training_config
 
 __all__ = ["MODES", "OPPONENT_MODES", "PURPOSE", "LeagueConfig", "LeagueError", "round_fields"]
@@ -38,6 +39,23 @@ def round_fields(scenario: scenarios.Scenario) -> tuple[str, ...]:
 ROUND_FIELDS = round_fields(scenarios.get(UAV_SCENARIO))
 
 
+def scenario_preset(algo: str, scenario: str, overrides: dict[str, Any] | None = None) -> AlgoPreset | OnPolicyPreset:
+    """The preset ``algo`` for ``scenario``: the named preset, then the scenario's ``preset_defaults`` (the fields
+    the preset has), then ``overrides``.
+
+    :raises ValueError: for an override the preset has no field for.
+    """
+    base = PRESETS[algo]
+    fields = {f.name for f in dataclasses.fields(base)}
+    overrides = dict(overrides or {})
+    unknown = sorted(set(overrides) - fields)
+    if unknown:
+        raise ValueError(f"unknown preset field(s) {', '.join(unknown)}; valid: {', '.join(sorted(fields))}")
+    defaults = {k: v for k, v in scenarios.get(scenario).preset_defaults.items() if k in fields}
+    merged = {k: tuple(v) if isinstance(v, list) else v for k, v in {**defaults, **overrides}.items()}
+    return dataclasses.replace(base, **merged)
+
+
 def _positive_int(name: str, value: Any) -> None:
     if not isinstance(value, int) or isinstance(value, bool) or value < 1:
         raise LeagueError(f"{name.replace('_', '-')} must be an integer >= 1, got {value!r}")
@@ -58,13 +76,15 @@ class LeagueConfig:
     """Peak obstacle speed v_max in m/s (the paper's experiments: 0.05 and 0.1; the drones only)."""
     rounds: int = 100
     """Rounds to run (a resumed run may raise it to extend the run)."""
-    episodes_per_round: int = 1
-    """Training episodes per training team per round (per arena, with ``n_envs`` arenas)."""
+    episodes_per_round: int | None = None
+    """Training episodes per training team per round (per arena, with ``n_envs`` arenas); ``None``: the
+    scenario's default (``league_defaults``), else 1. Recorded resolved."""
     n_envs: int = 1
     """Arenas a training team collects from at once (the drones only; 1 is the paper's protocol). With B arenas a
     round trains until B x ``episodes_per_round`` episodes have ended in all."""
-    eval_episodes: int = 1
-    """Evaluation episodes per round; the winner has the higher summed team reward."""
+    eval_episodes: int | None = None
+    """Evaluation episodes per round (the scenario decides the winner: by default the higher summed team reward);
+    ``None``: the scenario's default (``league_defaults``), else 1. Recorded resolved."""
     eval_noise: float | None = None
     """Std of the Gaussian action noise in evaluation; None = the preset's training noise; 0 = deterministic."""
     env: dict = field(default_factory=dict)
@@ -97,6 +117,9 @@ class LeagueConfig:
             scenario = scenarios.get(self.scenario)
         except ValueError as exc:
             raise LeagueError(f"--scenario: {exc}") from exc
+        for name in LEAGUE_DEFAULT_FIELDS:
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, scenario.league_defaults.get(name, 1))
         if self.mode not in MODES:
             raise LeagueError(f"unknown mode {self.mode!r}: use one of {', '.join(MODES)}")
         if self.algo not in PRESETS:
@@ -181,13 +204,9 @@ class LeagueConfig:
         return UAVConfig.from_dict(self.env, obstacle_max_speed=self.obstacle_speed)
 
     def preset(self) -> AlgoPreset | OnPolicyPreset:
-        """The validated algorithm preset: the named preset, then ``preset_overrides``."""
-        fields = {f.name for f in dataclasses.fields(PRESETS[self.algo])}
-        unknown = sorted(set(self.preset_overrides) - fields)
-        if unknown:
-            raise ValueError(f"unknown preset field(s) {', '.join(unknown)}; valid: {', '.join(sorted(fields))}")
-        overrides = {k: tuple(v) if isinstance(v, list) else v for k, v in self.preset_overrides.items()}
-        return dataclasses.replace(PRESETS[self.algo], **overrides)
+        """The validated algorithm preset: the named preset, then the scenario's ``preset_defaults`` (the fields
+        this preset has), then ``preset_overrides``."""
+        return scenario_preset(self.algo, self.scenario, self.preset_overrides)
 
     def training(self) -> TrainingConfig:
         """The validated training settings: the scenario's training defaults, then ``training_overrides``

@@ -9,6 +9,7 @@ generic game over any ``ParallelEnv`` are in :mod:`selfplay.scenarios.registry`.
 from selfplay.scenarios.registry import (
     BUILT_IN_SCRIPTED,
     GENERIC_SCRIPTED,
+    LEAGUE_DEFAULT_FIELDS,
     ParallelGame,
     Scenario,
     StepOutcome,
@@ -26,5 +27,5 @@ from selfplay.scenarios import mpe  # noqa: F401
 
 DEFAULT_SCENARIO = "uav_confrontation_v0"
 
-__all__ = ["BUILT_IN_SCRIPTED", "DEFAULT_SCENARIO", "GENERIC_SCRIPTED", "ParallelGame", "Scenario", "StepOutcome", "TeamGame", "TeamLayoutSpec",
+__all__ = ["BUILT_IN_SCRIPTED", "DEFAULT_SCENARIO", "GENERIC_SCRIPTED", "LEAGUE_DEFAULT_FIELDS", "ParallelGame", "Scenario", "StepOutcome", "TeamGame", "TeamLayoutSpec",
            "box_action", "get", "names", "register", "reward_winner", "unregister"]
