@@ -72,11 +72,15 @@ def test_a_stronger_player_rates_higher_against_the_same_anchors():
     assert panel.ratings == anchors_before  # rating a player never moves the anchors
 
 
-def test_other_scenarios_rate_against_generic_anchors():
+def test_other_scenarios_rate_against_their_own_anchors():
     panel = make_panel("mpe2_simple_tag", {"max_cycles": 10}, noise=0.0)
-    assert panel.anchors == GENERIC_ANCHORS
+    assert panel.anchors == ("idle", "random", "chaser", "fleer") and set(GENERIC_ANCHORS) <= set(panel.anchors)
+    # the round robin pairs only anchors that fly their seats: the chaser hunts, the fleer runs
+    assert panel.ratings["chaser"][0] > panel.ratings["random"][0]
     mu, sigma = rate("random", "good", panel)
     assert math.isfinite(mu) and sigma < 25 / 3
+    generic = make_panel("mpe2_simple_tag", {"max_cycles": 10}, noise=0.0)
+    assert generic.ratings == panel.ratings
 
 
 def test_bad_rate_every_is_refused(tmp_path, capsys):

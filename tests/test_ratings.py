@@ -125,7 +125,7 @@ TAG_PRESET = {**TINY_PRESET, "buffer_size": 2000, "output_init_scale": None}
 @pytest.fixture(scope="module")
 def tag_run(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("tag") / "tag_run"
-    run_league(LeagueConfig(scenario="mpe2_simple_tag", mode="simultaneous", rounds=2, seed=3, quiet=True,
+    run_league(LeagueConfig(scenario="mpe2_simple_tag", mode="simultaneous", rounds=2, seed=3, quiet=True, episodes_per_round=1,
                             preset_overrides=dict(TAG_PRESET)), out)
     return out
 

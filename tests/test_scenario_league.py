@@ -35,7 +35,7 @@ def without_times(rows):
 @pytest.mark.slow
 def test_a_short_simple_tag_league_runs_resumes_and_reports(tmp_path):
     def config(rounds):
-        return LeagueConfig(scenario="mpe2_simple_tag", mode="simultaneous", rounds=rounds, seed=2,
+        return LeagueConfig(scenario="mpe2_simple_tag", mode="simultaneous", rounds=rounds, seed=2, episodes_per_round=1,
                             preset_overrides=dict(TINY_PRESET), quiet=True)
 
     run_league(config(2), tmp_path / "run")

@@ -97,7 +97,8 @@ def test_simple_adversary_teams_differ_in_size_and_observation_length():
     good.reset(seed=1)
     for _ in range(25):
         _, _, terminated, truncated, _ = good.step(good.action_space.sample())
-    assert truncated and set(good.episode_facts()) == {"good_goal_steps", "adversary_goal_steps"}
+    assert truncated and set(good.episode_facts()) == {"good_goal_steps", "adversary_goal_steps",
+                                                       "good_goal_distance", "adversary_goal_distance"}
 
 
 def test_decentralized_execution_on_simple_tag():

@@ -14,11 +14,13 @@ Scenarios: any registered scenario (:mod:`selfplay.scenarios`); all runs of one 
 one (``config["scenario"]``; runs written before scenarios existed are UAV runs). The UAV confrontation
 (``uav_confrontation_v0``, teams ``red`` / ``blue``): every pair of players meets with each player on each
 side (observations and actions are egocentric, so any policy flies either team); the scripted teams are
-``idle``, ``random``, ``pursuit`` and ``evade``. Another scenario (e.g. ``mpe2_simple_tag``, teams
-``adversary`` / ``good``, which may differ in size): a snapshot plays only the team it was trained as, a
-scripted team either side; a match is every (first-team player, second-team player) pair of different
-players; the scripted teams are ``idle`` (the zero action: the centre of each agent's action space) and
-``random``; ``pursuit`` and ``evade`` fly drones and are refused there.
+``idle``, ``random``, ``pursuit``, ``evade`` and ``intercept``. Another scenario (e.g. ``mpe2_simple_tag``,
+teams ``adversary`` / ``good``, which may differ in size): a snapshot plays only the team it was trained as, a
+scripted team the sides it flies; a match is every (first-team player, second-team player) pair of different
+players; the scripted teams are ``idle`` (the zero action: the centre of each agent's action space),
+``random`` and the scenario's own (:func:`selfplay.teamview.opponents.scripted_names`: predator-prey's
+``chaser`` and ``fleer``, physical deception's ``guesser`` and ``splitter``, each flying one team); the
+drone-flying teams are refused there.
 
 Matches: ``--episodes`` evaluation episodes per pairing and side, played by
 :func:`selfplay.teamview.match.play_match` with both teams under Gaussian action noise ``--noise`` (the
@@ -111,9 +113,14 @@ class Player:
     round: int | None = None
 
     def plays(self, team: str, scenario: str = DEFAULT_SCENARIO) -> bool:
-        """Whether the player can play ``team``: a scripted team plays either side, a UAV snapshot too (the
-        drones' observations and actions are egocentric), another scenario's snapshot only its own team."""
-        return self.team == "scripted" or scenario == DEFAULT_SCENARIO or self.team == team
+        """Whether the player can play ``team``: a scripted team the sides it flies (``idle`` and ``random``
+        either; a scenario's own the teams it was registered for), a UAV snapshot either side (the drones'
+        observations and actions are egocentric), another scenario's snapshot only its own team."""
+        if self.team == "scripted":
+            from selfplay.teamview.opponents import flies
+
+            return flies(self.spec, team, scenario)
+        return scenario == DEFAULT_SCENARIO or self.team == team
 
 
 def match_fields(teams: Sequence[str], facts: Sequence[str]) -> tuple[str, ...]:
@@ -199,20 +206,21 @@ def run_players(run_dir: str | os.PathLike[str], rounds: Sequence[int] | None = 
 
 
 def scripted_players(names: Iterable[str], scenario: str = DEFAULT_SCENARIO) -> list[Player]:
-    """Scripted yardstick players by name.
+    """Scripted yardstick players by name (:func:`selfplay.teamview.opponents.scripted_names`).
 
-    :raises RatingsError: for a name not in :data:`~selfplay.teamview.opponents.SCRIPTED_TEAMS`, or
-        ``pursuit`` / ``evade`` (they fly drones) in a scenario other than the UAVs.
+    :raises RatingsError: for a name that is not one of the scenario's scripted teams (``pursuit``, ``evade``
+        and ``intercept`` fly drones: the UAVs only), listing them.
     """
-    from selfplay.teamview.opponents import SCRIPTED_TEAMS, UAV_SCRIPTED_TEAMS
+    from selfplay.teamview.opponents import UAV_SCRIPTED_TEAMS, scripted_names
 
+    known = scripted_names(scenario)
     out = []
     for name in dict.fromkeys(names):
-        if name not in SCRIPTED_TEAMS:
-            raise RatingsError(f"unknown scripted team {name!r}: use some of {', '.join(SCRIPTED_TEAMS)}")
-        if scenario != DEFAULT_SCENARIO and name in UAV_SCRIPTED_TEAMS:
+        if name in UAV_SCRIPTED_TEAMS and name not in known:
             raise RatingsError(f"the scripted team {name!r} flies drones ({DEFAULT_SCENARIO} only); scenario "
-                               f"{scenario!r} plays {', '.join(GENERIC_SCRIPTED)}")
+                               f"{scenario!r} plays {', '.join(known)}")
+        if name not in known:
+            raise RatingsError(f"unknown scripted team {name!r}: scenario {scenario!r} has {', '.join(known)}")
         out.append(Player(name, name))
     return out
 
@@ -230,9 +238,9 @@ _POLICY_CACHE: dict[str, Any] = {}
 
 def _policy(spec: str, config) -> Any:
     """A snapshot loaded once per process; scripted names pass through (play_match resolves and seeds them)."""
-    from selfplay.teamview.opponents import SCRIPTED_TEAMS, FrozenPolicy
+    from selfplay.teamview.opponents import FrozenPolicy, is_scripted_name
 
-    if spec in SCRIPTED_TEAMS:
+    if is_scripted_name(spec):
         return spec
     if spec not in _POLICY_CACHE:
         _POLICY_CACHE[spec] = FrozenPolicy.load(spec)
@@ -470,15 +478,15 @@ def run_tournament(run_dirs: Sequence[str | os.PathLike[str]], out: str | os.Pat
                    plots: bool = True, scenario: str | None = None) -> dict[str, Any]:
     """Play (or resume) a tournament into ``out`` and write its outputs (module docstring).
 
-    :param scripted: the scripted players; ``None`` = every one that fits the scenario (all four for the
-        UAVs, ``idle`` and ``random`` otherwise).
+    :param scripted: the scripted players; ``None`` = every one of the scenario's
+        (:func:`selfplay.teamview.opponents.scripted_names`).
     :param scenario: the scenario of a tournament without runs (default: the runs', else the UAVs'); given
         with runs, it must be theirs.
     :returns: ``{"players", "ratings", "matches", "played", "scenario", "teams"}`` (``played``: episodes played
         by this call).
     :raises RatingsError: for bad input, before any match is played.
     """
-    from selfplay.teamview.opponents import SCRIPTED_TEAMS
+    from selfplay.teamview.opponents import scripted_names
 
     if not isinstance(episodes, int) or isinstance(episodes, bool) or episodes < 1:
         raise RatingsError(f"episodes must be an integer >= 1, got {episodes!r}")
@@ -506,7 +514,7 @@ def run_tournament(run_dirs: Sequence[str | os.PathLike[str]], out: str | os.Pat
     if len(set(fields)) != len(fields):
         raise RatingsError(f"scenario {name!r}: its team or fact names {teams + tuple(facts)} clash with the "
                            "columns of matches.csv")
-    players = scripted_players((SCRIPTED_TEAMS if uav else GENERIC_SCRIPTED) if scripted is None else scripted, name)
+    players = scripted_players(scripted_names(name) if scripted is None else scripted, name)
     env = None
     names = set()
     for run_dir, config in zip(run_dirs, configs):
@@ -586,8 +594,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--rounds", type=int, nargs="+", default=None,
                         help="rounds whose snapshots play (default: ten spread from 1 to each run's last)")
     parser.add_argument("--scripted", nargs="*", default=None,
-                        help=f"scripted teams that play (default: {' '.join(SCRIPTED_TEAMS)} for the UAVs, "
-                             f"{' '.join(GENERIC_SCRIPTED)} for another scenario)")
+                        help=f"scripted teams that play (default: every one of the scenario's: "
+                             f"{' '.join(SCRIPTED_TEAMS)} for the UAVs, {' '.join(GENERIC_SCRIPTED)} and the "
+                             "scenario's own elsewhere)")
     parser.add_argument("--episodes", type=int, default=2, help="episodes per pairing and side")
     parser.add_argument("--noise", type=float, default=0.1, help="std of both teams' evaluation action noise")
     parser.add_argument("--seed", type=int, default=0, help="seed the episode seeds derive from")

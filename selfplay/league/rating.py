@@ -25,6 +25,7 @@ from typing import Any
 from selfplay import scenarios
 from selfplay.measure import play_games, rate_against_fixed
 from selfplay.measure.skill import model, update_pair
+from selfplay.teamview.opponents import flies
 from selfplay.teamview.seeding import derive_seed
 
 __all__ = ["GENERIC_ANCHORS", "RATING_EPISODES", "RATING_PURPOSE", "UAV_ANCHORS", "Panel", "anchor_ratings",
@@ -63,14 +64,15 @@ class Panel:
 
 def anchor_ratings(scenario: scenarios.Scenario, env_config: Any, anchors: tuple[str, ...],
                    noise: float) -> dict[str, tuple[float, float]]:
-    """The anchors' (μ, σ) from a round robin among them: every ordered pair (both seats),
+    """The anchors' (μ, σ) from a round robin among them: every ordered pair (both seats, where each flies its
+    seat: a scenario's own scripted team may fly one team only),
     :data:`RATING_EPISODES` episodes each, in a fixed order, on the rating seeds."""
     rating_model = model()
     ratings = {name: rating_model.rating(name=name) for name in anchors}
-    first_team = scenario.teams[0]
+    first_team, second_team = scenario.teams
     for first in anchors:
         for second in anchors:
-            if first == second:
+            if first == second or not (flies(first, first_team, scenario) and flies(second, second_team, scenario)):
                 continue
             for game in play_games(first, second, _seeds(RATING_EPISODES), seats=[first_team], noise=noise,
                                    env_config=env_config, scenario=scenario):
@@ -87,9 +89,13 @@ def make_panel(scenario: str | scenarios.Scenario, env_config: Any, noise: float
 
 
 def rate(player: Any, team: str, panel: Panel) -> tuple[float, float]:
-    """(μ, σ) of ``player`` flying ``team`` against every anchor of ``panel`` (the anchors' ratings fixed)."""
+    """(μ, σ) of ``player`` flying ``team`` against every anchor of ``panel`` that flies the other team (the
+    anchors' ratings fixed)."""
     games = []
+    other = panel.scenario.teams[1 - panel.scenario.teams.index(team)]
     for anchor in panel.anchors:
+        if not flies(anchor, other, panel.scenario):
+            continue  # an anchor of the scenario's that flies the rated team's side only
         for game in play_games(player, anchor, _seeds(RATING_EPISODES), seats=[team], noise=panel.noise,
                                env_config=panel.env_config, scenario=panel.scenario):
             games.append((panel.ratings[anchor], game.outcome))

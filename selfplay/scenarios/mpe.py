@@ -35,7 +35,13 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from selfplay.scenarios import mpe_teams
 from selfplay.scenarios.registry import Scenario, register
+
+MPE_PRESET_DEFAULTS = {"actor_hidden": (64, 64), "critic_hidden": (64, 64)}
+"""The mpe2 games' network sizes (the drones' presets are wider; 64-64 learns tag: docs/experiments.md)."""
+MPE_LEAGUE_DEFAULTS = {"episodes_per_round": 20}
+"""Training episodes a round for the mpe2 games (an episode is 25 steps)."""
 
 
 def _mpe2_module(name: str):
@@ -84,6 +90,32 @@ def _goal_steps(env, rewards: Mapping[str, float] | None = None) -> dict[str, in
     return {"good_goal_steps": near[False], "adversary_goal_steps": near[True]}
 
 
+def _goal_distances(env) -> dict[str, float]:
+    """At the episode's end: the nearest good agent's and the adversary's distance to the goal landmark."""
+    world, _ = _world(env)
+    good = [a for a in world.agents if not a.adversary]
+    adversaries = [a for a in world.agents if a.adversary]
+    goal = good[0].goal_a
+
+    def distance(agent) -> float:
+        return float(np.linalg.norm(agent.state.p_pos - goal.state.p_pos))
+
+    return {"good_goal_distance": min(map(distance, good)), "adversary_goal_distance": min(map(distance, adversaries))}
+
+
+def tag_outcome(rewards: Mapping[str, float], facts: Mapping[str, float]) -> str:
+    """Predator-prey: the adversaries win an episode in which they touched a good agent, else the good team."""
+    return "adversary" if facts.get("touches", 0) > 0 else "good"
+
+
+def deception_outcome(rewards: Mapping[str, float], facts: Mapping[str, float]) -> str:
+    """Physical deception: the side whose agent ends nearer the goal landmark wins (equal: a tie)."""
+    good, adversary = facts["good_goal_distance"], facts["adversary_goal_distance"]
+    if good == adversary:
+        return "tie"
+    return "good" if good < adversary else "adversary"
+
+
 def mpe_positions(env) -> dict[str, np.ndarray]:
     """Every agent's (by agent name) and landmark's (``landmark_<k>``) 2-D position in an mpe2 env's world."""
     world, _ = _world(env)
@@ -96,10 +128,17 @@ def mpe_positions(env) -> dict[str, np.ndarray]:
 MPE2_SIMPLE_TAG = register(Scenario(
     name="mpe2_simple_tag", teams=("adversary", "good"), make_env=_make("simple_tag_v4"), team_of=_team_of,
     fact_columns=("touches",), step_facts=tag_touches, positions=mpe_positions,
+    scripted_teams={"chaser": (mpe_teams.chaser, ("adversary",)), "fleer": (mpe_teams.fleer, ("good",))},
+    anchors=("idle", "random", "chaser", "fleer"), outcome=tag_outcome,
+    preset_defaults=MPE_PRESET_DEFAULTS, league_defaults=MPE_LEAGUE_DEFAULTS,
     description="mpe2 simple_tag_v4 predator-prey: 3 adversaries chase 1 faster good agent, 2 obstacles"))
 
 MPE2_SIMPLE_ADVERSARY = register(Scenario(
     name="mpe2_simple_adversary", teams=("adversary", "good"), make_env=_make("simple_adversary_v3"),
-    team_of=_team_of, fact_columns=("good_goal_steps", "adversary_goal_steps"), step_facts=_goal_steps,
-    positions=mpe_positions,
+    team_of=_team_of, fact_columns=("good_goal_steps", "adversary_goal_steps", "good_goal_distance",
+                                    "adversary_goal_distance"),
+    step_facts=_goal_steps, end_facts=_goal_distances, positions=mpe_positions,
+    scripted_teams={"splitter": (mpe_teams.splitter, ("good",)), "guesser": (mpe_teams.guesser, ("adversary",))},
+    anchors=("idle", "random", "splitter", "guesser"), outcome=deception_outcome,
+    preset_defaults=MPE_PRESET_DEFAULTS, league_defaults=MPE_LEAGUE_DEFAULTS,
     description="mpe2 simple_adversary_v3: 1 adversary against 2 good agents guarding a hidden goal"))

@@ -31,10 +31,12 @@ two-team env:
                      field the chosen preset does not have is skipped
 ``league_defaults``  league settings of this scenario (``episodes_per_round``, ``eval_episodes``) used where
                      the user sets none
-``scripted_teams``   ``{name: factory}``: the scenario's own scripted teams, each ``factory(team, layout,
-                     seed) -> player`` (``layout`` the team's :class:`TeamLayoutSpec`; ``seed`` for a team with
-                     a generator of its own; the player has SB3's ``predict`` over the team's observation).
-                     They play by name wherever a scripted team is taken, beside ``idle`` and ``random``
+``scripted_teams``   ``{name: factory}`` or ``{name: (factory, teams)}``: the scenario's own scripted teams,
+                     each ``factory(team, layout, seed) -> player`` (``layout`` the team's
+                     :class:`TeamLayoutSpec`; ``seed`` for a team with a generator of its own; the player has
+                     SB3's ``predict`` over the team's observation), flying the ``teams`` named (default both;
+                     :meth:`Scenario.flies`). They play by name wherever a scripted team is taken, beside
+                     ``idle`` and ``random``
 ``anchors``          the scripted teams that rate this scenario's teams (live ratings, strength curves);
                      default ``("idle", "random")``
 ``outcome``          ``outcome(rewards, facts) -> winner``: who won one episode (a team name or ``"tie"``),
@@ -343,15 +345,22 @@ class Scenario:
                 raise ValueError(f"scenario {self.name!r}: league_defaults[{key!r}] must be an integer >= 1, "
                                  f"got {value!r}")
         scripted = self.scripted_teams
-        if not isinstance(scripted, Mapping) or not all(
-                isinstance(k, str) and re.match(r"^[a-z][a-z0-9_]*$", k) and callable(v) for k, v in scripted.items()):
-            raise ValueError(f"scenario {self.name!r}: scripted_teams must map lower-case names to factories, "
-                             f"got {scripted!r}")
+        if not isinstance(scripted, Mapping):
+            raise ValueError(f"scenario {self.name!r}: scripted_teams must be a mapping, got {scripted!r}")
+        specs = {}
+        for key, value in scripted.items():
+            factory, flies = (value, teams) if callable(value) else (tuple(value) + (None, None))[:2]
+            flies = tuple(flies) if isinstance(flies, (list, tuple)) else ()
+            if not (isinstance(key, str) and re.match(r"^[a-z][a-z0-9_]*$", key)) or not callable(factory) or \
+                    not flies or not set(flies) <= set(teams):
+                raise ValueError(f"scenario {self.name!r}: scripted_teams must map lower-case names to a factory or "
+                                 f"(factory, teams of {teams}), got {key!r}: {value!r}")
+            specs[key] = (factory, flies)
         clash = sorted(set(scripted) & set(BUILT_IN_SCRIPTED))
         if clash:
             raise ValueError(f"scenario {self.name!r}: scripted team name(s) {', '.join(clash)} are built in; "
                              "choose other names")
-        object.__setattr__(self, "scripted_teams", dict(scripted))
+        object.__setattr__(self, "scripted_teams", specs)
         anchors = tuple(self.anchors) if isinstance(self.anchors, (list, tuple)) else None
         if not anchors or len(set(anchors)) != len(anchors) or not all(
                 a in BUILT_IN_SCRIPTED or a in self.scripted_teams for a in anchors):
@@ -360,6 +369,10 @@ class Scenario:
         object.__setattr__(self, "anchors", anchors)
         if self.outcome is not None and not callable(self.outcome):
             raise ValueError(f"scenario {self.name!r}: outcome must be None or callable")
+
+    def flies(self, name: str, team: str) -> bool:
+        """Whether this scenario's own scripted team ``name`` flies ``team`` (False for a name it does not have)."""
+        return name in self.scripted_teams and team in self.scripted_teams[name][1]
 
     def winner(self, rewards: Mapping[str, float], facts: Mapping[str, float] | None = None) -> str:
         """Who won one episode: :attr:`outcome` of the summed rewards and facts (default :func:`reward_winner`).

@@ -26,7 +26,7 @@ import numpy as np
 from envs.config import UAVConfig
 from selfplay import scenarios
 from selfplay.teamview.opponents import (UAV_SCRIPTED_TEAMS, FrozenPolicy, NoisyTeam, is_scripted_name,
-                                         make_opponent)
+                                         make_opponent, scripted_names)
 from selfplay.teamview.seeding import derive_seed
 from selfplay.teamview.team_env import TeamEnv
 
@@ -166,6 +166,15 @@ def team_env(team: str, scenario: scenarios.Scenario, env_config: Any, **options
     return TeamEnv(team, "idle", scenario=scenario, **options, **dict(env_config or {}))
 
 
+def _check_name(spec: Any, scenario: str | scenarios.Scenario | None) -> None:
+    """Refuse a string that is neither a scripted team nor a snapshot file, naming the scenario's scripted teams."""
+    if isinstance(spec, str) and not is_scripted_name(spec) and not spec.endswith((".safetensors", ".zip")) \
+            and not Path(spec).is_file():
+        name = scenarios.get(scenario or scenarios.DEFAULT_SCENARIO).name
+        raise ValueError(f"unknown player {spec!r}: neither a scripted team of {name} "
+                         f"({', '.join(scripted_names(name))}) nor a snapshot file")
+
+
 def load_player(spec: Any) -> Any:
     """A snapshot path loaded as a :class:`~selfplay.teamview.opponents.FrozenPolicy`; anything else as it is.
 
@@ -229,6 +238,8 @@ def play_match(first: Any, second: Any, env_config: Any = None, *, seed: int = 0
     if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool):
         raise ValueError(f"seed must be an integer, got {seed!r}")
     seed = int(seed)
+    for spec in (first, second):
+        _check_name(spec, scenario)
     loaded = {side: spec if is_scripted_name(spec) else load_player(spec)
               for side, spec in (("first", first), ("second", second))}
     scenario, config = match_env_config(loaded, env_config, scenario)

@@ -73,6 +73,15 @@ def scripted_names(scenario: Any = None) -> tuple[str, ...]:
     return (*GENERIC_SCRIPTED, *drones, *scenario.scripted_teams)
 
 
+def flies(name: str, team: str, scenario: Any = None) -> bool:
+    """Whether the scripted team ``name`` flies ``team`` of ``scenario`` (``idle``, ``random`` and, for the
+    drones, the drone-flying teams fly either team; a scenario's own fly the teams it registered them for)."""
+    scenario = scenarios.get(scenarios.DEFAULT_SCENARIO if scenario is None else scenario)
+    if name not in scripted_names(scenario) or team not in scenario.teams:
+        return False
+    return name not in scenario.scripted_teams or scenario.flies(name, team)
+
+
 def is_scripted_name(spec: Any) -> bool:
     """Whether ``spec`` names a scripted team of some registered scenario (a built-in one or a scenario's own)."""
     if not isinstance(spec, str):
@@ -466,7 +475,10 @@ def make_opponent(opponent: Any, action_dim: int, seed: int | None = None,
         if name in own:
             if team is None or layout is None:
                 raise ValueError(f"the scripted team {name!r} needs the team it flies and its layout")
-            return own[name](team, layout, seed)
+            factory, teams = own[name]
+            if team not in teams:
+                raise ValueError(f"the scripted team {name!r} flies {', '.join(teams)}, not {team!r}")
+            return factory(team, layout, seed)
         if name in UAV_SCRIPTED_TEAMS:
             if config is None:
                 config = UAVConfig(n_per_team=action_dim // 3)
