@@ -53,6 +53,7 @@ import numpy as np
 import torch
 
 from selfplay.league import League, LeagueConfig
+from selfplay.measure import pinned_threads
 from selfplay.scenarios.uav import UAV_BARE_LEARNER
 
 PAPER_SECONDS = {"semi-static": 13.1, "simultaneous": 22.4}
@@ -190,7 +191,11 @@ def main(argv: list[str] | None = None) -> None:
         parser.error(f"--rounds must be >= 1, got {args.rounds}")
     if args.repeats < 1:
         parser.error(f"--repeats must be >= 1, got {args.repeats}")
-    torch.set_num_threads(args.threads)
+    with pinned_threads(args.threads):
+        _measure(args)
+
+
+def _measure(args: argparse.Namespace) -> None:
     print(f"python {platform.python_version()}, torch {torch.__version__} ({torch.get_num_threads()} threads), "
           f"numpy {np.__version__}; {args.rounds} rounds per mode, preset maddpg, seed {args.seed}")
     training: dict[tuple[str, str, str], list[float]] = {}

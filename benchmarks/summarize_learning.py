@@ -60,6 +60,15 @@ def kill_gains(curves: list[dict], k: int) -> list[tuple[float, float, float]] |
     return gains
 
 
+def _mean(values: list[float], spec: str) -> str:
+    """The mean with its 95 % t interval across the runs (no interval for one run)."""
+    interval = t_interval(values)
+    if interval is None:
+        return f"{sum(values) / len(values):{spec}} (one run)"
+    mean, low, high = interval
+    return f"{mean:{spec}} [{low:{spec}}, {high:{spec}}]"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python benchmarks/summarize_learning.py",
                                      description=__doc__.split("\n")[0])
@@ -82,16 +91,13 @@ def main(argv: list[str] | None = None) -> int:
         margins = [c["curve"][k]["margin"] for c in curves]
         kills = [c["curve"][k]["kills"] for c in curves]
         losses = [c["curve"][k]["losses"] for c in curves]
-        w, w_low, w_high = t_interval(wins)
-        m, m_low, m_high = t_interval(margins)
-        print(f"step {point['steps']:>6}: win % {' '.join(f'{x:3.0f}' for x in wins)}  mean {w:5.1f} "
-              f"[{w_low:5.1f}, {w_high:5.1f}]   margin mean {m:+6.1f} [{m_low:+6.1f}, {m_high:+6.1f}]"
+        print(f"step {point['steps']:>6}: win % {' '.join(f'{x:3.0f}' for x in wins)}  mean {_mean(wins, '5.1f')}"
+              f"   margin mean {_mean(margins, '+6.1f')}"
               f"   kills {sum(kills) / len(kills):.2f} losses {sum(losses) / len(losses):.2f}")
         gains = kill_gains(curves, k)
-        if gains is not None:
-            g, g_low, g_high = t_interval([gain[0] for gain in gains])
+        if gains is not None and None not in gains:
             print(f"{'':>13} kills {' '.join(f'{x:.2f}' for x in kills)}; vs idle, paired by seed: "
-                  f"{' '.join(f'{gain[0]:+.2f}' for gain in gains)}  mean {g:+.2f} [{g_low:+.2f}, {g_high:+.2f}]; "
+                  f"{' '.join(f'{gain[0]:+.2f}' for gain in gains)}  mean {_mean([g[0] for g in gains], '+.2f')}; "
                   f"{sum(gain[0] >= 0 for gain in gains)} of {len(gains)} at least idle's, "
                   f"{sum(gain[2] < 0 for gain in gains)} significantly below (95 %)")
     return 0

@@ -240,22 +240,41 @@ def test_bench_throughput_rejects_bad_arguments(argv, capsys):
 
 @pytest.mark.slow
 def test_bench_league_measures_the_code_paths_in_turn_and_checks_they_play_the_same_rounds(capsys, monkeypatch):
+    """Both paths play the same rounds, gradient steps included: the script's leagues are made small (a 10-step
+    warm-up instead of the preset's 2,000, 30-step episodes, small networks), so both of its rounds train."""
+    import functools
+
     bench = load_script("bench_league")
-    from selfplay.league import training
+    from selfplay.league import LeagueConfig, training
     from policies import presets
 
+    monkeypatch.setattr(bench, "LeagueConfig", functools.partial(
+        LeagueConfig, env={"max_steps": 30}, preset_overrides={"learning_starts": 10, "actor_hidden": [16],
+                                                               "critic_hidden": [32], "buffer_size": 1000}))
     paths = []
     use_path = bench.use_path
 
     def spy(league, path):
-        paths.append((path, [model.fast_update for model in use_path(league, path).models.values()]))
+        paths.append((path, [(model.fast_update, model.fast_update_applies())
+                             for model in use_path(league, path).models.values()]))
         return league
     monkeypatch.setattr(bench, "use_path", spy)
-    bench.main(["--rounds", "1", "--modes", "semi-static", "--paths", "fast", "sb3"])
+    measured = []
+    measure = bench.measure
+
+    def measure_spy(*args, **kwargs):
+        measured.append(measure(*args, **kwargs))
+        return measured[-1]
+    monkeypatch.setattr(bench, "measure", measure_spy)
+    bench.main(["--rounds", "2", "--modes", "semi-static", "--paths", "fast", "sb3"])
     out = capsys.readouterr().out
     for label in ("path fast, repeat 1", "path sb3, repeat 1", "semi-static   train"):
         assert label in out, label
-    assert paths == [("fast", [True, True]), ("sb3", [False, False])]
+    assert paths == [("fast", [(True, True)] * 2), ("sb3", [(False, False)] * 2)]
+    fast, sb3 = (m["rows"] for m in measured)
+    assert all(row["gradient_steps"] > 0 for row in fast), fast  # the two paths' updates ran in every round
+    assert fast == sb3  # the script's own check passed (it exits otherwise); the rows are the same, here too
+    assert out.count("2 training rounds:") == 2 and "training rounds (train + eval), all repeats:" in out
     assert training.make_model is presets.make_model  # the league's model factory is the library's, unpatched
 
 
@@ -309,16 +328,60 @@ def test_bench_league_counts_the_evaluation_steps_of_a_round(tmp_path):
     assert ends[0] == 2 and 2 <= count[0] == steps[0] <= 60  # two evaluation episodes of at most 30 steps
 
 
-def test_bench_league_breaks_the_evaluation_step_down_and_restores_predict():
+def test_bench_league_breaks_the_evaluation_step_down_and_restores_predict(monkeypatch):
+    """On a clock that moves only inside the calls (2 us in each ``FrozenPolicy.predict``, 10 us in each step of the
+    game, 1 us in the rest of each env step), the breakdown reads exactly those costs: both teams' predict and the
+    game's step timed apart from the rest, per step of the timed episodes (the warm-up left out)."""
+    from types import SimpleNamespace
+
+    import torch
+
     bench = load_script("bench_league")
     from selfplay.teamview.opponents import FrozenPolicy
 
+    now = [0.0]
+    monkeypatch.setattr(bench, "time", SimpleNamespace(perf_counter=lambda: now[0]))
+
+    def costing(seconds, call):
+        def wrapper(*args, **kwargs):
+            now[0] += seconds
+            return call(*args, **kwargs)
+        return wrapper
+
+    monkeypatch.setattr(FrozenPolicy, "predict", costing(2e-6, FrozenPolicy.predict))
+    env_steps, played = [0], {}  # env steps so far; evaluation round -> its env steps
+    league_class = bench.League
+
+    def league(config, out):  # the breakdown's league, its evaluation env's calls made to cost
+        made = league_class(config, out)
+        env, evaluate = made.eval_env, made.evaluate
+        env.game.step = costing(10e-6, env.game.step)
+        step = costing(1e-6, env.step)
+
+        def env_step(action):
+            env_steps[0] += 1
+            return step(action)
+
+        def counted_evaluate(round_index):
+            before = env_steps[0]
+            result = evaluate(round_index)
+            played[round_index] = env_steps[0] - before
+            return result
+
+        env.step, made.evaluate = env_step, counted_evaluate
+        return made
+    monkeypatch.setattr(bench, "League", league)
     predict = FrozenPolicy.predict
-    parts = bench.evaluation_breakdown(seed=1, speed=0.05, episodes=1)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # the script's default (--threads 1): tiny products are slow on a busy machine otherwise
+    try:
+        parts = bench.evaluation_breakdown(seed=1, speed=0.05, episodes=2)
+    finally:
+        torch.set_num_threads(threads)
     assert FrozenPolicy.predict is predict
-    assert parts["predict"] > 0 and parts["game"] > 0 and 50 < parts["steps"] <= 400
-    assert parts["predict"] + parts["game"] + parts["rest"] == pytest.approx(parts["step"])
-    assert parts["predict"] + parts["game"] < parts["step"]  # the wrappers time parts of the step, not all of it
+    assert sorted(played) == [0, 1, 2] and all(50 < n <= 400 for n in played.values())  # a warm-up, two timed
+    assert parts == pytest.approx({"step": 2 * 2 + 10 + 1, "predict": 2 * 2, "game": 10, "rest": 1,
+                                   "steps": (played[1] + played[2]) / 2}, rel=1e-6)
 
 
 def test_bench_league_builds_each_paths_models(tmp_path):
@@ -337,6 +400,18 @@ def test_bench_league_rejects_bad_arguments(argv):
     with pytest.raises(SystemExit) as exc:
         load_script("bench_league").main(argv)
     assert exc.value.code == 2
+
+
+def t_interval_by_hand(values, confidence=0.95):
+    """(mean, low, high): mean ± t_{(1+c)/2, n-1} · s / sqrt(n), written out with ``scipy.stats.t`` (not the
+    measurement core's :func:`~selfplay.measure.t_interval`, which the code under test calls)."""
+    import numpy as np
+    from scipy import stats
+
+    sample = np.asarray(values, dtype=float)
+    mean = sample.mean()
+    half = stats.t.ppf(0.5 + confidence / 2, sample.size - 1) * sample.std(ddof=1) / np.sqrt(sample.size)
+    return mean, mean - half, mean + half
 
 
 def _load_strength():
@@ -377,14 +452,19 @@ def test_bench_league_strength_plays_both_teams_against_idle(tiny_league, tmp_pa
         assert sum(result[team]["episode_kills"]) / 3 == pytest.approx(result[team]["kills"])
         assert sum(result["idle"]["episode_kills"][team]) / 3 == pytest.approx(
             result["idle"]["kills"] if team == "red" else result["idle"]["losses"])
-        gain, low, high = _load_strength().paired_kills_against_idle(result, team)
+        gain = _load_strength().paired_kills_against_idle(result, team)
         idle_kills = result["idle"]["kills"] if team == "red" else result["idle"]["losses"]
-        assert gain == pytest.approx(result[team]["kills"] - idle_kills) and low <= gain <= high
+        assert gain[0] == pytest.approx(result[team]["kills"] - idle_kills)
+        # the interval pairs the episodes seed by seed: the t interval of the per-episode differences
+        assert gain == pytest.approx(t_interval_by_hand(
+            [a - b for a, b in zip(result[team]["episode_kills"], result["idle"]["episode_kills"][team])]))
     assert "kills minus idle's in the seat" in summary
     assert out.count("advantage over idle in its seat") == 2
     module = _load_strength()
-    mean, low, high = module.paired_against_idle(result, "blue")
-    assert mean == pytest.approx(blue_advantage) and low <= mean <= high
+    assert module.paired_against_idle(result, "blue")[0] == pytest.approx(blue_advantage)
+    for team, seat in (("red", 1.0), ("blue", -1.0)):  # idle's margin in the seat: red - blue, or its negation
+        assert module.paired_against_idle(result, team) == pytest.approx(t_interval_by_hand(
+            [a - seat * b for a, b in zip(result[team]["episode_margins"], result["idle"]["episode_margins"])]))
     assert "significantly" in summary
     row = module.summarize([result])[0]
     bounds = [module.paired_against_idle(result, team) for team in ("red", "blue")]
@@ -475,20 +555,11 @@ def test_summaries_from_blue_side_flip_margin_wins_kills_and_losses():
     assert (red["margin"], blue["margin"]) == (-1.0, 1.0)
     assert (red["win_rate"], blue["win_rate"]) == (0.5, 0.5)
     assert (red["kills"], red["losses"], blue["kills"], blue["losses"]) == (1.5, 1.5, 1.5, 1.5)
-    rows[1]["winner"] = "tie"
-    assert summarize_matches(rows, team="blue")["win_rate"] == 1.0 / 2
+    rows[1]["winner"] = "tie"  # a tie is worth a half to either side
+    assert summarize_matches(rows, team="blue")["win_rate"] == (1.0 + 0.5) / 2
+    assert summarize_matches(rows)["win_rate"] == (0.0 + 0.5) / 2
     with pytest.raises(ValueError, match="team"):
         summarize_matches(rows, team="green")
-
-
-def test_paired_intervals_pair_item_by_item():
-    from selfplay.analysis.evaluation import paired_interval
-
-    mean, low, high = paired_interval([2, 3, 1, 4], [1, 2, 1, 2])  # differences 1, 1, 0, 2
-    assert mean == 1.0 and low < 1.0 < high
-    assert paired_interval([2, 3], [1, 2]) == (1.0, 1.0, 1.0)  # no spread, no width
-    with pytest.raises(ValueError):
-        paired_interval([1, 2], [1])
 
 
 def _load_mpe():
@@ -693,47 +764,35 @@ def test_grid_schedule_reads_the_overhead_off_compare_json(tmp_path, capsys):
     assert bench.main([str(tmp_path / "missing")]) == 2
 
 
-def test_mkl_alignment_compares_each_offset_with_the_aligned_product():
+def test_mkl_alignment_compares_each_offset_with_the_aligned_product(monkeypatch):
+    """Each offset's product is compared with the one at offset 0, in units in the last place: a product that
+    rounds by its input's alignment (made here: one ulp up off a 16-byte boundary) shows at exactly those offsets,
+    one that does not shows nowhere."""
+    import numpy as np
+    import torch
+    from types import SimpleNamespace
+
     bench = load_script("mkl_alignment")
-    worst = bench.ulp_differences(rows=4, inputs=31, outputs=8, trials=2)
-    assert sorted(worst) == list(range(0, 64, 4)) and worst[0] == 0
-    assert all(isinstance(v, int) and v >= 0 for v in worst.values())
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # the script's (tiny products are slow on a busy machine with more)
+    try:
+        worst = bench.ulp_differences(rows=4, inputs=31, outputs=8, trials=2)  # this machine's own product
+    finally:
+        torch.set_num_threads(threads)
+    assert sorted(worst) == list(range(0, 64, 4)) and all(isinstance(v, int) and v >= 0 for v in worst.values())
 
+    def linear(ulps):  # an exact product (the same bits at any address), moved `ulps` up off a 16-byte boundary
+        def product(x, weight, bias):
+            exact = (x.double() @ weight.double().T + bias.double()).float().numpy()
+            for _ in range(ulps if x.data_ptr() % 16 else 0):
+                exact = np.nextafter(exact, np.float32(np.inf))
+            return torch.as_tensor(exact)
+        return product
 
-def test_bench_strength_curve_plays_every_snapshot_and_resumes(tmp_path, capsys):
-    from selfplay.league import LeagueConfig, run_league
-
-    bench = load_script("bench_strength_curve")
-    run = tmp_path / "semi"
-    run_league(LeagueConfig(rounds=2, seed=3, env={"max_steps": 20}, rate_every=0, quiet=True,
-                            preset_overrides={"actor_hidden": [8], "critic_hidden": [16], "learning_starts": 10}), run)
-    out = tmp_path / "curve"
-    argv = [str(run), "--out", str(out), "--rounds", "1", "2", "--against", "idle", "intercept", "--episodes", "2",
-            "--workers", "1"]
-    assert bench.main(argv) == 0
-    rows = bench.read_episodes(out / "episodes.csv")
-    assert len(rows) == 2 * 2 * 2 * 2  # rounds x teams x anchors x episodes
-    assert {(r["team"], r["round"], r["anchor"]) for r in rows} == {
-        (t, n, a) for t in ("red", "blue") for n in (1, 2) for a in ("idle", "intercept")}
-    assert all(r["outcome"] in (0.0, 0.5, 1.0) for r in rows)
-    printed = capsys.readouterr().out
-    assert "semi-static" in printed and "rise   1 ->   2" in printed and "scripted exploiter" in printed and "decided alike" in printed
-    assert bench.main(argv) == 0  # a rerun plays nothing again
-    assert len(bench.read_episodes(out / "episodes.csv")) == len(rows)
-    assert bench.main(["--from-csv", str(out / "episodes.csv")]) == 0
-    capsys.readouterr()
-    assert bench.main(["--from-csv", str(out / "episodes.csv"), "--versus", str(out / "episodes.csv")]) == 0
-    assert "round   2, vs the panel:  +0.0 [ +0.0,  +0.0]" in capsys.readouterr().out  # itself: no difference
-    import gzip
-    import shutil
-
-    with open(out / "episodes.csv", "rb") as plain, gzip.open(tmp_path / "episodes.csv.gz", "wb") as packed:
-        shutil.copyfileobj(plain, packed)  # how results/ stores them
-    assert bench.read_episodes(tmp_path / "episodes.csv.gz") == rows
-    with pytest.raises(SystemExit):
-        bench.main([str(run), "--out", str(out), "--episodes", "0"])
-    with pytest.raises(SystemExit):  # a folder that is not a run
-        bench.main([str(out), "--out", str(tmp_path / "other")])
+    for ulps in (0, 1, 3):
+        monkeypatch.setattr(bench, "F", SimpleNamespace(linear=linear(ulps)))
+        worst = bench.ulp_differences(rows=4, inputs=31, outputs=8, trials=2)
+        assert worst == {offset: ulps if offset % 16 else 0 for offset in range(0, 64, 4)}, worst
 
 
 def test_bench_rating_cost_sets_the_ratings_against_the_run(tmp_path, capsys):

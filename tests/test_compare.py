@@ -9,6 +9,7 @@ import math
 import os
 from pathlib import Path
 
+import numpy as np
 import pytest
 from PIL import Image
 
@@ -341,9 +342,21 @@ def test_the_grid_plays_the_modes_head_to_head_and_reports_it(local_grid):
     assert {r["semi_static_seat"] for r in rows} == {"red", "blue"}
     assert len({r["seed"] for r in rows}) == 2  # the same seeds for every pairing
     (cell,) = summarize(rows)
-    assert cell.win_share[1] <= cell.win_share[0] <= cell.win_share[2]
-    assert cell.margin[1] <= cell.margin[0] <= cell.margin[2]
-    assert cell.pair_shares.shape == (2, 2)
+    # every run pair's mean over its seats and episodes, from the rows themselves
+    semis = sorted({r["semi_static_run"] for r in rows})
+    simuls = sorted({r["simultaneous_run"] for r in rows})
+
+    def pair_means(value):
+        return np.array([[np.mean([value(r) for r in rows if (r["semi_static_run"], r["simultaneous_run"]) == (s, m)])
+                          for m in simuls] for s in semis])
+
+    shares = pair_means(lambda r: r["outcome"])
+    margins = pair_means(lambda r: r["semi_static_reward"] - r["simultaneous_reward"])
+    np.testing.assert_array_equal(cell.pair_shares, shares)
+    # 2 x 2 runs: a resample of both sets is one of 16 equally likely picks, and the lowest (highest) mean, one pair
+    # repeated, comes up 1 time in 16, more than the 2.5 % tail: the 95 % interval spans the pair means' range
+    for interval, means in ((cell.win_share, shares), (cell.margin, margins)):
+        assert interval == pytest.approx((means.mean(), means.min(), means.max()), rel=1e-9, abs=1e-12)
     text = (out / "report.md").read_text()
     assert "## Head to head" in text and (out / "head_to_head_speed0.05.png").is_file()
 

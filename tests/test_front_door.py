@@ -12,12 +12,14 @@ import pytest
 import torch as th
 
 import selfplay
+from envs.config import UAVConfig
+from envs.observations import EXTENDED_ALIVE, EXTENDED_DONE, obs_dim
 from policies.presets import applied_training, make_model
 from selfplay.league import League, LeagueConfig, run_league
 from selfplay.league.config import PURPOSE
 from selfplay.league.training import make_team_env, make_team_model, seed_training
 from selfplay.teamview.match import MatchResult, play_episode
-from selfplay.teamview.opponents import FrozenPolicy, IdleTeam, NoisyTeam
+from selfplay.teamview.opponents import FrozenPolicy, IdleTeam, InterceptTeam, NoisyTeam
 from selfplay.teamview.seeding import derive_seed
 from selfplay.teamview.team_env import TeamEnv
 from selfplay.teamview.training import TrainingConfig, make_training_env, training_config
@@ -158,12 +160,65 @@ def test_play_episode_is_the_one_loop_and_seeds_reproduce():
     assert steps[0] == (True, False) and steps[-1][1] is True and not any(d for _, d in steps[:-1])
 
 
+def perturb_actor(model, seed=0, scale=0.3):
+    """Move every actor weight by a fixed random amount: the presets start the actor's last layer at zero (every
+    residual 0), under which a policy flown over its prior and the prior alone cannot be told apart."""
+    generator = th.Generator().manual_seed(seed)
+    with th.no_grad():
+        for p in model.policy.actor.parameters():
+            p.add_(th.randn(p.shape, generator=generator, dtype=p.dtype) * scale)
+
+
+def steering_observations(team: str, rows: int = 8) -> np.ndarray:
+    """``rows`` team observations of the tiny scenario's start in which every drone has a live enemy ahead of it
+    within the intercept radius (so the prior turns it), each at its own random place and drone velocity."""
+    config = UAVConfig(**TINY_ENV)
+    n, local = config.n_per_team, obs_dim(config.obs_mode)
+    start, _ = TeamEnv(team, "idle", **TINY_ENV).reset(seed=0)
+    batch = np.repeat(start[None], rows, axis=0)
+    g = np.random.default_rng(0)
+    for b in range(rows):
+        for k in range(n):
+            drone = batch[b, k * local:(k + 1) * local]  # a view: the edits land in the batch
+            assert drone[EXTENDED_ALIVE] == 1.0 and drone[EXTENDED_DONE] == 0.0
+            heading = drone[0:2] / np.linalg.norm(drone[0:2])  # toward the drone's target
+            turn = g.uniform(-1.0, 1.0)
+            rotation = np.array([[np.cos(turn), -np.sin(turn)], [np.sin(turn), np.cos(turn)]])
+            drone[12:14] = g.uniform(0.4, 1.2) * rotation @ heading  # the nearest enemy, < 1.5 m and ahead
+            drone[14] = g.uniform(-0.3, 0.3)
+            drone[9:12] = g.uniform(0.05, 0.3) * np.array([*(rotation.T @ heading), g.uniform(-0.3, 0.3)])
+    return batch
+
+
 def test_frozen_policy_of_a_model_plays_its_prior(tmp_path):
+    """A model trained over the intercept prior is played over it: the frozen policy flies
+    ``clip(intercept(obs) + 0.25 * residual, -1, 1)``, the residual being the model's own deterministic action."""
     model = selfplay.train_team("blue", opponent="idle", steps=0, seed=1, preset=TINY_PRESET, env=TINY_ENV)
-    frozen = FrozenPolicy.from_model(model)
-    assert frozen.prior is not None  # trained over the prior, played over it
+    assert (model.policy.action_prior, model.policy.action_prior_scale) == ("intercept", 0.25)
+    obs = steering_observations("blue")
+    # the intercept rule alone, from a fresh memory (as a fresh frozen policy's prior starts)
+    prior = InterceptTeam(UAVConfig(**TINY_ENV)).actions(obs).reshape(len(obs), -1)
+    assert np.abs(prior).max() > 0.5  # the rule turns the drones
+    # the untrained residual is 0: the frozen policy flies the prior itself
+    assert not model.predict(obs, deterministic=True)[0].any()
+    np.testing.assert_array_equal(FrozenPolicy.from_model(model).predict(obs)[0], prior.astype(np.float32))
+    # a non-zero residual is added over the prior at the policy's scale
+    perturb_actor(model)
+    residual = model.predict(obs, deterministic=True)[0]
+    assert np.abs(residual).max() > 0.5
+    played = FrozenPolicy.from_model(model).predict(obs)[0]
+    np.testing.assert_allclose(played, np.clip(prior + 0.25 * residual.astype(np.float64), -1.0, 1.0),
+                               rtol=0, atol=1e-6)
+    assert np.abs(played - prior).max() > 0.1 and np.abs(played - residual).max() > 0.1
+
+    # a bare model plays its own actor: its (non-zero) action, bit for bit
     bare = selfplay.train_team("blue", opponent="idle", steps=0, seed=1, preset=TINY_PRESET, env=TINY_ENV,
                                training={"action_prior": None})
     assert FrozenPolicy.from_model(bare).prior is None
-    obs = np.zeros(bare.observation_space.shape, np.float32)
-    assert np.array_equal(FrozenPolicy.from_model(bare).predict(obs)[0], bare.predict(obs, deterministic=True)[0])
+    perturb_actor(bare)
+    expected = bare.predict(obs, deterministic=True)[0]
+    assert np.abs(expected).max() > 0.5
+    np.testing.assert_array_equal(FrozenPolicy.from_model(bare).predict(obs)[0], expected)
+    for row in obs[:2]:  # one observation at a time too
+        np.testing.assert_array_equal(FrozenPolicy.from_model(bare).predict(row)[0],
+                                      bare.predict(row, deterministic=True)[0])

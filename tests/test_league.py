@@ -150,41 +150,90 @@ def test_same_seed_same_rounds_and_different_seed_differs(tmp_path):
     assert a != c
 
 
+HOLD_AT_COMMIT = """
+import signal
+import sys
+from pathlib import Path
+
+from selfplay.league import checkpoint
+from selfplay.league.cli import main
+
+marker, hold = Path(sys.argv[1]), int(sys.argv[2])
+real_atomic_write = checkpoint.atomic_write
+
+
+def atomic_write(path, write):
+    path = Path(path)
+    if (path.name == "LATEST" and (path.parent / f"round_{hold:03d}").is_dir() and path.is_file()
+            and path.read_text().strip() == f"round_{hold - 1:03d}"):
+        marker.write_text("held")  # round `hold` is on disk in full (snapshots, models, buffers, state) ...
+        while True:  # ... and LATEST never moves to it: the run is killed here
+            signal.pause()
+    return real_atomic_write(path, write)
+
+
+checkpoint.atomic_write = atomic_write
+sys.exit(main(sys.argv[3:]))
+"""
+"""A league command line (``selfplay.league.cli.main`` with the rest of argv) that stops at one point of its run: the
+moment it would commit round ``argv[2]`` (move ``checkpoint/LATEST`` to it), after writing that round's every other
+file. It writes the marker file ``argv[1]`` and waits there to be killed: the kill lands at the same place however
+slow the machine."""
+
+
 @pytest.mark.slow
-def test_resume_after_sigkill_equals_an_uninterrupted_run(tmp_path):
+def test_resume_after_sigkill_equals_an_uninterrupted_run(tmp_path, monkeypatch):
     # one torch thread in this process and in the child: the same arithmetic whatever else runs on the machine
     threads = th.get_num_threads()
     th.set_num_threads(1)
     try:
-        _resume_after_sigkill(tmp_path)
+        _resume_after_sigkill(tmp_path, monkeypatch)
     finally:
         th.set_num_threads(threads)
 
 
-def _resume_after_sigkill(tmp_path):
-    reference = tmp_path / "reference"
-    run_league(tiny(rounds=5), reference)
-    killed = tmp_path / "killed"
-    command = [sys.executable, "-m", "selfplay.league", "--rounds", "5", "--seed", "3", "--out", str(killed),
-               *CLI_TINY]
+def _resume_after_sigkill(tmp_path, monkeypatch):
+    killed, marker, errors = tmp_path / "killed", tmp_path / "held", tmp_path / "child_stderr.txt"
+    argv = ["--rounds", "5", "--seed", "3", "--out", str(killed), *CLI_TINY]
     child_env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    process = subprocess.Popen(command, cwd=REPO, env=child_env, stdout=subprocess.DEVNULL,
-                               stderr=subprocess.DEVNULL)
-    deadline = time.time() + 120
-    while time.time() < deadline and process.poll() is None:
-        latest = killed / "checkpoint" / "LATEST"
-        if latest.is_file() and latest.read_text().strip() >= "round_002":
-            break
-        time.sleep(0.05)
-    process.send_signal(signal.SIGKILL)
-    process.wait()
-    done = len(rows_of(killed)) if (killed / "rounds.csv").exists() else 0
-    assert 1 <= done < 5, "the kill should land mid-run"
-    assert main(["--rounds", "5", "--seed", "3", "--out", str(killed), "--resume", *CLI_TINY]) == 0
+    with open(errors, "w") as stderr:
+        process = subprocess.Popen([sys.executable, "-c", HOLD_AT_COMMIT, str(marker), "3", *argv], cwd=REPO,
+                                   env=child_env, stdout=subprocess.DEVNULL, stderr=stderr)
+    try:
+        reference = tmp_path / "reference"
+        run_league(tiny(rounds=5), reference)  # meanwhile
+        bound = time.monotonic() + 300  # a safety net only: the child cannot pass the point it is held at
+        while not marker.exists():
+            assert process.poll() is None, f"the run ended before round 3's commit:\n{errors.read_text()}"
+            assert time.monotonic() < bound, "the run did not reach round 3's commit in 300 s"
+            time.sleep(0.05)
+        process.send_signal(signal.SIGKILL)
+    finally:
+        process.kill()
+        process.wait()
+    assert process.returncode == -signal.SIGKILL
+    # killed between round 3's files and their commit: round 2 is the last completed round
+    checkpoint = killed / "checkpoint"
+    assert (checkpoint / "LATEST").read_text().strip() == "round_002"
+    assert (checkpoint / "round_003" / "state.json").is_file()
+    assert (killed / "snapshots" / "red" / "round_003.safetensors").is_file()
+    assert [r["round"] for r in rows_of(killed)] == ["1", "2"]
+
+    played = []
+    real_play_round = League.play_round
+
+    def spy(self, round_index):
+        played.append(round_index)
+        return real_play_round(self, round_index)
+
+    monkeypatch.setattr(League, "play_round", spy)
+    assert main([*argv, "--resume"]) == 0
+    assert played == [3, 4, 5]  # resumed from round 2's checkpoint, not replayed from the start
     assert without_times(rows_of(killed)) == without_times(rows_of(reference))
-    ref_actor = actor_state(reference / "snapshots" / "red" / "round_005.safetensors")
-    resumed_actor = actor_state(killed / "snapshots" / "red" / "round_005.safetensors")
-    assert all(th.equal(ref_actor[k], resumed_actor[k]) for k in ref_actor)
+    for team in ("red", "blue"):
+        ref_actor = actor_state(reference / "snapshots" / team / "round_005.safetensors")
+        resumed_actor = actor_state(killed / "snapshots" / team / "round_005.safetensors")
+        assert all(th.equal(ref_actor[k], resumed_actor[k]) for k in ref_actor), team
 
 
 @pytest.mark.slow

@@ -94,7 +94,13 @@ def test_round_trip_is_bit_identical(tmp_path, preset, algo):
     assert rebuilt.learning_rate == model.learning_rate and rebuilt.batch_size == model.batch_size
     assert rebuilt.train_freq == model.train_freq and rebuilt.gamma == model.gamma
     assert np.array_equal(rebuilt.action_noise._sigma, model.action_noise._sigma)
-    rebuilt.learn(40)  # a rebuilt model trains (fresh optimizers, empty buffer)
+    # a rebuilt model trains (fresh optimizers, empty buffer): past its learning_starts, every actor tensor moves
+    assert rebuilt.learning_starts == 10 and rebuilt.replay_buffer.pos == 0 and rebuilt._n_updates == 0
+    untrained = {k: v.detach().clone() for k, v in rebuilt.policy.actor.state_dict().items()}
+    rebuilt.learn(40)
+    assert rebuilt.num_timesteps == 40 and rebuilt._n_updates > 0
+    trained = rebuilt.policy.actor.state_dict()
+    assert all(not th.equal(untrained[k], trained[k]) for k in untrained), "the rebuilt actor did not train"
     assert load_model(path).predict(obs, deterministic=True)[0].shape == expected.shape  # without an env too
 
     info = read_info(path)

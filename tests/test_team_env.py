@@ -20,6 +20,14 @@ TINY = dict(actor_hidden=(16,), critic_hidden=(32,))
 SHORT = dict(max_steps=60)
 
 
+def perturb_actor(model, seed=0, scale=0.3):
+    """Move every actor weight by a fixed random amount (the presets start the actor's last layer at zero)."""
+    generator = th.Generator().manual_seed(seed)
+    with th.no_grad():
+        for p in model.policy.actor.parameters():
+            p.add_(th.randn(p.shape, generator=generator, dtype=p.dtype) * scale)
+
+
 def tiny_model(env, preset="matd3", seed=0, **overrides):
     n, local, _ = team_layout(env.config)
     merged = {"buffer_size": 5_000, "learning_starts": 20}
@@ -144,6 +152,7 @@ def test_frozen_opponent_stays_bit_identical_across_learn_calls():
     red_env = TeamEnv("red", "idle", **SHORT)
     blue_env = TeamEnv("blue", "idle", **SHORT)
     blue = tiny_model(blue_env, seed=1)
+    perturb_actor(blue)  # non-zero actions: a zero-output actor (the presets' start) plays alike whatever it is
     red_env.set_opponent(blue)  # a live model is frozen as a private copy
     frozen = red_env.opponent
     frozen_source = copy.deepcopy(blue.policy)  # what blue was when it was frozen
@@ -151,13 +160,18 @@ def test_frozen_opponent_stays_bit_identical_across_learn_calls():
     assert all(not p.requires_grad for p in frozen.actor.parameters())
     before = frozen.state_dict()
     red = tiny_model(red_env, seed=0)
+    probe = TeamEnv("red", "idle", **SHORT)  # red's observations to act on, off red's training env
+    g = np.random.default_rng(0)
+    obs = np.stack([probe.reset(seed=0)[0]] + [probe.step(g.uniform(-1, 1, 12))[0] for _ in range(7)])
     for _ in range(3):
         red.learn(150, reset_num_timesteps=False)
         blue.learn(150, reset_num_timesteps=False)  # the source keeps training: the copy must not follow
         after = frozen.state_dict()
         assert all(th.equal(before[k], after[k]) for k in before)
-        obs = red_env.observation_space.sample()
-        assert np.array_equal(frozen.predict(obs)[0], frozen_source.predict(obs, deterministic=True)[0])
+        played = frozen.predict(obs)[0]
+        assert np.abs(played).max() > 0.5
+        assert np.array_equal(played, frozen_source.predict(obs, deterministic=True)[0])
+        assert not np.allclose(played, blue.predict(obs, deterministic=True)[0], rtol=0, atol=1e-4)  # blue moved on
     trained = blue.policy.actor.state_dict()  # the source did change
     assert not all(th.equal(before[k], trained[k]) for k in before)
 
@@ -206,7 +220,13 @@ def test_snapshot_round_trip_is_exact(tmp_path, preset, algo):
         assert all(th.equal(params[k], restored_params[k]) for k in params)
     assert np.array_equal(policy.predict(obs, deterministic=True)[0], expected)
     assert np.array_equal(rebuilt.predict(obs, deterministic=True)[0], expected)
-    rebuilt.learn(50)  # a rebuilt model trains (fresh optimizers, empty buffer)
+    # a rebuilt model trains (fresh optimizers, empty buffer): past its learning_starts, every actor tensor moves
+    assert rebuilt.learning_starts == 20 and rebuilt.replay_buffer.pos == 0 and rebuilt._n_updates == 0
+    untrained = {k: v.detach().clone() for k, v in rebuilt.policy.actor.state_dict().items()}
+    rebuilt.learn(50)
+    assert rebuilt.num_timesteps == 50 and rebuilt._n_updates > 0
+    trained = rebuilt.policy.actor.state_dict()
+    assert all(not th.equal(untrained[k], trained[k]) for k in untrained), "the rebuilt actor did not train"
 
     full = tmp_path / "full.zip"
     model.save(full)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch as th
 from stable_baselines3.common.vec_env import DummyVecEnv, VecCheckNan, VecEnv, VecMonitor
 
 from policies import make_model
@@ -81,10 +82,20 @@ def _tiny_model(env, seed=0, **overrides):
                                                       **overrides})
 
 
+def perturb_actor(model, seed=0, scale=0.3):
+    """Move every actor weight by a fixed random amount: the presets start the actor's last layer at zero, and an
+    actor whose every action is 0 agrees with any other way of computing it."""
+    generator = th.Generator().manual_seed(seed)
+    with th.no_grad():
+        for p in model.policy.actor.parameters():
+            p.add_(th.randn(p.shape, generator=generator, dtype=p.dtype) * scale)
+
+
 def test_frozen_policy_opponent_acts_in_one_batched_pass():
     """One forward pass for the B arenas; it agrees with B one-row passes to float32 rounding, and is the same
     bit for bit at B = 1."""
     source = _tiny_model(TeamEnv("red", "idle"))
+    perturb_actor(source)
     frozen = FrozenPolicy.from_model(source)
     calls = []
     original = frozen.actor.actions_from_features  # the actor's inference after its identity features extractor
@@ -97,10 +108,17 @@ def test_frozen_policy_opponent_acts_in_one_batched_pass():
     vec = TeamVecEnv("blue", frozen, num_envs=4)
     vec.seed(0)
     vec.reset()
-    batched = vec._opponent_actions()
+    g = np.random.default_rng(1)
+    for _ in range(20):  # the arenas start alike: random steps make every arena's observation its own
+        vec.step(g.uniform(-1, 1, (4,) + vec.action_space.shape).astype(np.float32))
+    assert np.ptp(vec._opponent_obs, axis=0).max() > 0.1
+    calls.clear()
+    batched = vec._opponent_actions().reshape(4, -1)
     assert calls == [4]
     one_by_one = np.stack([frozen.predict(o)[0] for o in vec._opponent_obs])
-    np.testing.assert_allclose(batched.reshape(4, -1), one_by_one, rtol=0, atol=1e-5)
+    assert np.abs(one_by_one).max() > 0.5  # a non-zero actor ...
+    assert np.ptp(one_by_one, axis=0).max() > 1e-3  # ... acting differently in each arena
+    np.testing.assert_allclose(batched, one_by_one, rtol=0, atol=1e-5)
     # B = 1 runs exactly as one TeamEnv
     vec1, dummy1 = _pair("blue", frozen, 1, seed=8)
     _assert_same_run(vec1, dummy1, steps=100)
