@@ -93,7 +93,7 @@ def test_scenario_defaults_are_recorded_and_a_resumed_run_equals_a_straight_one(
     recorded = json.loads((tmp_path / "straight" / "config.json").read_text())
     assert recorded["episodes_per_round"] == 20 and recorded["eval_episodes"] == 1
     assert recorded["preset_resolved"]["actor_hidden"] == [64, 64]
-    assert recorded["preset_resolved"]["critic_hidden"] == [64, 64]
+    assert recorded["preset_resolved"]["critic_hidden"] == [64, 64] and recorded["preset_resolved"]["batch_size"] == 256
     straight, resumed = _rows(tmp_path / "straight" / "rounds.csv"), _rows(tmp_path / "resumed" / "rounds.csv")
     assert straight == resumed
     assert all(row["winner"] == ("adversary" if int(row["touches"]) > 0 else "good") for row in straight)

@@ -38,8 +38,9 @@ import numpy as np
 from selfplay.scenarios import mpe_teams
 from selfplay.scenarios.registry import Scenario, register
 
-MPE_PRESET_DEFAULTS = {"actor_hidden": (64, 64), "critic_hidden": (64, 64)}
-"""The mpe2 games' network sizes (the drones' presets are wider; 64-64 learns tag: docs/experiments.md)."""
+MPE_PRESET_DEFAULTS = {"actor_hidden": (64, 64), "critic_hidden": (64, 64), "batch_size": 256}
+"""The mpe2 games' networks and batch, MADDPG's own sizes (Lowe et al. 2017); the drones' presets are wider, and on
+tag these learn faster (docs/experiments.md, "Yardsticks and a predator-prey check")."""
 MPE_LEAGUE_DEFAULTS = {"episodes_per_round": 20}
 """Training episodes a round for the mpe2 games (an episode is 25 steps)."""
 
