@@ -37,7 +37,8 @@ def test_help_lists_every_subcommand_with_its_summary(capsys):
     lines = out.splitlines()
     for name, command in COMMANDS.items():
         assert any(line.split() == [name, *command.summary.split()] for line in lines), name
-    assert list(COMMANDS) == ["league", "compare", "report", "ratings", "exploit", "replay", "snapshots"]
+    assert list(COMMANDS) == ["league", "compare", "report", "ratings", "exploit", "curves", "generations", "replay",
+                             "snapshots"]
 
 
 @pytest.mark.parametrize("name", list(COMMANDS))

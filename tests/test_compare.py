@@ -401,7 +401,7 @@ def test_a_mode_flying_a_stronger_team_wins_the_head_to_head(tmp_path, monkeypat
     def run(mode, seed):
         path = tmp_path / f"{mode}_seed{seed}"
         return SimpleNamespace(path=path, mode=mode, seed=seed, obstacle_speed=0.05, algo="maddpg", is_uav=True,
-                               rows=[{}] * 3, config={"eval_noise_used": 0.1})
+                               scenario="uav_confrontation_v0", rows=[{}] * 3, config={"eval_noise_used": 0.1})
 
     runs = [run("semi-static", 1), run("semi-static", 2), run("simultaneous", 1), run("simultaneous", 2)]
     # every semi-static snapshot replaced by the scripted interceptor, every simultaneous one by random actions

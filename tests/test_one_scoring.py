@@ -69,7 +69,8 @@ def test_head_to_head_scores_the_table(fixed_games, monkeypatch, tmp_path):
     monkeypatch.setattr(opponents, "load_snapshot", lambda path, team, round=None: A if "semi" in str(path) else B)
     config = {"env_resolved": UAVConfig().to_dict(), "eval_noise_used": NOISE}
     runs = [SimpleNamespace(path=Path(f"/runs/{mode}_seed1"), mode=mode, algo="maddpg", obstacle_speed=0.05,
-                            rows=[{}], config=config, is_uav=True) for mode in ("semi-static", "simultaneous")]
+                            scenario="uav_confrontation_v0", rows=[{}], config=config, is_uav=True)
+            for mode in ("semi-static", "simultaneous")]
     rows = head_to_head.play_head_to_head(runs, tmp_path, episodes=len(SEEDS))
     (result,) = head_to_head.summarize(head_to_head.read_head_to_head(tmp_path / "head_to_head.csv"))
     share, margin = fixed_games

@@ -2,7 +2,7 @@
 
 Usage::
 
-    python -m selfplay.analysis.report RUNS_DIR [--out DIR]
+    python -m selfplay.analysis.report RUNS_DIR [--out DIR] [--generations-episodes E]
 
 ``RUNS_DIR`` is scanned recursively for *run directories* (a folder holding both ``config.json`` and
 ``rounds.csv``). The metrics are recomputed from ``rounds.csv`` with :mod:`selfplay.league.metrics`
@@ -24,6 +24,14 @@ mode; ``simultaneous`` is labelled MADDPG and ``semi-static`` S-MADDPG (MATD3 / 
   them when there are none.
 * a section "Live ratings" (:mod:`selfplay.analysis.live_ratings`): the anchor-panel ratings the league wrote
   while it trained, per rated round, per round and per gradient step, the modes side by side.
+* a section "Cross-generation matrix" (:mod:`selfplay.analysis.generations`), with ``--generations-episodes E``
+  (``selfplay report``'s default 2; 0, the library default, turns it off): for every run (of any scenario) with
+  snapshots of both teams in at least two of the default rounds (1, 10, 25, 50, 100 and the last), the first team's
+  snapshot of each round against the second team's of each round, E games a cell at the run's evaluation noise;
+  per run a table of the first team's win share in % and one per scenario fact, ``cross_generation_<run>.csv``
+  and ``cross_generation_<run>.png`` (and ``cross_generation_<run>_<fact>.png``), ``<run>`` the run's path below
+  ``RUNS_DIR`` joined with ``_``. A ``RUN/generations`` folder written with the same settings is read instead of
+  playing; a matrix the report played is stored there when the folder holds none.
 * ``fig_reward_difference_speed{v}.png`` (Figure 2): per seed, ``|R_red − R_blue|`` per round, MADDPG and
   S-MADDPG in two panels side by side (suffix ``_matd3`` for MATD3 runs).
 
@@ -81,6 +89,8 @@ from typing import Any
 
 from selfplay.analysis.exploit import read_exploitability
 from selfplay.analysis.exploit import render as render_exploitability
+from selfplay.analysis.generations import render as render_generations
+from selfplay.analysis.generations import report_matrices
 from selfplay.analysis.head_to_head import read_head_to_head
 from selfplay.analysis.head_to_head import render as render_head_to_head
 from selfplay.analysis.head_to_head import summarize as summarize_head_to_head
@@ -561,6 +571,8 @@ class ReportData:
     """The rows of ``exploit/exploitability.csv`` (:mod:`selfplay.analysis.exploit`), if the grid has one."""
     live_ratings: list[dict[str, Any]] = field(default_factory=list)
     """The rated UAV cells (:func:`selfplay.analysis.live_ratings.live_rating_results`)."""
+    generations: list[dict[str, Any]] = field(default_factory=list)
+    """The runs' cross-generation matrices (:func:`selfplay.analysis.generations.report_matrices`)."""
 
     @property
     def has_uav_runs(self) -> bool:
@@ -707,11 +719,13 @@ def _scenario_section(name: str, algo: str, by_mode: Mapping[str, Mapping[int, R
         curves={(seed, mode): _curve(run) for mode, by_seed in by_mode.items() for seed, run in by_seed.items()})
 
 
-def compute_report(runs_dir: str | os.PathLike[str]) -> ReportData:
+def compute_report(runs_dir: str | os.PathLike[str], generations_episodes: int = 0) -> ReportData:
     """Load every run directory under ``runs_dir`` and compute what the report shows; writes nothing.
 
     The UAV runs are grouped by obstacle speed and algorithm (:class:`PaperSection`), the runs of other
-    scenarios by scenario and algorithm (:class:`ScenarioSection`), each in sorted order.
+    scenarios by scenario and algorithm (:class:`ScenarioSection`), each in sorted order. With
+    ``generations_episodes`` > 0 each run's cross-generation matrix is played with that many games a cell (or
+    read from ``RUN/generations``); a run whose matrix cannot be played is listed as skipped.
 
     :raises FileNotFoundError / NotADirectoryError: if ``runs_dir`` is not a directory.
     :raises ValueError: if no run directory could be loaded.
@@ -732,8 +746,9 @@ def compute_report(runs_dir: str | os.PathLike[str]) -> ReportData:
     figure3_runs: dict[tuple[float, str], list[Path]] = {}
     for run in sorted(uav_runs, key=lambda r: (r.obstacle_speed, r.mode, r.algo, r.seed)):
         figure3_runs.setdefault((run.obstacle_speed, run.mode), []).append(run.path)
+    generations, not_played = report_matrices(runs, runs_dir, generations_episodes)
     return ReportData(
-        runs_dir=str(runs_dir), runs=runs, skipped=skipped, learners=_learners_line(runs),
+        runs_dir=str(runs_dir), runs=runs, skipped=skipped + not_played, learners=_learners_line(runs),
         paper_sections=[_paper_section(speed, algo, grid[speed][algo], paper)
                         for speed in sorted(grid) for algo in sorted(grid[speed])],
         scenario_sections=[_scenario_section(name, algo, others[name][algo])
@@ -741,7 +756,7 @@ def compute_report(runs_dir: str | os.PathLike[str]) -> ReportData:
         figure3_runs=figure3_runs, strength=strength_results(uav_runs, runs_dir) if uav_runs else None,
         head_to_head=summarize_head_to_head(read_head_to_head(Path(runs_dir) / "head_to_head.csv")),
         exploitability=read_exploitability(Path(runs_dir) / "exploit" / "exploitability.csv"),
-        live_ratings=live_rating_results(uav_runs))
+        live_ratings=live_rating_results(uav_runs), generations=generations)
 
 
 # --------------------------------------------------------------------------------------------- figures
@@ -1052,6 +1067,9 @@ def render_report(data: ReportData, out_dir: str | os.PathLike[str] | None = Non
     md += head_md
     md += render_exploitability(data.exploitability)
     figures += head_figures
+    generations_md, generations_figures = render_generations(data.generations, out)
+    md += generations_md
+    figures += generations_figures
     md += _notes_md(data)
     md.append("")
 
@@ -1093,7 +1111,7 @@ def render_report(data: ReportData, out_dir: str | os.PathLike[str] | None = Non
 
 def write_report(runs_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str] | None = None,
                  figure3_callback: Callable[[dict[tuple[float, str], list[Path]], Path], Any] | None = None,
-                 ) -> dict[str, Any]:
+                 generations_episodes: int = 0) -> dict[str, Any]:
     """Scan ``runs_dir`` for run directories and write the report files into ``out_dir``
     (:func:`compute_report`, then :func:`render_report`).
 
@@ -1103,13 +1121,14 @@ def write_report(runs_dir: str | os.PathLike[str], out_dir: str | os.PathLike[st
         figures of the report are written, with ``run_dirs_grouped = {(obstacle_speed, mode): [run_dir, ...]}``
         (paths sorted by algo, then seed) and ``out_dir`` a :class:`~pathlib.Path`. Whatever path(s) it returns
         are listed under ``"figure3"`` in the result.
+    :param generations_episodes: games a cell of each run's cross-generation matrix (0: no such section).
     :returns: ``{"report_md", "report_tables_csv", "claims_csv": str paths, "strength_csv",
         "scenario_tables_csv": str paths or None, "figures": [str], "figure3": [str], "runs": [str],
         "skipped": [str], "claims": [dict]}`` (each claim dict has the columns of ``claims.csv``).
     :raises FileNotFoundError / NotADirectoryError: if ``runs_dir`` is not a directory.
     :raises ValueError: if no run directory could be loaded.
     """
-    return render_report(compute_report(runs_dir), out_dir, figure3_callback)
+    return render_report(compute_report(runs_dir, generations_episodes), out_dir, figure3_callback)
 
 
 def _write_csv(path: Path, header: Sequence[str], rows: Iterable[Sequence[str]]) -> None:
@@ -1128,15 +1147,28 @@ def build_parser() -> argparse.ArgumentParser:
         description="Compare league runs with the paper's Tables 3-6, claims and Figure 2.")
     parser.add_argument("runs_dir", metavar="RUNS_DIR", help="folder searched recursively for run directories")
     parser.add_argument("--out", metavar="DIR", default=None, help="output folder (default: RUNS_DIR)")
+    parser.add_argument("--generations-episodes", metavar="E", type=_episodes, default=2,
+                        help="games a cell of each run's cross-generation matrix (default 2; 0: no such section)")
     return parser
 
 
+def _episodes(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}")
+    return value
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Command line: ``python -m selfplay.analysis.report RUNS_DIR [--out DIR]``; returns the exit status."""
+    """Command line: ``python -m selfplay.analysis.report RUNS_DIR [--out DIR] [--generations-episodes E]``;
+    returns the exit status."""
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        result = write_report(args.runs_dir, args.out)
+        result = write_report(args.runs_dir, args.out, generations_episodes=args.generations_episodes)
     except (OSError, ValueError) as error:
         print(f"{parser.prog}: error: {error}", file=sys.stderr)
         return 2
