@@ -637,9 +637,9 @@ def _is_drones(scenario: str) -> bool:
     return scenario == _default_scenario()
 
 
-def _cell_order(cell: tuple[str, float | None, str]) -> tuple:
-    scenario, speed, mode = cell
-    return scenario, -math.inf if speed is None else speed, mode
+def _cell_order(cell: tuple) -> tuple:
+    scenario, speed, mode, *team = cell
+    return (scenario, -math.inf if speed is None else speed, mode, *team)
 
 
 def _place(scenario: str, speed: float | None, unit: str = " m/s") -> str:
@@ -662,17 +662,20 @@ def summarize(rows: Sequence[Mapping[str, Any]], envs: Mapping[str, Mapping[str,
     """The summary's lines (module docstring); ``envs`` maps each run key to its env config (``runs.json``;
     ``None``: no panel rating)."""
     lines = list(LEGEND)
-    anchors = sorted({r["anchor"] for r in rows})
     figures = snapshot_figures(rows, envs)
-    cells: dict[tuple[str, float | None, str], list[Mapping[str, Any]]] = defaultdict(list)
+    # the drones' teams are alike (either seat, one cell); another scenario's teams are summarized apart
+    cells: dict[tuple, list[Mapping[str, Any]]] = defaultdict(list)
     for row in rows:
-        cells[(row["scenario"], row["obstacle_speed"], row["mode"])].append(row)
-    labels = [*(f"vs {a}" for a in anchors), "vs panel", "panel margin", "panel rating",
-              "best anchor (max, biased up)", "best anchor, held out"]
-    widths = [max(22, len(label)) for label in labels]
-    widths[labels.index("panel margin")] = max(26, len("panel margin"))
-    for (scenario, speed, mode), cell in sorted(cells.items(), key=lambda item: _cell_order(item[0])):
-        lines.append(f"{_place(scenario, speed)}, {mode}: {len({r['key'] for r in cell})} runs, "
+        team = () if _is_drones(row["scenario"]) else (row["team"],)
+        cells[(row["scenario"], row["obstacle_speed"], row["mode"], *team)].append(row)
+    for (scenario, speed, mode, *team), cell in sorted(cells.items(), key=lambda item: _cell_order(item[0])):
+        anchors = sorted({r["anchor"] for r in cell})
+        labels = [*(f"vs {a}" for a in anchors), "vs panel", "panel margin", "panel rating",
+                  "best anchor (max, biased up)", "best anchor, held out"]
+        widths = [max(22, len(label)) for label in labels]
+        widths[labels.index("panel margin")] = max(26, len("panel margin"))
+        whose = f", the {team[0]} team" if team else ""
+        lines.append(f"{_place(scenario, speed)}, {mode}{whose}: {len({r['key'] for r in cell})} runs, "
                      f"{len({r['episode'] for r in cell})} episodes per snapshot and anchor")
         lines.append("  round  grad steps  " + "  ".join(f"{label:>{w}}" for label, w in zip(labels, widths)))
         rounds = sorted({r["round"] for r in cell})
