@@ -283,14 +283,15 @@ def _rows(outcomes_by_anchor: dict[str, list[float]], **where) -> list[dict]:
             for anchor, outcomes in outcomes_by_anchor.items() for k, outcome in enumerate(outcomes)]
 
 
-def test_the_held_out_best_anchor_is_chosen_on_even_episodes_and_scored_on_odd_ones():
+def test_the_held_out_best_anchor_is_chosen_on_one_half_of_the_episodes_and_scored_on_the_other():
     # idle wins every even episode and loses every odd one: its share is 1/2, the max picks it by chance
-    # (it ties intercept's 1/2), the held-out figure chooses it on the even ones and finds 0 on the odd ones
+    # (it ties intercept's 1/2); chosen on the even ones idle scores 0 on the odd ones, chosen on the odd ones
+    # intercept scores 1/2 on the even ones: the cross-fitted figure is their mean, 1/4
     rows = _rows({"idle": [0.0, 1.0, 0.0, 1.0], "intercept": [0.5, 0.5, 0.5, 0.5]})
-    assert best_anchor_shares(rows) == (0.5, 0.0)
+    assert best_anchor_shares(rows) == (0.5, 0.25)
     figures = snapshot_figures(rows)[("run", "red", 1)]
     assert figures.shares == {"idle": 0.5, "intercept": 0.5} and figures.panel_share == 0.5  # a tie counts 1/2
-    assert (figures.best_max, figures.best_held_out, figures.rating) == (0.5, 0.0, None)  # no env: no rating
+    assert (figures.best_max, figures.best_held_out, figures.rating) == (0.5, 0.25, None)  # no env: no rating
     # an anchor that is better everywhere is found by both
     assert best_anchor_shares(_rows({"idle": [0.0, 0.0, 0.0, 0.0], "intercept": [1.0, 0.5, 1.0, 0.5]})) == (1.0, 1.0)
     # equal on the even episodes: the first in name order
@@ -301,7 +302,7 @@ def test_the_held_out_best_anchor_is_chosen_on_even_episodes_and_scored_on_odd_o
     row = next(line for line in lines if line.startswith("      1"))
     labels = ["best anchor (max, biased up)", "best anchor, held out"]
     assert all(label in header for label in labels)
-    assert row.endswith("50.0 % [ 50.0,  50.0]    0.0 % [  0.0,   0.0]")  # the max, then the held-out figure
+    assert row.endswith("50.0 % [ 50.0,  50.0]   25.0 % [ 25.0,  25.0]")  # the max, then the held-out figure
 
 
 def test_versus_resamples_run_pairs_of_one_mode_and_seed():

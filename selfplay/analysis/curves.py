@@ -67,12 +67,12 @@ resampled with replacement, each with all its snapshots, seats and episodes; eac
 * **best anchor (max, biased up)**: per snapshot the highest of the anchors' shares against it (an anchor's
   share is 1 − the snapshot's outcome). A maximum over noisy shares is biased upward: it is no lower bound on
   anything;
-* **best anchor, held out**: per snapshot the anchor with the highest share on the even episodes (k = 0, 2, ...;
-  a tie to the first in name order), scored on the odd ones. Unbiased for the share of the anchor it picks,
-  whose true share is at most the best anchor's: in expectation the best anchor's true share lies between the
-  held-out figure and the max.
-  Needs two episodes or more. The seeds are common to every snapshot, so how the odd seeds differ from the even
-  ones is common to all snapshots too, and no run interval covers it;
+* **best anchor, held out** (cross-fitted): per snapshot the anchor with the highest share on the even episodes
+  (k = 0, 2, ...; a tie to the first in name order) scored on the odd ones, and the anchor best on the odd ones
+  scored on the even ones, the two averaged (each half of the seeds is scored once, so how the odd seeds differ
+  from the even ones cancels). Unbiased for the share of the anchors it picks, whose true share is at most the
+  best anchor's: in expectation the best anchor's true share lies between the held-out figure and the max.
+  Needs two episodes or more;
 * **grad steps**: the mean cumulative gradient steps of both teams up to that round;
 * **rise** between consecutive listed rounds: the panel win share and rating of round b minus round a, paired by
   snapshot (run, team), with the run bootstrap; the verdict reads the rating's interval: ``rises`` above zero,
@@ -564,13 +564,16 @@ def best_anchor_shares(rows: Sequence[Mapping[str, Any]]) -> tuple[float, float 
         return float(np.mean([1.0 - g["outcome"] for g in games]))
 
     best_max = max(share(games) for games in by_anchor.values())
-    choose = {a: [g for g in games if g["episode"] % 2 == 0] for a, games in by_anchor.items()}
-    score_on = {a: [g for g in games if g["episode"] % 2 == 1] for a, games in by_anchor.items()}
-    candidates = [a for a in sorted(by_anchor) if choose[a] and score_on[a]]
+    halves = [{a: [g for g in games if g["episode"] % 2 == parity] for a, games in by_anchor.items()}
+              for parity in (0, 1)]
+    candidates = [a for a in sorted(by_anchor) if halves[0][a] and halves[1][a]]
     if not candidates:
         return best_max, None
-    chosen = max(candidates, key=lambda a: share(choose[a]))  # the first in name order among equals
-    return best_max, share(score_on[chosen])
+    held_out = []
+    for choose, score_on in (halves, halves[::-1]):
+        chosen = max(candidates, key=lambda a: share(choose[a]))  # the first in name order among equals
+        held_out.append(share(score_on[chosen]))
+    return best_max, float(np.mean(held_out))
 
 
 def snapshot_figures(rows: Sequence[Mapping[str, Any]], envs: Mapping[str, Mapping[str, Any]] | None = None
@@ -653,7 +656,8 @@ LEGEND = (
     "episodes). vs panel, panel margin: over all of a snapshot's games. panel rating: OpenSkill mu against the",
     "anchors held at the live ratings' anchor ratings, on its own scale (another number of games per update than",
     "rounds.csv's ratings). best anchor (max, biased up): per snapshot the highest anchor's share, a max over noisy",
-    "shares. best anchor, held out: the anchor best on the even episodes, scored on the odd ones.",
+    "shares. best anchor, held out: the anchor best on the even episodes scored on the odd ones, and the other",
+    "way round, averaged.",
     "",
 )
 
