@@ -91,7 +91,8 @@ def test_scenario_defaults_are_recorded_and_a_resumed_run_equals_a_straight_one(
     run_league(config(1), tmp_path / "resumed")
     run_league(config(2), tmp_path / "resumed", resume=True)
     recorded = json.loads((tmp_path / "straight" / "config.json").read_text())
-    assert recorded["episodes_per_round"] == 20 and recorded["eval_episodes"] == 1
+    assert recorded["episodes_per_round"] == 20 and recorded["eval_episodes"] == 5 and recorded["eval_noise"] == 0.1
+    assert recorded["preset_resolved"]["action_noise_sigma"] == 0.3
     assert recorded["preset_resolved"]["actor_hidden"] == [64, 64]
     assert recorded["preset_resolved"]["critic_hidden"] == [64, 64] and recorded["preset_resolved"]["batch_size"] == 256
     straight, resumed = _rows(tmp_path / "straight" / "rounds.csv"), _rows(tmp_path / "resumed" / "rounds.csv")

@@ -86,7 +86,8 @@ class LeagueConfig:
     """Evaluation episodes per round (the scenario decides the winner: by default the higher summed team reward);
     ``None``: the scenario's default (``league_defaults``), else 1. Recorded resolved."""
     eval_noise: float | None = None
-    """Std of the Gaussian action noise in evaluation; None = the preset's training noise; 0 = deterministic."""
+    """Std of the Gaussian action noise in evaluation; None = the scenario's default (``league_defaults``), else
+    the preset's training noise; 0 = deterministic."""
     env: dict = field(default_factory=dict)
     """Env config overrides (``--env key=value``): :class:`envs.config.UAVConfig` fields for the drones (the
     obstacle speed comes from ``obstacle_speed``), the env's keywords for another scenario."""
@@ -118,7 +119,7 @@ class LeagueConfig:
         except ValueError as exc:
             raise LeagueError(f"--scenario: {exc}") from exc
         for name in LEAGUE_DEFAULT_FIELDS:
-            if getattr(self, name) is None:
+            if getattr(self, name) is None and (name in scenario.league_defaults or name != "eval_noise"):
                 object.__setattr__(self, name, scenario.league_defaults.get(name, 1))
         if self.mode not in MODES:
             raise LeagueError(f"unknown mode {self.mode!r}: use one of {', '.join(MODES)}")

@@ -38,11 +38,14 @@ import numpy as np
 from selfplay.scenarios import mpe_teams
 from selfplay.scenarios.registry import Scenario, register
 
-MPE_PRESET_DEFAULTS = {"actor_hidden": (64, 64), "critic_hidden": (64, 64), "batch_size": 256}
-"""The mpe2 games' networks and batch, MADDPG's own sizes (Lowe et al. 2017); the drones' presets are wider, and on
-tag these learn faster (docs/experiments.md, "Yardsticks and a predator-prey check")."""
-MPE_LEAGUE_DEFAULTS = {"episodes_per_round": 20}
-"""Training episodes a round for the mpe2 games (an episode is 25 steps)."""
+MPE_PRESET_DEFAULTS = {"actor_hidden": (64, 64), "critic_hidden": (64, 64), "batch_size": 256,
+                       "action_noise_sigma": 0.3}
+"""The mpe2 games' networks and batch, MADDPG's own sizes (Lowe et al. 2017; the drones' presets are wider, and on
+tag these learn faster: docs/experiments.md, "Yardsticks and a predator-prey check"), and wider exploration noise
+(docs/experiments.md, "Generations on predator-prey and physical deception")."""
+MPE_LEAGUE_DEFAULTS = {"episodes_per_round": 20, "eval_episodes": 5, "eval_noise": 0.1}
+"""Training episodes a round (an episode is 25 steps), evaluation episodes a round (the outcome is a count of
+episode wins) and the evaluation noise (the drones' own) for the mpe2 games."""
 
 
 def _mpe2_module(name: str):

@@ -29,8 +29,8 @@ two-team env:
 ``preset_defaults``  algorithm preset fields (:class:`policies.presets.AlgoPreset` and friends: net sizes,
                      batch, ...) the scenario's models start from, under the user's ``--preset`` overrides; a
                      field the chosen preset does not have is skipped
-``league_defaults``  league settings of this scenario (``episodes_per_round``, ``eval_episodes``) used where
-                     the user sets none
+``league_defaults``  league settings of this scenario (``episodes_per_round``, ``eval_episodes``,
+                     ``eval_noise``) used where the user sets none
 ``scripted_teams``   ``{name: factory}`` or ``{name: (factory, teams)}``: the scenario's own scripted teams,
                      each ``factory(team, layout, seed) -> player`` (``layout`` the team's
                      :class:`TeamLayoutSpec`; ``seed`` for a team with a generator of its own; the player has
@@ -75,7 +75,7 @@ GENERIC_SCRIPTED = ("idle", "random")
 BUILT_IN_SCRIPTED = ("idle", "random", "pursuit", "evade", "intercept")
 """Every built-in scripted team name (``pursuit``, ``evade`` and ``intercept`` fly drones); a scenario's own
 scripted teams take other names."""
-LEAGUE_DEFAULT_FIELDS = ("episodes_per_round", "eval_episodes")
+LEAGUE_DEFAULT_FIELDS = ("episodes_per_round", "eval_episodes", "eval_noise")
 """The league settings a scenario may give defaults for."""
 
 
@@ -341,7 +341,11 @@ class Scenario:
             raise ValueError(f"scenario {self.name!r}: league_defaults takes {', '.join(LEAGUE_DEFAULT_FIELDS)}, "
                              f"not {', '.join(unknown)}")
         for key, value in self.league_defaults.items():
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+            if key == "eval_noise":
+                if not isinstance(value, (int, float)) or isinstance(value, bool) or not 0 <= value < float("inf"):
+                    raise ValueError(f"scenario {self.name!r}: league_defaults['eval_noise'] must be a number >= 0, "
+                                     f"got {value!r}")
+            elif not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ValueError(f"scenario {self.name!r}: league_defaults[{key!r}] must be an integer >= 1, "
                                  f"got {value!r}")
         scripted = self.scripted_teams
