@@ -71,6 +71,15 @@ class World:
     generator per arena. Each arena computes exactly what a world of its own would (the same operations on
     the same numbers, bit for bit; ``tests/test_vector_env.py``). Read the arrays through the read-only
     properties.
+
+    **Copies of an arena.** :meth:`copy_arena` (``world.copy_arena(index, n_copies=B)``) gives a new World
+    whose B arenas (or one arena, ``n_copies=None``) each hold an exact copy of arena ``index``'s full state
+    (positions, velocities, headings, blood, alive / done / reached / collided flags, path lengths, hit counts,
+    step counter, the obstacles' positions and time, and the geometry the next step reads), in arrays of its
+    own: stepping the copy never changes the original, and each copy stepped with the same actions and a
+    generator in the same state computes the original's next states bit for bit. A copy holds no generator:
+    the hit rolls are the ``rng`` its :meth:`step` is given (a planner draws its own,
+    :mod:`selfplay.teamview.search`).
     """
 
     def __init__(self, config: UAVConfig, n_arenas: int | None = None):
@@ -193,6 +202,64 @@ class World:
         self.step_count = np.zeros(b, dtype=np.int64) if first else np.where(arenas, 0, self.step_count)
         self._pair_delta = self._entity_delta[..., :self.n_agents]
         self._pair_distance = self._entity_distance[..., :self.n_agents]
+
+    _BATCH_LAYOUT = frozenset(("n_arenas", "batch_shape", "_targets", "sign_mask", "_no_counts", "_no_drones",
+                               "_obstacle_table", "_initial", "step_count", "_pair_delta", "_pair_distance"))
+    """The attributes whose shape depends on the arena count (besides :attr:`_ARENA_STATE`)."""
+
+    def copy_arena(self, index: int = 0, n_copies: int | None = None) -> "World":
+        """A new World whose arenas each hold an exact copy of arena ``index``'s state (class docstring).
+
+        :param index: the arena to copy (0 for a world of one arena, ``n_arenas=None``).
+        :param n_copies: the copy's arena count B (a world of B arenas, ``(B, N, 3)`` actions and B generators a
+            step), or ``None`` for a world of one arena.
+        :raises ValueError: for an index out of range or an ``n_copies`` that is neither None nor an integer >= 1.
+        """
+        if n_copies is not None and (not isinstance(n_copies, (int, np.integer)) or isinstance(n_copies, bool)
+                                     or n_copies < 1):
+            raise ValueError(f"n_copies must be None or an integer >= 1, got {n_copies!r}")
+        arenas = self.n_arenas or 1
+        if not isinstance(index, (int, np.integer)) or isinstance(index, bool) or not 0 <= index < arenas:
+            raise ValueError(f"index must be an arena of this world, 0 .. {arenas - 1}, got {index!r}")
+        index = int(index)
+        batched = self.batch_shape != ()
+        new = object.__new__(type(self))
+        # the static layout (read-only after construction, never mutated in place) is shared
+        new.__dict__.update({k: v for k, v in self.__dict__.items()
+                             if k not in self._BATCH_LAYOUT and k not in self._ARENA_STATE})
+        new.n_arenas = None if n_copies is None else int(n_copies)
+        new.batch_shape = () if n_copies is None else (int(n_copies),)
+        new._targets = components(self.targets).copy()
+        new.sign_mask = observations.x_sign_mask(self.x_sign, self.config.obs_mode)
+        step = int(self.step_count[index]) if batched else int(self.step_count)
+        if n_copies is not None:
+            new._targets = new._targets[:, None, :]
+            new.sign_mask = new.sign_mask[:, None, :]
+            if batched:
+                new._obstacle_table = self._obstacle_table  # a pure function of the step: replaced, never mutated
+            else:
+                new._obstacle_table = np.zeros((2, 0))
+                new._extend_obstacle_table(max(step, 1))
+        new._no_counts = np.zeros(new.batch_shape + (self.n_agents,), dtype=np.int64)
+        new._no_counts.flags.writeable = False
+        new._no_drones = np.zeros(new.batch_shape + (self.n_agents,), dtype=bool)
+        new._no_drones.flags.writeable = False
+        for name in self._ARENA_STATE:
+            array = getattr(self, name)
+            component_first = name in self._COMPONENT_FIRST
+            if batched:
+                array = array[:, index] if component_first else array[index]
+            if n_copies is None:
+                copied = array.copy()
+            elif component_first:
+                copied = np.repeat(array[:, None], n_copies, axis=1)
+            else:
+                copied = np.repeat(array[None], n_copies, axis=0)
+            setattr(new, name, copied)
+        new.step_count = step if n_copies is None else np.full(n_copies, step, dtype=np.int64)
+        new._pair_delta = new._entity_delta[..., :self.n_agents]
+        new._pair_distance = new._entity_distance[..., :self.n_agents]
+        return new
 
     def _extend_obstacle_table(self, last_step: int) -> None:
         omega, amplitude, dt = self._obstacle_omega, self.config.obstacle_amplitude, self.config.dt

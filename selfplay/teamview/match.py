@@ -27,6 +27,7 @@ from envs.config import UAVConfig
 from selfplay import scenarios
 from selfplay.teamview.opponents import (UAV_SCRIPTED_TEAMS, FrozenPolicy, NoisyTeam, is_scripted_name,
                                          make_opponent, scripted_names)
+from selfplay.teamview.search import SEARCH_NAME, search_team
 from selfplay.teamview.seeding import derive_seed
 from selfplay.teamview.team_env import TeamEnv
 
@@ -74,9 +75,16 @@ def play_episode(env: TeamEnv, player: Any, opponent: Any, seed: int | None, *, 
     :param noise: recorded in the result only (wrap the players in :class:`NoisyTeam` to add noise).
     :param on_step: ``on_step(env, action, done)``, called with ``action=None`` after the reset, then after every
         step with the action the player took and whether the episode ended (to record or draw the episode).
+
+    A player (or the inner player of a noisy wrapper) with an ``observe_game(env, team=..., rival=...)`` method is
+    handed the live team view before every step, with the team it flies and the other side's player (a planner
+    such as :class:`~selfplay.teamview.search.SearchTeam` reads the game's state from it).
     """
     first, second = env.team, env.enemy
     env.set_opponent(opponent)
+    watchers = [(watcher, team, rival) for watcher, team, rival in ((_game_watcher(player), first, env.opponent),
+                                                                    (_game_watcher(env.opponent), second, player))
+                if watcher is not None]
     obs, _ = env.reset(seed=seed)
     if on_step is not None:
         on_step(env, None, False)
@@ -84,6 +92,8 @@ def play_episode(env: TeamEnv, player: Any, opponent: Any, seed: int | None, *, 
     steps = 0
     done = False
     while not done:
+        for watcher, team, rival in watchers:
+            watcher.observe_game(env, team=team, rival=rival)
         action, _ = player.predict(obs, deterministic=True)
         obs, reward, terminated, truncated, _ = env.step(action)
         totals[first] += reward
@@ -99,17 +109,30 @@ def play_episode(env: TeamEnv, player: Any, opponent: Any, seed: int | None, *, 
                        facts=facts, seed=None if seed is None else int(seed), noise=float(noise))
 
 
+def _game_watcher(player: Any) -> Any:
+    """The object of ``player`` (itself, or the inner player of its wrappers) that has an ``observe_game`` hook."""
+    while player is not None:
+        if callable(getattr(player, "observe_game", None)):
+            return player
+        player = getattr(player, "inner", None)
+    return None
+
+
 def resolve_player(spec: Any, action_dim: int, *, scenario: scenarios.Scenario, config: UAVConfig | None = None,
                    seed: int | None = None, team: str | None = None, layout: Any = None) -> Any:
     """A player from a spec: a scripted team name (:data:`~selfplay.teamview.opponents.SCRIPTED_TEAMS`; ``seed``
-    seeds ``random``), a snapshot path, an SB3 model (frozen), or anything with ``predict``.
+    seeds ``random``), ``search`` (a fresh :class:`~selfplay.teamview.search.SearchTeam` with the default
+    settings, the drones only), a snapshot path, an SB3 model (frozen), or anything with ``predict``.
 
     :raises ValueError: for an unknown name, a missing or refused snapshot, or a drone-flying scripted team in
         another scenario.
     """
-    if isinstance(spec, str) and spec in UAV_SCRIPTED_TEAMS and scenario.name != scenarios.DEFAULT_SCENARIO:
-        raise ValueError(f"the scripted team {spec!r} flies drones: it needs the {scenarios.DEFAULT_SCENARIO} "
-                         f"scenario, not {scenario.name!r} (use idle or random)")
+    drones_only = isinstance(spec, str) and (spec in UAV_SCRIPTED_TEAMS or spec == SEARCH_NAME)
+    if drones_only and scenario.name != scenarios.DEFAULT_SCENARIO:
+        raise ValueError(f"the {'search' if spec == SEARCH_NAME else 'scripted'} team {spec!r} flies drones: it "
+                         f"needs the {scenarios.DEFAULT_SCENARIO} scenario, not {scenario.name!r} (use idle or random)")
+    if isinstance(spec, str) and spec == SEARCH_NAME:
+        return search_team()
     return make_opponent(spec, action_dim, seed=seed, config=config if isinstance(config, UAVConfig) else None,
                          scenario=scenario, team=team, layout=layout)
 
@@ -168,18 +191,26 @@ def team_env(team: str, scenario: scenarios.Scenario, env_config: Any, **options
 
 def _check_name(spec: Any, scenario: str | scenarios.Scenario | None) -> None:
     """Refuse a string that is neither a scripted team nor a snapshot file, naming the scenario's scripted teams."""
-    if isinstance(spec, str) and not is_scripted_name(spec) and not spec.endswith((".safetensors", ".zip")) \
+    if isinstance(spec, str) and not _is_named(spec) and not spec.endswith((".safetensors", ".zip")) \
             and not Path(spec).is_file():
         name = scenarios.get(scenario or scenarios.DEFAULT_SCENARIO).name
         raise ValueError(f"unknown player {spec!r}: neither a scripted team of {name} "
                          f"({', '.join(scripted_names(name))}) nor a snapshot file")
 
 
+def _is_named(spec: Any) -> bool:
+    """Whether ``spec`` is a player's name: a scripted team, or ``search`` (a search team, the drones only)."""
+    return is_scripted_name(spec) or (isinstance(spec, str) and spec == SEARCH_NAME)
+
+
 def load_player(spec: Any) -> Any:
-    """A snapshot path loaded as a :class:`~selfplay.teamview.opponents.FrozenPolicy`; anything else as it is.
+    """A snapshot path loaded as a :class:`~selfplay.teamview.opponents.FrozenPolicy`; anything else (the name
+    ``search`` included) as it is.
 
     :raises ValueError: for a missing or refused snapshot file.
     """
+    if isinstance(spec, str) and spec == SEARCH_NAME:
+        return spec
     if isinstance(spec, (str, os.PathLike)):
         path = Path(spec)
         if not path.is_file():
@@ -240,7 +271,7 @@ def play_match(first: Any, second: Any, env_config: Any = None, *, seed: int = 0
     seed = int(seed)
     for spec in (first, second):
         _check_name(spec, scenario)
-    loaded = {side: spec if is_scripted_name(spec) else load_player(spec)
+    loaded = {side: spec if _is_named(spec) else load_player(spec)
               for side, spec in (("first", first), ("second", second))}
     scenario, config = match_env_config(loaded, env_config, scenario)
     first_team, second_team = scenario.teams
