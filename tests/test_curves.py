@@ -252,7 +252,7 @@ def test_the_stored_summaries_are_the_package_s_summaries(capsys):
 def test_a_tag_run_plays_its_own_teams_against_its_own_anchors(tmp_path, capsys):
     run = tmp_path / "tag"
     run_league(LeagueConfig(scenario="mpe2_simple_tag", mode="simultaneous", rounds=2, seed=2, rate_every=0,
-                            preset_overrides=dict(TAG_TINY), quiet=True), run)
+                            episodes_per_round=1, preset_overrides=dict(TAG_TINY), quiet=True), run)
     assert selfplay(["curves", str(run), "--out", str(tmp_path / "x"), "--against", "pursuit"]) == 2
     assert "flies drones" in capsys.readouterr().err and not (tmp_path / "x").exists()
     out = tmp_path / "curve"
@@ -267,7 +267,8 @@ def test_a_tag_run_plays_its_own_teams_against_its_own_anchors(tmp_path, capsys)
     assert len(rows) == 2 * 2 * sum(len(m) for m in met.values())  # rounds x episodes x (team, anchor)
     assert {(r["scenario"], r["obstacle_speed"]) for r in rows} == {("mpe2_simple_tag", None)}
     summary = (out / "summary.txt").read_text()
-    assert "mpe2_simple_tag, simultaneous: 1 runs" in summary and "mpe2_simple_tag, vs random" in summary
+    assert "mpe2_simple_tag, simultaneous, the adversary team: 1 runs" in summary
+    assert "mpe2_simple_tag, simultaneous, the good team: 1 runs" in summary and "mpe2_simple_tag, vs random" in summary
     assert json.loads((out / "curves.json").read_text())["anchors"] == list(anchors)
     assert selfplay(["curves", str(run), "--out", str(out), "--rounds", "1", "2", "--episodes", "2",
                      "--workers", "1"]) == 0  # every snapshot done: a resume plays nothing

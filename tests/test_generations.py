@@ -48,8 +48,8 @@ def tag_run(tmp_path_factory) -> Path:
     """A three-round mpe2_simple_tag league, one 25-step training episode a round, whose cells differ."""
     run = tmp_path_factory.mktemp("generations_tag") / "tag"
     selfplay.run_league(selfplay.LeagueConfig(scenario="mpe2_simple_tag", mode="simultaneous", rounds=3, seed=2,
-                                              episodes_per_round=1, preset_overrides=dict(TAG_PRESET), rate_every=0,
-                                              quiet=True), run)
+                                              episodes_per_round=1, eval_episodes=1, rate_every=0, quiet=True,
+                                              preset_overrides={**TAG_PRESET, "action_noise_sigma": 0.1}), run)
     return run
 
 

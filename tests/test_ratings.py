@@ -125,8 +125,8 @@ TAG_PRESET = {**TINY_PRESET, "buffer_size": 2000, "output_init_scale": None}
 @pytest.fixture(scope="module")
 def tag_run(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("tag") / "tag_run"
-    run_league(LeagueConfig(scenario="mpe2_simple_tag", mode="simultaneous", rounds=2, seed=3, quiet=True, episodes_per_round=1,
-                            preset_overrides=dict(TAG_PRESET)), out)
+    run_league(LeagueConfig(scenario="mpe2_simple_tag", mode="simultaneous", rounds=2, seed=3, quiet=True,
+                            episodes_per_round=1, preset_overrides=dict(TAG_PRESET)), out)
     return out
 
 
@@ -135,14 +135,14 @@ def test_a_tag_tournament_plays_each_snapshot_on_its_own_side_and_resumes(tag_ru
     straight = run_tournament([tag_run], tmp_path / "straight", rounds=[1, 2], episodes=2)
     assert straight["teams"] == ("adversary", "good")
     names = [p.name for p in straight["players"]]
-    assert names == ["idle", "random", "tag_run/adversary/r001", "tag_run/good/r001", "tag_run/adversary/r002",
-                     "tag_run/good/r002"]  # the scripted teams that fit a scenario without drones
-    # adversary-side players: idle, random, 2 adversary snapshots; good-side: idle, random, 2 good snapshots;
-    # every (adversary-side, good-side) pair of different players, 2 episodes each
-    assert len(straight["matches"]) == (4 * 4 - 2) * 2
+    assert names == ["idle", "random", "chaser", "fleer", "tag_run/adversary/r001", "tag_run/good/r001",
+                     "tag_run/adversary/r002", "tag_run/good/r002"]  # the scenario's scripted teams
+    # adversary-side players: idle, random, the chaser, 2 adversary snapshots; good-side: idle, random, the fleer,
+    # 2 good snapshots; every (adversary-side, good-side) pair of different players, 2 episodes each
+    assert len(straight["matches"]) == (5 * 5 - 2) * 2
     for m in straight["matches"]:
-        assert m["adversary"] in ("idle", "random") or "/adversary/" in m["adversary"]
-        assert m["good"] in ("idle", "random") or "/good/" in m["good"]
+        assert m["adversary"] in ("idle", "random", "chaser") or "/adversary/" in m["adversary"]
+        assert m["good"] in ("idle", "random", "fleer") or "/good/" in m["good"]
         assert m["steps"] == 25 and m["winner"] in ("adversary", "good", "tie")
         # simple_tag pays each of the 3 adversaries 10 per (adversary, good) contact: the team 30 a touch
         assert m["adversary_reward"] == pytest.approx(30 * m["touches"])
@@ -155,7 +155,7 @@ def test_a_tag_tournament_plays_each_snapshot_on_its_own_side_and_resumes(tag_ru
     assert {row["team"] for row in stored.values()} == {"adversary", "good", "scripted"}
     assert stored["tag_run/good/r002"]["round"] == "2"
     games = {row["player"]: row["games"] for row in straight["ratings"]}
-    assert games["tag_run/adversary/r001"] == games["tag_run/good/r002"] == 4 * 2  # 4 opponents on the other side
+    assert games["tag_run/adversary/r001"] == games["tag_run/good/r002"] == 5 * 2  # 5 opponents on the other side
     assert games["idle"] == games["random"] == 6 * 2  # 3 opponents on each side
     for name in ("winrate.csv", "tournament.json", "winrate_heatmap.png", "rating_vs_round_tag_run.png"):
         assert (out / name).is_file(), name

@@ -30,7 +30,8 @@ TAG = "mpe2_simple_tag"
 def tag_run(tmp_path_factory) -> Path:
     """A tiny simultaneous tag league of 2 rounds, judged deterministically (eval noise 0, one episode)."""
     out = tmp_path_factory.mktemp("tag") / "tag_run"
-    run_league(LeagueConfig(scenario=TAG, mode="simultaneous", rounds=2, seed=RUN_SEED, eval_noise=0.0, episodes_per_round=1,
+    run_league(LeagueConfig(scenario=TAG, mode="simultaneous", rounds=2, seed=RUN_SEED, eval_noise=0.0,
+                            episodes_per_round=1, eval_episodes=1,
                             preset_overrides=dict(TINY_PRESET), quiet=True), out)
     return out
 

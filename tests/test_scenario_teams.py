@@ -94,7 +94,8 @@ def test_scenario_defaults_are_recorded_and_a_resumed_run_equals_a_straight_one(
     assert recorded["episodes_per_round"] == 20 and recorded["eval_episodes"] == 5 and recorded["eval_noise"] == 0.1
     assert recorded["preset_resolved"]["action_noise_sigma"] == 0.3
     assert recorded["preset_resolved"]["actor_hidden"] == [64, 64]
-    assert recorded["preset_resolved"]["critic_hidden"] == [64, 64] and recorded["preset_resolved"]["batch_size"] == 256
+    assert recorded["preset_resolved"]["critic_hidden"] == [64, 64]
+    assert recorded["preset_resolved"]["batch_size"] == 16  # the user's override over the scenario's 256
     straight, resumed = _rows(tmp_path / "straight" / "rounds.csv"), _rows(tmp_path / "resumed" / "rounds.csv")
     assert straight == resumed
     assert all(row["winner"] == ("adversary" if int(row["touches"]) > 0 else "good") for row in straight)
