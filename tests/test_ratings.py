@@ -156,7 +156,7 @@ def test_a_tag_tournament_plays_each_snapshot_on_its_own_side_and_resumes(tag_ru
     assert stored["tag_run/good/r002"]["round"] == "2"
     games = {row["player"]: row["games"] for row in straight["ratings"]}
     assert games["tag_run/adversary/r001"] == games["tag_run/good/r002"] == 5 * 2  # 5 opponents on the other side
-    assert games["idle"] == games["random"] == 6 * 2  # 3 opponents on each side
+    assert games["idle"] == games["random"] == 8 * 2  # 4 opponents on each side
     for name in ("winrate.csv", "tournament.json", "winrate_heatmap.png", "rating_vs_round_tag_run.png"):
         assert (out / name).is_file(), name
     # a killed tournament resumes without playing an episode twice, and rates as one played straight through
