@@ -116,3 +116,25 @@ def test_the_evaluation_helpers_score_the_table(fixed_games):
     share, margin = fixed_games
     assert (red["win_rate"] + blue["win_rate"]) / 2 == pytest.approx(share)
     assert (red["margin"] + blue["margin"]) / 2 == pytest.approx(margin)
+
+
+def test_the_strength_curves_score_the_table(fixed_games, monkeypatch):
+    from selfplay.analysis import curves
+    import selfplay.teamview.opponents as opponents
+
+    facts = SimpleNamespace(noise=NOISE, path=Path("/runs/semi-static_seed1"), env=UAVConfig(),
+                            scenario="uav_confrontation_v0", name="semi-static_seed1", mode="semi-static",
+                            obstacle_speed=0.05, seed=1, gradient_steps={})
+    monkeypatch.setattr(curves, "load_run", lambda run_dir: facts)
+    monkeypatch.setattr(curves, "episode_seeds", lambda episodes: SEEDS[:episodes])
+    monkeypatch.setattr(opponents, "load_snapshot", lambda path, team, round=None: A)  # the snapshot is A
+    rows = [row for team in ("red", "blue")
+            for row in curves.play_snapshot(("run", team, 100, (B,), len(SEEDS), None, 1))]
+    for row in rows:
+        row["key"] = row["run"]
+    figures = curves.snapshot_figures(rows)
+    share, margin = fixed_games
+    assert np.mean([figures[("semi-static_seed1", team, 100)].panel_share for team in ("red", "blue")]) == \
+        pytest.approx(share)
+    assert np.mean([figures[("semi-static_seed1", team, 100)].panel_margin for team in ("red", "blue")]) == \
+        pytest.approx(margin)
