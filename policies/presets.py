@@ -335,11 +335,6 @@ def applied_training(env: Any) -> dict[str, Any]:
                 not isinstance(layer, BasePolicy):
             applied["action_prior"] = layer.action_prior
             applied["action_prior_scale"] = float(getattr(layer, "action_prior_scale", 1.0))
-        if getattr(layer, "teacher", None) is not None and hasattr(layer, "teacher_weight"):
-            # a teacher's wrapper (selfplay.teamview.teacher.TeacherEnv); reported only where there is one, as
-            # TrainingConfig.to_dict leaves the teacher's fields out without one
-            applied.update(teacher=layer.teacher, teacher_weight=float(layer.teacher_weight),
-                           teacher_every=layer.teacher_every)
         if hasattr(layer, "shaping_gamma") and hasattr(layer, "zero_sum"):
             applied["zero_sum"] = bool(layer.zero_sum)
             applied["shaping_gamma"] = layer.shaping_gamma

@@ -20,7 +20,7 @@ OPPONENT_MODES = ("latest", "pool")
 UAV_SCENARIO = scenarios.DEFAULT_SCENARIO
 RESUMABLE_CHANGES = ("rounds", "quiet", "device", "out")
 """Config keys that may change on ``--resume``: they do not change what the run computes."""
-PURPOSE = {"model": 0, "train": 1, "eval": 2, "noise": 3, "opponents": 4, "teacher": 5}
+PURPOSE = {"model": 0, "train": 1, "eval": 2, "noise": 3, "opponents": 4}
 """What each derived seed is for: ``derive_seed(seed, PURPOSE[...], ...)``."""
 
 
@@ -166,11 +166,6 @@ class LeagueConfig:
             training = self.training()
         except (ValueError, TypeError) as exc:
             raise LeagueError(f"--training: {exc}") from exc
-        if training.teacher is not None and self.n_envs != 1:
-            raise LeagueError(f"--training teacher={training.teacher} labels the states of one arena: use --n-envs 1")
-        if training.teacher is not None and isinstance(preset, OnPolicyPreset):
-            raise LeagueError(f"--training teacher={training.teacher} adds to a TD3/DDPG actor's loss: "
-                              f"use --algo maddpg or matd3, not {self.algo}")
         if training.potential_shaping and preset.gamma >= 1.0:
             raise LeagueError(f"--training potential_shaping needs --preset gamma < 1, got gamma={preset.gamma!r}")
         if not self.is_uav:

@@ -56,7 +56,7 @@ from selfplay.league.metrics import summarize
 from selfplay.league.rating import make_panel, rate, rated_round
 from selfplay.measure.games import round_winner
 from selfplay.league.training import (StopAfterEpisodes, is_on_policy, make_team_env, make_team_model,
-                                      policy_is_finite, seed_training, teacher_phase)
+                                      policy_is_finite, seed_training)
 from selfplay.teamview.match import play_episode, team_env
 from selfplay.teamview.opponents import FrozenPolicy, NoisyTeam
 from selfplay.teamview.seeding import derive_seed
@@ -155,7 +155,7 @@ class League:
                    f"the files of round {round_index - 1} are intact and resumable")
         rollout = model.n_steps * model.n_envs if on_policy else 0
         try:
-            with GradientStepCounter(model) as counter, teacher_phase(self.config, model, round_index, team):
+            with GradientStepCounter(model) as counter:
                 if on_policy:  # one rollout and one update (selfplay.league.training)
                     model.learn(total_timesteps=rollout, reset_num_timesteps=False, tb_log_name=team,
                                 progress_bar=False)

@@ -16,7 +16,6 @@ next round starts from a fresh reset, as every round does.
 
 from __future__ import annotations
 
-import contextlib
 from pathlib import Path
 from typing import Any, Callable
 
@@ -29,11 +28,10 @@ from policies.presets import OnPolicyPreset, make_model
 from selfplay import scenarios
 from selfplay.league.config import PURPOSE, LeagueConfig, LeagueError
 from selfplay.teamview.seeding import derive_seed
-from selfplay.teamview.teacher import ActorTeacher, find_teacher
 from selfplay.teamview.training import make_training_env
 
 __all__ = ["StopAfterEpisodes", "is_on_policy", "make_team_env", "make_team_model", "policy_is_finite",
-           "seed_training", "teacher_phase", "train_team"]
+           "seed_training", "train_team"]
 
 
 def make_team_env(config: LeagueConfig, team: str):
@@ -78,21 +76,6 @@ def seed_training(model: Any, stream: int) -> None:
     env = model.get_env()
     env.seed(stream)
     model.set_env(env, force_reset=True)
-
-
-def teacher_phase(config: LeagueConfig, model: Any, round_index: int, team: str):
-    """The context a training phase of ``team`` in round ``round_index`` runs in: with ``--training teacher=search``
-    the teacher's round starts (its labels forgotten, its planner and label sampler seeded from the run seed, the
-    round and the team: :meth:`~selfplay.teamview.teacher.TeacherEnv.start_round`) and an
-    :class:`~selfplay.teamview.teacher.ActorTeacher` adds its behaviour-cloning gradient to the actor updates;
-    without a teacher, nothing. Call it after :func:`seed_training`, before ``learn``."""
-    teacher = find_teacher(model.get_env())
-    if teacher is None:
-        return contextlib.nullcontext()
-    team_index = scenarios.get(config.scenario).teams.index(team)
-    teacher.start_round(derive_seed(config.seed, PURPOSE["teacher"], round_index, team_index, 0),
-                        derive_seed(config.seed, PURPOSE["teacher"], round_index, team_index, 1))
-    return ActorTeacher(model, teacher)
 
 
 def policy_is_finite(model: Any) -> bool:
@@ -168,6 +151,5 @@ def train_team(team: str = "red", opponent: Any = "intercept", steps: int = 50_0
     model = make_team_model(config, team, train_env, tensorboard_log)
     seed_training(model, derive_seed(config.seed, PURPOSE["train"], 1, teams.index(team)))
     if steps:
-        with teacher_phase(config, model, 1, team):
-            model.learn(total_timesteps=steps, reset_num_timesteps=False, progress_bar=False)
+        model.learn(total_timesteps=steps, reset_num_timesteps=False, progress_bar=False)
     return model

@@ -315,22 +315,6 @@ class SearchTeam:
             self._rival = _player_copy(rival, None, np.random.default_rng([self.config.seed, 1]))
         self._pending = True
 
-    def label(self, env: Any, observation: np.ndarray, last_action: np.ndarray | None = None, team: str | None = None,
-              rival: Any = None) -> np.ndarray:
-        """The action this team would fly from the live state of ``env`` if it planned now, for a teacher that
-        labels states another policy visits (:mod:`selfplay.teamview.teacher`): a fresh plan from this state
-        (whatever this team flew since its last plan), the base team's memory set to ``last_action`` (the joint
-        action the labelled team flew last step; ``None`` at an episode's start), and the plan's first action.
-        ``observation`` is the team's observation of that state; ``team`` and ``rival`` as :meth:`observe_game`'s.
-        """
-        self._plan = None  # plan from this state: the rival's memory is copied now (observe_game)
-        self.observe_game(env, team=team, rival=rival)
-        memory = _memory_of(self._base)
-        if memory is not None and last_action is not None:
-            memory.remember(np.asarray(last_action, dtype=np.float64))
-        action, _ = self.predict(observation)
-        return action
-
     def _start_episode(self, world, config: UAVConfig, team: str, rival: Any) -> None:
         self._world, self._config, self._team = world, config, team
         self._enemy = TEAMS[1 - TEAMS.index(team)]

@@ -14,15 +14,7 @@ The reported reward never changes: these settings only shape what the learner is
 ``zero_sum``           train on the margin: own team reward minus the enemy's
 ``potential_shaping``  train on the potential-shaped reward (``r + γ Φ(s') − Φ(s)``, γ the learner's discount;
                        the optimal policy is unchanged)
-``teacher``            ``None`` (default) or ``"search"``: a search team labels visited states and the actor gets
-                       a behaviour-cloning loss toward its actions (:mod:`selfplay.teamview.teacher`; the drones,
-                       one arena, an off-policy learner)
-``teacher_weight``     the behaviour-cloning loss's factor (> 0; needs ``teacher``)
-``teacher_every``      label one state every that many steps (``None``: the search's ``replan_every``)
 =====================  ===================================================================================
-
-The teacher's fields are left out of :meth:`TrainingConfig.to_dict` (and so a run's ``training_resolved``) while
-``teacher`` is ``None``: a run without a teacher records what it recorded before they existed.
 """
 
 from __future__ import annotations
@@ -39,7 +31,6 @@ from envs.config import UAVConfig
 from policies.central_critic import ACTION_PRIORS
 from selfplay import scenarios
 from selfplay.teamview.action_prior import PriorActionEnv, PriorActionVecEnv
-from selfplay.teamview.teacher import TEACHERS, TeacherEnv
 from selfplay.teamview.team_env import TeamEnv
 from selfplay.teamview.team_vec_env import TeamVecEnv
 
@@ -58,12 +49,6 @@ class TrainingConfig:
     """Train on own team reward minus the enemy's."""
     potential_shaping: bool = True
     """Train on the potential-shaped team reward (needs a discount < 1 and a scenario with a shaping level)."""
-    teacher: str | None = None
-    """``None`` or ``"search"``: behaviour cloning toward a search team's actions on visited states."""
-    teacher_weight: float = 1.0
-    """The behaviour-cloning loss's factor (> 0)."""
-    teacher_every: int | None = None
-    """Label one state every that many steps of an episode (``None``: the search's ``replan_every``)."""
 
     def __post_init__(self) -> None:
         if self.action_prior is not None and self.action_prior not in ACTION_PRIORS:
@@ -76,28 +61,9 @@ class TrainingConfig:
         for name in ("zero_sum", "potential_shaping"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
-        if self.teacher == "none":
-            object.__setattr__(self, "teacher", None)
-        if self.teacher is not None and self.teacher not in TEACHERS:
-            raise ValueError(f"teacher must be None or one of {TEACHERS}, got {self.teacher!r}")
-        weight = self.teacher_weight
-        if not (isinstance(weight, numbers.Real) and not isinstance(weight, bool) and math.isfinite(weight)
-                and weight > 0):
-            raise ValueError(f"teacher_weight must be a finite number > 0, got {weight!r}")
-        every = self.teacher_every
-        if every is not None and not (isinstance(every, numbers.Integral) and not isinstance(every, bool)
-                                      and every >= 1):
-            raise ValueError(f"teacher_every must be None or an integer >= 1, got {every!r}")
-        if self.teacher is None and (weight != 1.0 or every is not None):
-            raise ValueError("teacher_weight and teacher_every need a teacher (--training teacher=search)")
 
     def to_dict(self) -> dict[str, Any]:
-        """Every field, except the teacher's while there is none (module docstring)."""
-        out = dataclasses.asdict(self)
-        if self.teacher is None:
-            for name in ("teacher", "teacher_weight", "teacher_every"):
-                del out[name]
-        return out
+        return dataclasses.asdict(self)
 
 
 def training_config(scenario: str | scenarios.Scenario = scenarios.DEFAULT_SCENARIO,
@@ -121,9 +87,6 @@ def training_config(scenario: str | scenarios.Scenario = scenarios.DEFAULT_SCENA
     if "potential_shaping" not in overrides and not scenario.defines_shaping:
         defaults["potential_shaping"] = False
     settings = TrainingConfig(**{**defaults, **overrides})
-    if settings.teacher is not None and scenario.name != scenarios.DEFAULT_SCENARIO:
-        raise ValueError(f"teacher={settings.teacher} plans with copies of the drones' arena: it needs "
-                         f"{scenarios.DEFAULT_SCENARIO!r}, not {scenario.name!r}")
     if settings.action_prior is not None and scenario.name != scenarios.DEFAULT_SCENARIO:
         raise ValueError(f"action_prior={settings.action_prior} flies drones: it needs "
                          f"{scenarios.DEFAULT_SCENARIO!r}, not {scenario.name!r}")
@@ -140,11 +103,8 @@ def make_training_env(team: str, training: TrainingConfig, *, gamma: float,
 
     :param gamma: the learner's discount (the shaping potential's γ).
     :param env_config: a :class:`~envs.config.UAVConfig` (the drones) or the scenario env's keywords.
-    A ``teacher`` puts a :class:`~selfplay.teamview.teacher.TeacherEnv` right over the team view (under the
-    prior's wrapper, so it sees the joint action flown); it labels nothing until its ``start_round``.
-
-    :raises ValueError: for shaping with ``gamma`` >= 1, arenas in a scenario without the batched env, a teacher
-        with ``n_envs`` > 1, or a bad env config.
+    :raises ValueError: for shaping with ``gamma`` >= 1, arenas in a scenario without the batched env, or a bad
+        env config.
     """
     scenario = scenarios.get(scenario)
     if not isinstance(training, TrainingConfig):
@@ -154,8 +114,6 @@ def make_training_env(team: str, training: TrainingConfig, *, gamma: float,
     shaping = float(gamma) if training.potential_shaping else None
     uav = scenario.name == scenarios.DEFAULT_SCENARIO
     if n_envs != 1:
-        if training.teacher is not None:
-            raise ValueError(f"teacher={training.teacher} labels the states of one arena: it needs n_envs=1")
         if not uav:
             raise ValueError(f"n_envs > 1 needs the batched env, which only {scenarios.DEFAULT_SCENARIO!r} has")
         config = env_config if isinstance(env_config, UAVConfig) else UAVConfig.from_dict(dict(env_config or {}))
@@ -170,11 +128,6 @@ def make_training_env(team: str, training: TrainingConfig, *, gamma: float,
     else:
         env = TeamEnv(team, opponent, scenario=scenario, shaping_gamma=shaping, zero_sum=training.zero_sum,
                       **dict(env_config or {}))
-    if training.teacher is not None:
-        if not uav:
-            raise ValueError(f"teacher={training.teacher} needs {scenarios.DEFAULT_SCENARIO!r}, not {scenario.name!r}")
-        env = TeacherEnv(env, training.teacher, weight=training.teacher_weight, every=training.teacher_every,
-                         prior=training.action_prior, scale=training.action_prior_scale)
     if training.action_prior is None:
         return env
     return PriorActionEnv(env, training.action_prior, scale=training.action_prior_scale)
