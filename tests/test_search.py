@@ -308,3 +308,29 @@ def test_search_against_idle_runs_and_is_scored_over_its_base():
     assert row["margin"] == pytest.approx(np.mean([g.margin for g in searched]), abs=1e-12)
     assert row["steps"] == 0 and row["episodes"] == 3 and np.isfinite(row["gain"])
     assert all(g.steps > 200 for g in searched)  # whole episodes, engagements included
+
+
+def test_search_is_a_player_by_name_for_ratings_and_curves_but_never_a_default():
+    from selfplay.analysis.curves import CurvesError, check_anchors
+    from selfplay.analysis.ratings import RatingsError, scripted_players
+    from selfplay.teamview.opponents import SEARCH_PLAYER, flies, make_opponent, scripted_names
+
+    assert SEARCH_PLAYER not in scripted_names() and SEARCH_PLAYER in scripted_names(search=True)
+    assert flies(SEARCH_PLAYER, "red") and flies(SEARCH_PLAYER, "blue")
+    assert [p.name for p in scripted_players([SEARCH_PLAYER, "idle"])] == [SEARCH_PLAYER, "idle"]
+    assert check_anchors([SEARCH_PLAYER, "intercept"], "uav_confrontation_v0") == (SEARCH_PLAYER, "intercept")
+    with pytest.raises(RatingsError, match="'search'"):
+        scripted_players([SEARCH_PLAYER], "mpe2_simple_tag")
+    with pytest.raises(CurvesError, match="'search'"):
+        check_anchors([SEARCH_PLAYER], "mpe2_simple_tag")
+    with pytest.raises(ValueError, match="plans with the live game"):
+        make_opponent(SEARCH_PLAYER, 12)
+
+
+@pytest.mark.slow
+def test_a_tournament_rates_the_search_team_by_name(tmp_path):
+    from selfplay.analysis.ratings import run_tournament
+
+    out = run_tournament([], tmp_path / "t", scripted=["search", "idle"], episodes=1, noise=0.0, plots=False)
+    assert {(m["red"], m["blue"]) for m in out["matches"]} == {("search", "idle"), ("idle", "search")}
+    assert all(m["steps"] > 0 for m in out["matches"])

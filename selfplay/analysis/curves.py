@@ -245,7 +245,7 @@ def check_anchors(anchors: Iterable[str], scenario: str) -> tuple[str, ...]:
     out = tuple(dict.fromkeys(anchors))
     if not out:
         raise CurvesError("--against needs at least one anchor")
-    fits = scripted_names(scenario)
+    fits = scripted_names(scenario, search=True)
     teams = scenarios.get(scenario).teams
     for name in out:
         if name in fits:
@@ -264,11 +264,8 @@ def opposes(anchor: str, team: str, scenario: str) -> bool:
     """Whether ``anchor`` can meet a snapshot of ``team``: it flies the scenario's other team (a scenario's own
     scripted team may fly one team only, :func:`selfplay.teamview.opponents.flies`)."""
     from selfplay import scenarios
+    from selfplay.teamview.opponents import flies
 
-    try:
-        from selfplay.teamview.opponents import flies
-    except ImportError:  # no scripted team of one side: every anchor that fits flies either team
-        return True
     teams = scenarios.get(scenario).teams
     return flies(anchor, teams[1 - teams.index(team)], scenario)
 

@@ -213,7 +213,7 @@ def scripted_players(names: Iterable[str], scenario: str = DEFAULT_SCENARIO) -> 
     """
     from selfplay.teamview.opponents import UAV_SCRIPTED_TEAMS, scripted_names
 
-    known = scripted_names(scenario)
+    known = scripted_names(scenario, search=True)
     out = []
     for name in dict.fromkeys(names):
         if name in UAV_SCRIPTED_TEAMS and name not in known:

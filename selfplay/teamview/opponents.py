@@ -65,19 +65,27 @@ UAV_SCRIPTED_TEAMS = ("pursuit", "evade", "intercept")
 """The scripted teams that read UAV observations (the others fit any scenario)."""
 
 
-def scripted_names(scenario: Any = None) -> tuple[str, ...]:
+SEARCH_PLAYER = "search"
+"""The name of the drones' search-based best response (:mod:`selfplay.teamview.search`, default settings): a player
+by name where a scripted team is taken (``play_match``, ratings, strength-curve anchors), never a default one (it
+plans, about a second an episode), and no training opponent (it plans with the live game)."""
+
+
+def scripted_names(scenario: Any = None, *, search: bool = False) -> tuple[str, ...]:
     """The scripted teams that play ``scenario`` (a name or a :class:`~selfplay.scenarios.Scenario`; default the
-    drones): ``idle`` and ``random``, the drone-flying teams for the drones, and the scenario's own."""
+    drones): ``idle`` and ``random``, the drone-flying teams for the drones, and the scenario's own; with
+    ``search``, also the drones' :data:`SEARCH_PLAYER`."""
     scenario = scenarios.get(scenarios.DEFAULT_SCENARIO if scenario is None else scenario)
     drones = UAV_SCRIPTED_TEAMS if scenario.name == scenarios.DEFAULT_SCENARIO else ()
-    return (*GENERIC_SCRIPTED, *drones, *scenario.scripted_teams)
+    planner = (SEARCH_PLAYER,) if search and drones else ()
+    return (*GENERIC_SCRIPTED, *drones, *planner, *scenario.scripted_teams)
 
 
 def flies(name: str, team: str, scenario: Any = None) -> bool:
     """Whether the scripted team ``name`` flies ``team`` of ``scenario`` (``idle``, ``random`` and, for the
     drones, the drone-flying teams fly either team; a scenario's own fly the teams it registered them for)."""
     scenario = scenarios.get(scenarios.DEFAULT_SCENARIO if scenario is None else scenario)
-    if name not in scripted_names(scenario) or team not in scenario.teams:
+    if name not in scripted_names(scenario, search=True) or team not in scenario.teams:
         return False
     return name not in scenario.scripted_teams or scenario.flies(name, team)
 
@@ -86,7 +94,7 @@ def is_scripted_name(spec: Any) -> bool:
     """Whether ``spec`` names a scripted team of some registered scenario (a built-in one or a scenario's own)."""
     if not isinstance(spec, str):
         return False
-    return spec in SCRIPTED_TEAMS or any(spec in scenarios.get(name).scripted_teams for name in scenarios.names())
+    return spec in SCRIPTED_TEAMS or spec == SEARCH_PLAYER or any(spec in scenarios.get(name).scripted_teams for name in scenarios.names())
 _BLAS_ALIGNMENT = 16
 """Bytes: the alignment of a fresh numpy array (malloc's on x86-64 Linux), which SB3's ``predict`` gives its input by
 copying it; MKL's float32 products were seen to round differently at 4-, 8- and 12-byte offsets from it."""
@@ -471,6 +479,9 @@ def make_opponent(opponent: Any, action_dim: int, seed: int | None = None,
             return IdleTeam(action_dim)
         if name == "random":
             return RandomTeam(action_dim, seed)
+        if name == SEARCH_PLAYER:
+            raise ValueError("the search team plans with the live game: play it with play_match or "
+                             "selfplay.measure.play_games, not as a frozen opponent inside a team view")
         own = scenarios.get(scenario).scripted_teams if scenario is not None else {}
         if name in own:
             if team is None or layout is None:

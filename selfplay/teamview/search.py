@@ -53,15 +53,15 @@ import numpy as np
 from envs.config import UAVConfig
 from envs.world import TEAMS
 from selfplay.scenarios.uav import team_observations
-from selfplay.teamview.opponents import (FrozenPolicy, IdleTeam, InterceptTeam, NoisyTeam, PriorTeam, RandomTeam,
-                                         SteeringTeam)
+from selfplay.teamview.opponents import (SEARCH_PLAYER, FrozenPolicy, IdleTeam, InterceptTeam, NoisyTeam, PriorTeam,
+                                         RandomTeam, SteeringTeam)
 
 __all__ = ["SEARCH_BASES", "SEARCH_NAME", "SEARCH_TAILS", "SearchConfig", "SearchTeam", "search_team"]
 
-SEARCH_NAME = "search"
+SEARCH_NAME = SEARCH_PLAYER
 """The player name that gives a search team with the default settings wherever
-:func:`selfplay.teamview.match.play_match` (and so :func:`selfplay.measure.play_games`) takes a player (not a
-scripted team: it plans with copies of the live game, the drones only)."""
+:func:`selfplay.teamview.match.play_match` (and so :func:`selfplay.measure.play_games`) takes a player
+(:data:`selfplay.teamview.opponents.SEARCH_PLAYER`; it plans with copies of the live game, the drones only)."""
 
 SEARCH_BASES = ("intercept", "frozen", "idle")
 """The base teams a search team adds its offsets to: the scripted ``intercept`` team, ``frozen`` (a copy of the
