@@ -147,3 +147,26 @@ def test_pinned_threads_sets_and_restores_the_count():
     for bad in (0, -1, 1.5, True, "2"):
         with pytest.raises(ValueError, match="torch threads"):
             check_threads(bad)
+
+
+def test_a_round_is_won_by_the_summed_reward_or_by_the_scenarios_episode_wins():
+    from types import SimpleNamespace
+
+    from selfplay import scenarios
+    from selfplay.measure.games import round_winner
+
+    def result(winner, rewards):
+        return SimpleNamespace(winner=winner, rewards=rewards)
+
+    drones = scenarios.get("uav_confrontation_v0")
+    # red wins two episodes by a little, blue one by a lot: the drones sum the rewards
+    episodes = [result("red", {"red": 1.0, "blue": 0.0}), result("red", {"red": 1.0, "blue": 0.0}),
+                result("blue", {"red": 0.0, "blue": 5.0})]
+    assert round_winner(drones, episodes) == "blue"
+    tag = scenarios.get("mpe2_simple_tag")
+    caught = [result("adversary", {"adversary": 30.0, "good": -10.0}), result("good", {"adversary": 0.0, "good": 0.0}),
+              result("adversary", {"adversary": 10.0, "good": -50.0})]
+    assert round_winner(tag, caught) == "adversary"  # two catches in three
+    assert round_winner(tag, caught[:2]) == "tie"
+    with pytest.raises(ValueError, match="no episodes"):
+        round_winner(tag, [])

@@ -155,10 +155,9 @@ def round_winner(scenario: Any, results: Sequence[Any]) -> str:
     """
     if not results:
         raise ValueError("no episodes to decide a round")
+    from selfplay.scenarios import reward_winner
+
     teams = scenario.teams
     if scenario.outcome is None:
-        totals = {team: sum(result.rewards[team] for result in results) for team in teams}
-    else:
-        totals = {team: sum(outcome(result.winner, team) for result in results) for team in teams}
-    return scenario.winner(totals) if scenario.outcome is None else (
-        "tie" if totals[teams[0]] == totals[teams[1]] else max(totals, key=totals.get))
+        return reward_winner({team: sum(result.rewards[team] for result in results) for team in teams})
+    return reward_winner({team: sum(outcome(result.winner, team) for result in results) for team in teams})
