@@ -45,8 +45,9 @@ def main(argv: list[str] | None = None) -> int:
     def bounds(low, high, scale=1.0, sign="+"):
         return "—" if low is None else f"[{scale * low:{sign}.1f}, {scale * high:{sign}.1f}]"
 
+    win_bounds = bounds(row["win_rate_low"], row["win_rate_high"], 100, "")
     print(f"{args.team} against {args.opponent}, {args.steps} steps, seed {args.seed}, preset {preset}, training "
-          f"{training}: wins {100 * row['win_rate']:.1f} % {bounds(row['win_rate_low'], row['win_rate_high'], 100, "")} "
+          f"{training}: wins {100 * row['win_rate']:.1f} % {win_bounds} "
           f"(start {100 * row['start_win_rate']:.1f} %), margin gain {row['gain']:+.1f} "
           f"{bounds(row['gain_low'], row['gain_high'])}, {args.episodes} games, {seconds:.0f} s")
     return 0
