@@ -240,23 +240,18 @@ def check_anchors(anchors: Iterable[str], scenario: str) -> tuple[str, ...]:
     :raises CurvesError: for none, an unknown name, or a drone-flying team in another scenario.
     """
     from selfplay import scenarios
-    from selfplay.teamview.opponents import UAV_SCRIPTED_TEAMS, scripted_names
+    from selfplay.teamview.opponents import scripted_name_error
 
     out = tuple(dict.fromkeys(anchors))
     if not out:
         raise CurvesError("--against needs at least one anchor")
-    fits = scripted_names(scenario, search=True)
     teams = scenarios.get(scenario).teams
     for name in out:
-        if name in fits:
-            if not any(opposes(name, team, scenario) for team in teams):
-                raise CurvesError(f"the anchor {name!r} flies no team of scenario {scenario!r}")
-            continue
-        if name in UAV_SCRIPTED_TEAMS:
-            raise CurvesError(f"the anchor {name!r} flies drones ({_default_scenario()} only); scenario "
-                              f"{scenario!r} takes {', '.join(fits)}")
-        raise CurvesError(f"unknown anchor {name!r}: an anchor is a scripted team that fits scenario {scenario!r}, "
-                          f"one of {', '.join(fits)}")
+        error = scripted_name_error(name, scenario, what="anchor", search=True)
+        if error:
+            raise CurvesError(error)
+        if not any(opposes(name, team, scenario) for team in teams):
+            raise CurvesError(f"the anchor {name!r} flies no team of scenario {scenario!r}")
     return out
 
 

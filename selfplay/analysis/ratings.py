@@ -211,16 +211,13 @@ def scripted_players(names: Iterable[str], scenario: str = DEFAULT_SCENARIO) -> 
     :raises RatingsError: for a name that is not one of the scenario's scripted teams (``pursuit``, ``evade``
         and ``intercept`` fly drones: the UAVs only), listing them.
     """
-    from selfplay.teamview.opponents import UAV_SCRIPTED_TEAMS, scripted_names
+    from selfplay.teamview.opponents import scripted_name_error
 
-    known = scripted_names(scenario, search=True)
     out = []
     for name in dict.fromkeys(names):
-        if name in UAV_SCRIPTED_TEAMS and name not in known:
-            raise RatingsError(f"the scripted team {name!r} flies drones ({DEFAULT_SCENARIO} only); scenario "
-                               f"{scenario!r} plays {', '.join(known)}")
-        if name not in known:
-            raise RatingsError(f"unknown scripted team {name!r}: scenario {scenario!r} has {', '.join(known)}")
+        error = scripted_name_error(name, scenario, search=True)
+        if error:
+            raise RatingsError(error)
         out.append(Player(name, name))
     return out
 

@@ -191,26 +191,18 @@ def team_env(team: str, scenario: scenarios.Scenario, env_config: Any, **options
 
 def _check_name(spec: Any, scenario: str | scenarios.Scenario | None) -> None:
     """Refuse a string that is neither a scripted team nor a snapshot file, naming the scenario's scripted teams."""
-    if isinstance(spec, str) and not _is_named(spec) and not spec.endswith((".safetensors", ".zip")) \
+    if isinstance(spec, str) and not is_scripted_name(spec) and not spec.endswith((".safetensors", ".zip")) \
             and not Path(spec).is_file():
         name = scenarios.get(scenario or scenarios.DEFAULT_SCENARIO).name
         raise ValueError(f"unknown player {spec!r}: neither a scripted team of {name} "
                          f"({', '.join(scripted_names(name))}) nor a snapshot file")
 
 
-def _is_named(spec: Any) -> bool:
-    """Whether ``spec`` is a player's name: a scripted team, or ``search`` (a search team, the drones only)."""
-    return is_scripted_name(spec) or (isinstance(spec, str) and spec == SEARCH_NAME)
-
-
 def load_player(spec: Any) -> Any:
-    """A snapshot path loaded as a :class:`~selfplay.teamview.opponents.FrozenPolicy`; anything else (the name
-    ``search`` included) as it is.
+    """A snapshot path loaded as a :class:`~selfplay.teamview.opponents.FrozenPolicy`; anything else as it is.
 
     :raises ValueError: for a missing or refused snapshot file.
     """
-    if isinstance(spec, str) and spec == SEARCH_NAME:
-        return spec
     if isinstance(spec, (str, os.PathLike)):
         path = Path(spec)
         if not path.is_file():
@@ -271,7 +263,7 @@ def play_match(first: Any, second: Any, env_config: Any = None, *, seed: int = 0
     seed = int(seed)
     for spec in (first, second):
         _check_name(spec, scenario)
-    loaded = {side: spec if _is_named(spec) else load_player(spec)
+    loaded = {side: spec if is_scripted_name(spec) else load_player(spec)
               for side, spec in (("first", first), ("second", second))}
     scenario, config = match_env_config(loaded, env_config, scenario)
     first_team, second_team = scenario.teams

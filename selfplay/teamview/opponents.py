@@ -90,6 +90,21 @@ def flies(name: str, team: str, scenario: Any = None) -> bool:
     return name not in scenario.scripted_teams or scenario.flies(name, team)
 
 
+def scripted_name_error(name: str, scenario: Any = None, *, what: str = "scripted team",
+                        search: bool = False) -> str | None:
+    """Why ``name`` is not a scripted team of ``scenario`` (:func:`scripted_names`, with :data:`SEARCH_PLAYER` if
+    ``search``), in one line naming the ones it has; ``None`` when it is one. ``what`` names the role in the
+    message (``"anchor"``, ``"reference team"``)."""
+    scenario = scenarios.get(scenarios.DEFAULT_SCENARIO if scenario is None else scenario)
+    known = scripted_names(scenario, search=search)
+    if name in known:
+        return None
+    if name in (*UAV_SCRIPTED_TEAMS, SEARCH_PLAYER):
+        return (f"the {what} {name!r} flies drones ({scenarios.DEFAULT_SCENARIO} only); scenario {scenario.name!r} "
+                f"takes {', '.join(known)}")
+    return f"unknown {what} {name!r}: scenario {scenario.name!r} has {', '.join(known)}"
+
+
 def is_scripted_name(spec: Any) -> bool:
     """Whether ``spec`` names a scripted team of some registered scenario (a built-in one or a scenario's own)."""
     if not isinstance(spec, str):
