@@ -33,7 +33,8 @@ import torch as th
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from policies.presets import AlgoPreset, make_model  # noqa: E402
+from policies.presets import PRESETS, AlgoPreset, make_model  # noqa: E402
+from selfplay import scenarios  # noqa: E402
 from selfplay.league import LeagueConfig, LeagueError, run_league  # noqa: E402
 from selfplay.league.cli import parse_overrides  # noqa: E402
 from selfplay.measure import t_interval  # noqa: E402
@@ -178,7 +179,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.learning_starts < 0:
         parser.error(f"--learning-starts must be >= 0, got {args.learning_starts}")
     try:
-        overrides = {"learning_starts": args.learning_starts, **parse_overrides(args.preset, "--preset")}
+        # the plain maddpg preset under the flags, not the scenario's defaults (the figures of the docs were made so)
+        plain = {k: list(v) if isinstance(v, tuple) else v for k, v in
+                 ((k, getattr(PRESETS["maddpg"], k)) for k in scenarios.get(SCENARIO).preset_defaults)}
+        overrides = {**plain, "learning_starts": args.learning_starts, **parse_overrides(args.preset, "--preset")}
         preset = LeagueConfig(scenario=SCENARIO, preset_overrides=overrides).preset()  # validated before training
     except LeagueError as exc:
         parser.error(str(exc))
@@ -209,7 +213,8 @@ def main(argv: list[str] | None = None) -> int:
         with tempfile.TemporaryDirectory() as tmp:
             t0 = time.perf_counter()
             config = LeagueConfig(scenario=SCENARIO, mode=mode, rounds=args.league_rounds, seed=args.seeds[0],
-                                  episodes_per_round=args.league_episodes, preset_overrides=overrides, quiet=True)
+                                  episodes_per_round=args.league_episodes, eval_episodes=1, eval_noise=None,
+                                  preset_overrides=overrides, quiet=True)
             rows = run_league(config, Path(tmp) / "run")
             wins = {w: sum(r["winner"] == w for r in rows) for w in ("adversary", "good", "tie")}
             touches = [r["touches"] for r in rows]
